@@ -1,0 +1,211 @@
+//! Dataset folders (SPEC §3): `images/`, `labels/<stem>.json`, optional `masks/`,
+//! optional `splits/{train,val,test}.txt`. A folder of images alone opens too.
+
+use crate::atomic::{create_dir, write_atomic};
+use crate::classes::ClassTable;
+use crate::error::{Error, Result};
+use crate::formats::label_file::{LabelFile, ReviewStatus};
+use crate::formats::mask_png::read_mask;
+use image::GrayImage;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+pub const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
+pub const SPLITS: [&str; 3] = ["train", "val", "test"];
+/// The paper's 6:1:3 train/val/test split.
+pub const PAPER_SPLIT_RATIOS: [usize; 3] = [6, 1, 3];
+
+/// Files in `dir` (not recursive) with one of `extensions`, keyed by stem, sorted.
+pub fn files_by_stem(dir: &Path, extensions: &[&str]) -> Result<BTreeMap<String, PathBuf>> {
+    let mut files = BTreeMap::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
+        let path = entry.map_err(|e| Error::io(dir, e))?.path();
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        if !path.is_file() || !ext.is_some_and(|e| extensions.contains(&e.as_str())) {
+            continue;
+        }
+        if let Some(stem) = path.file_stem().and_then(|s| s.to_str()) {
+            if !stem.starts_with('.') {
+                files.entry(stem.to_string()).or_insert(path);
+            }
+        }
+    }
+    Ok(files)
+}
+
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    pub root: PathBuf,
+    pub images_dir: PathBuf,
+    pub labels_dir: PathBuf,
+    pub masks_dir: PathBuf,
+    /// Image path per stem, sorted by stem.
+    pub images: BTreeMap<String, PathBuf>,
+}
+
+impl Dataset {
+    /// Opens `root/images/` when present, else treats `root` itself as the image folder.
+    pub fn open(root: &Path) -> Result<Self> {
+        if !root.is_dir() {
+            return Err(Error::invalid(root, "not a folder"));
+        }
+        let nested = root.join("images");
+        let images_dir = if nested.is_dir() { nested } else { root.to_path_buf() };
+        let images = files_by_stem(&images_dir, &IMAGE_EXTENSIONS)?;
+        Ok(Self { root: root.to_path_buf(), labels_dir: root.join("labels"), masks_dir: root.join("masks"), images_dir, images })
+    }
+
+    pub fn label_path(&self, stem: &str) -> PathBuf {
+        self.labels_dir.join(format!("{stem}.json"))
+    }
+
+    pub fn mask_path(&self, stem: &str) -> PathBuf {
+        self.masks_dir.join(format!("{stem}.png"))
+    }
+
+    /// The image name as a label file in `labels/` refers to it.
+    pub fn image_ref_from_labels(&self, stem: &str) -> String {
+        let image = &self.images[stem];
+        let name = image.file_name().unwrap_or_default().to_string_lossy();
+        if self.images_dir == self.root { format!("../{name}") } else { format!("../images/{name}") }
+    }
+
+    /// Stems of a split from `splits/<name>.txt`, or `None` when the file is absent.
+    pub fn split(&self, name: &str) -> Result<Option<Vec<String>>> {
+        let path = self.root.join("splits").join(format!("{name}.txt"));
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        Ok(Some(text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect()))
+    }
+
+    /// Stems of `name` from `splits/`, or the paper's 6:1:3 split of the sorted stems.
+    pub fn split_or_default(&self, name: &str) -> Result<Vec<String>> {
+        if let Some(stems) = self.split(name)? {
+            return Ok(stems);
+        }
+        let stems: Vec<String> = self.images.keys().cloned().collect();
+        let index = SPLITS.iter().position(|s| *s == name).ok_or_else(|| Error::invalid(&self.root, format!("unknown split `{name}`")))?;
+        Ok(split_by_ratio(&stems, PAPER_SPLIT_RATIOS)[index].clone())
+    }
+}
+
+/// Cuts `stems` in order into parts proportional to `ratios`.
+pub fn split_by_ratio(stems: &[String], ratios: [usize; 3]) -> [Vec<String>; 3] {
+    let total: usize = ratios.iter().sum();
+    let first = stems.len() * ratios[0] / total;
+    let second = first + stems.len() * ratios[1] / total;
+    [stems[..first].to_vec(), stems[first..second].to_vec(), stems[second..].to_vec()]
+}
+
+pub fn write_splits(root: &Path, parts: &[Vec<String>; 3]) -> Result<()> {
+    let dir = root.join("splits");
+    create_dir(&dir)?;
+    for (name, stems) in SPLITS.iter().zip(parts) {
+        let mut text = stems.join("\n");
+        text.push('\n');
+        write_atomic(&dir.join(format!("{name}.txt")), text.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// A folder of per-image masks to score: polygon label files or index-mask PNGs.
+#[derive(Debug, Clone)]
+pub struct MaskFolder {
+    pub dir: PathBuf,
+    pub kind: MaskKind,
+    pub files: BTreeMap<String, PathBuf>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MaskKind {
+    Polygons,
+    IndexMasks,
+}
+
+impl MaskFolder {
+    /// A dataset folder uses its `labels/` (else `masks/`); any other folder is read
+    /// as polygon label files if it has `.json` files, else as index-mask PNGs.
+    pub fn open(dir: &Path) -> Result<Self> {
+        if !dir.is_dir() {
+            return Err(Error::invalid(dir, "not a folder"));
+        }
+        for (sub, kind) in [("labels", MaskKind::Polygons), ("masks", MaskKind::IndexMasks)] {
+            let nested = dir.join(sub);
+            if nested.is_dir() {
+                return Self::open_as(&nested, kind);
+            }
+        }
+        let polygons = files_by_stem(dir, &["json"])?;
+        if !polygons.is_empty() {
+            return Ok(Self { dir: dir.to_path_buf(), kind: MaskKind::Polygons, files: polygons });
+        }
+        Self::open_as(dir, MaskKind::IndexMasks)
+    }
+
+    pub fn open_as(dir: &Path, kind: MaskKind) -> Result<Self> {
+        let ext = match kind {
+            MaskKind::Polygons => "json",
+            MaskKind::IndexMasks => "png",
+        };
+        Ok(Self { dir: dir.to_path_buf(), kind, files: files_by_stem(dir, &[ext])? })
+    }
+
+    /// The index mask of `stem`, rasterised at the label's own size for polygon files.
+    pub fn load(&self, stem: &str, classes: &ClassTable) -> Result<GrayImage> {
+        let path = &self.files[stem];
+        match self.kind {
+            MaskKind::Polygons => Ok(LabelFile::load(path, classes)?.to_mask(classes)),
+            MaskKind::IndexMasks => read_mask(path),
+        }
+    }
+
+    /// The review status of `stem` (polygon labels only).
+    pub fn status(&self, stem: &str, classes: &ClassTable) -> Result<Option<ReviewStatus>> {
+        match self.kind {
+            MaskKind::Polygons => Ok(Some(LabelFile::load(&self.files[stem], classes)?.review.status)),
+            MaskKind::IndexMasks => Ok(None),
+        }
+    }
+
+    /// The image behind `stem`, when it can be found: named by the label file, or in
+    /// the `images/` folder beside this one.
+    pub fn image_path(&self, stem: &str, classes: &ClassTable) -> Option<PathBuf> {
+        let path = self.files.get(stem)?;
+        if self.kind == MaskKind::Polygons {
+            if let Ok(label) = LabelFile::load(path, classes) {
+                return Some(label.image_path(path)).filter(|p| p.is_file());
+            }
+        }
+        let images = self.dir.parent()?.join("images");
+        files_by_stem(&images, &IMAGE_EXTENSIONS).ok()?.remove(stem)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_split_is_6_1_3() {
+        let stems: Vec<String> = (0..20).map(|i| format!("{i:03}")).collect();
+        let [train, val, test] = split_by_ratio(&stems, PAPER_SPLIT_RATIOS);
+        assert_eq!((train.len(), val.len(), test.len()), (12, 2, 6));
+        assert_eq!(train[0], "000");
+        assert_eq!(test[5], "019");
+    }
+
+    #[test]
+    fn opens_a_folder_of_images_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        image::RgbImage::new(4, 4).save(dir.path().join("b.png")).unwrap();
+        image::RgbImage::new(4, 4).save(dir.path().join("a.jpg")).unwrap();
+        std::fs::write(dir.path().join("notes.txt"), "x").unwrap();
+        let d = Dataset::open(dir.path()).unwrap();
+        assert_eq!(d.images.keys().collect::<Vec<_>>(), ["a", "b"]);
+        assert_eq!(d.image_ref_from_labels("a"), "../a.jpg");
+        assert_eq!(d.split_or_default("train").unwrap(), ["a"]);
+        assert!(Dataset::open(&dir.path().join("missing")).unwrap_err().to_string().contains("not a folder"));
+    }
+}

@@ -1,0 +1,18 @@
+//! psvmark: labeling, training and reviewing segmentation of parking-slot and lane
+//! markings on panoramic surround-view images (VH-HFCN, Wu et al.).
+//!
+//! Data flows one way: image + labels -> masks -> metrics -> report, and
+//! image -> model -> prediction -> overlay / slots. The CLI and the app are thin
+//! front ends over these modules.
+
+pub mod atomic;
+pub mod classes;
+pub mod dataset;
+pub mod error;
+pub mod formats;
+pub mod geometry;
+pub mod metrics;
+pub mod report;
+
+pub use classes::{ClassTable, NUM_CLASSES};
+pub use error::{Error, Result};
