@@ -7,12 +7,14 @@
 
 pub mod atomic;
 pub mod classes;
+pub mod convert;
 pub mod dataset;
 pub mod error;
 pub mod formats;
 pub mod geometry;
 pub mod metrics;
 pub mod report;
+pub mod synth;
 
 pub use classes::{ClassTable, NUM_CLASSES};
 pub use error::{Error, Result};

@@ -8,18 +8,25 @@ use image::{DynamicImage, GrayImage, ImageFormat};
 use std::io::BufWriter;
 use std::path::Path;
 
+/// Reads an index mask: an 8-bit greyscale PNG, or an 8-bit palette PNG whose
+/// palette indices are the class values (as VOC-style label PNGs are stored).
+/// Decoded with the png crate directly: no colour conversion, and palette
+/// indices are kept instead of being expanded to RGB as the image crate would.
 pub fn read_mask(path: &Path) -> Result<GrayImage> {
-    let reader = image::ImageReader::open(path).map_err(|e| Error::io(path, e))?;
-    let decoded = reader.with_guessed_format().map_err(|e| Error::io(path, e))?.decode().map_err(|e| Error::image(path, e))?;
-    let mask = match decoded {
-        DynamicImage::ImageLuma8(m) => m,
-        other => {
-            return Err(Error::invalid(
-                path,
-                format!("expected an 8-bit single-channel index mask, found {:?}", other.color()),
-            ));
-        }
-    };
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let undecodable = |e: png::DecodingError| Error::invalid(path, format!("cannot decode PNG: {e}"));
+    let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
+    decoder.set_transformations(png::Transformations::IDENTITY);
+    let mut reader = decoder.read_info().map_err(undecodable)?;
+    let (color, depth) = reader.output_color_type();
+    if !matches!(color, png::ColorType::Grayscale | png::ColorType::Indexed) || depth != png::BitDepth::Eight {
+        return Err(Error::invalid(path, format!("expected an 8-bit single-channel index mask, found {color:?} at {depth:?} bits")));
+    }
+    let size = reader.output_buffer_size().ok_or_else(|| Error::invalid(path, "image too large"))?;
+    let mut buffer = vec![0; size];
+    let frame = reader.next_frame(&mut buffer).map_err(undecodable)?;
+    buffer.truncate(frame.buffer_size());
+    let mask = GrayImage::from_raw(frame.width, frame.height, buffer).ok_or_else(|| Error::invalid(path, "PNG frame has an unexpected size"))?;
     if let Some(bad) = mask.as_raw().iter().find(|&&v| v as usize >= NUM_CLASSES) {
         return Err(Error::invalid(path, format!("mask value {bad} is not a class index (0..={})", NUM_CLASSES - 1)));
     }
@@ -60,8 +67,27 @@ mod tests {
         write_png(&rgb, &DynamicImage::new_rgb8(2, 2)).unwrap();
         assert!(read_mask(&rgb).unwrap_err().to_string().contains("8-bit single-channel"));
 
+        let truncated = dir.path().join("truncated.png");
+        write_mask(&path, &GrayImage::new(64, 64)).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+        assert!(read_mask(&truncated).unwrap_err().to_string().contains("truncated.png: cannot decode PNG"));
+
         let junk = dir.path().join("junk.png");
         std::fs::write(&junk, b"not a png").unwrap();
         assert!(read_mask(&junk).unwrap_err().to_string().contains("junk.png"));
+    }
+
+    #[test]
+    fn reads_palette_indices_as_classes() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("p.png");
+        let file = std::fs::File::create(&path).unwrap();
+        let mut encoder = png::Encoder::new(file, 3, 1);
+        encoder.set_color(png::ColorType::Indexed);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.set_palette(vec![0, 0, 0, 230, 60, 60, 60, 140, 255]);
+        encoder.write_header().unwrap().write_image_data(&[0, 2, 1]).unwrap();
+        assert_eq!(read_mask(&path).unwrap().as_raw(), &vec![0, 2, 1]);
     }
 }

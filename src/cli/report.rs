@@ -1,0 +1,75 @@
+use super::progress;
+use anyhow::Context;
+use clap::Args;
+use psvmark::ClassTable;
+use psvmark::dataset::MaskFolder;
+use psvmark::formats::label_file::ReviewStatus;
+use psvmark::report::{self, ReportError, ReportFiles, ReportOptions};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Args)]
+pub struct ReportArgs {
+    /// Labels: a dataset folder, a folder of polygon label files (.json) or of index masks (.png)
+    #[arg(long)]
+    labels: PathBuf,
+    /// Predictions: a folder of index masks (.png) or of polygon label files (to compare two labelers)
+    #[arg(long)]
+    pred: PathBuf,
+    /// JSON report (full detail)
+    #[arg(long)]
+    out: PathBuf,
+    /// CSV with one row per image
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    /// Markdown summary in the paper's Table III layout
+    #[arg(long)]
+    md: Option<PathBuf>,
+    /// Self-contained HTML page with charts
+    #[arg(long)]
+    html: Option<PathBuf>,
+    /// Skip and list unmatched, unreadable or mis-sized files instead of failing
+    #[arg(long)]
+    allow_missing: bool,
+    /// Score only images whose labels have this review status (unreviewed, accepted, rejected)
+    #[arg(long)]
+    status: Option<ReviewStatus>,
+    /// Class table (default: the dataset's classes.json, else the bundled one)
+    #[arg(long)]
+    classes: Option<PathBuf>,
+}
+
+pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
+    let classes = match &args.classes {
+        Some(path) => ClassTable::load(path)?,
+        None => ClassTable::for_dataset(&args.labels)?,
+    };
+    let labels = MaskFolder::open(&args.labels)?;
+    let predictions = MaskFolder::open(&args.pred)?;
+    let bar = progress::bar(labels.files.len(), "scoring");
+    let options = ReportOptions { allow_missing: args.allow_missing, status: args.status };
+    let result = report::evaluate(&labels, &predictions, &classes, &options, &|| bar.inc(1));
+    bar.finish_and_clear();
+    let report = match result {
+        Ok(report) => report,
+        Err(ReportError::Problems(problems)) => {
+            eprintln!("error: {}", ReportError::Problems(problems));
+            return Ok(ExitCode::from(1));
+        }
+        Err(ReportError::Input(e)) => return Err(e.into()),
+    };
+    let files = ReportFiles { json: Some(&args.out), csv: args.csv.as_deref(), markdown: args.md.as_deref(), html: args.html.as_deref() };
+    report::write_files(&report, &files, &labels, &predictions, &classes).context("writing the report")?;
+    let s = &report.summary;
+    println!(
+        "{} images: mIoU {} %, pixel accuracy {} %, mean pixel accuracy {} %",
+        s.images,
+        report::percent(s.miou),
+        report::percent(s.pixel_accuracy),
+        report::percent(s.mean_pixel_accuracy)
+    );
+    for skipped in &report.skipped {
+        eprintln!("skipped {}: {}", skipped.stem, skipped.problem);
+    }
+    Ok(ExitCode::SUCCESS)
+}

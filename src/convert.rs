@@ -1,0 +1,140 @@
+//! Conversion between label formats: psvmark dataset folders, LabelMe files, index
+//! masks and COCO. Every source is read into psvmark label files first, so each
+//! format needs one reader and one writer, not one converter per pair.
+
+use crate::atomic::{create_dir, write_atomic};
+use crate::classes::ClassTable;
+use crate::dataset::{IMAGE_EXTENSIONS, MaskFolder, MaskKind, files_by_stem};
+use crate::error::{Error, Result};
+use crate::formats::coco::{self, CocoImage};
+use crate::formats::label_file::LabelFile;
+use crate::formats::{labelme, mask_png};
+use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
+use std::path::{Path, PathBuf};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SourceFormat {
+    Psvmark,
+    Labelme,
+    Masks,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum TargetFormat {
+    Psvmark,
+    Labelme,
+    Masks,
+    Coco,
+}
+
+/// One image's labels, with the image file when it was found.
+#[derive(Debug, Clone)]
+pub struct LabelledImage {
+    pub stem: String,
+    pub labels: LabelFile,
+    pub image: Option<PathBuf>,
+}
+
+/// An image named `stem` in the first of `dirs` that has one (never `except`, the mask itself).
+fn find_image(stem: &str, dirs: &[PathBuf], except: &Path) -> Option<PathBuf> {
+    dirs.iter().filter(|d| d.is_dir()).find_map(|d| files_by_stem(d, &IMAGE_EXTENSIONS).ok()?.remove(stem).filter(|p| p != except))
+}
+
+fn image_name(path: &Option<PathBuf>, stem: &str) -> String {
+    path.as_ref().and_then(|p| p.file_name()).map_or_else(|| format!("{stem}.png"), |n| n.to_string_lossy().into_owned())
+}
+
+pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polygonize_options: &PolygonizeOptions) -> Result<Vec<LabelledImage>> {
+    let mut items = Vec::new();
+    match format {
+        SourceFormat::Psvmark => {
+            let folder = MaskFolder::open(dir)?;
+            if folder.kind != MaskKind::Polygons {
+                return Err(Error::invalid(dir, "no psvmark label files (labels/*.json) here"));
+            }
+            for (stem, path) in &folder.files {
+                let labels = LabelFile::load(path, classes)?;
+                let image = Some(labels.image_path(path)).filter(|p| p.is_file());
+                items.push(LabelledImage { stem: stem.clone(), labels, image });
+            }
+        }
+        SourceFormat::Labelme => {
+            for (stem, path) in files_by_stem(dir, &["json"])? {
+                let file = labelme::read(&path)?;
+                let image = Some(dir.join(&file.image_path)).filter(|p| p.is_file());
+                let labels = labelme::to_label_file(&file, file.image_path.clone(), &path, classes)?;
+                items.push(LabelledImage { stem, labels, image });
+            }
+        }
+        SourceFormat::Masks => {
+            let folder = MaskFolder::open_as(&if dir.join("masks").is_dir() { dir.join("masks") } else { dir.to_path_buf() }, MaskKind::IndexMasks)?;
+            let image_dirs = [folder.dir.join("../images"), dir.join("images"), folder.dir.clone()];
+            for (stem, path) in &folder.files {
+                let mask = mask_png::read_mask(path)?;
+                let image = find_image(stem, &image_dirs, path);
+                let mut labels = LabelFile::new(image_name(&image, stem), mask.width(), mask.height());
+                for polygon in polygonize(&mask, polygonize_options) {
+                    labels.push_region(classes.name(polygon.class_index), polygon.points);
+                }
+                items.push(LabelledImage { stem: stem.clone(), labels, image });
+            }
+        }
+    }
+    if items.is_empty() {
+        return Err(Error::invalid(dir, format!("no {format:?} labels found")));
+    }
+    Ok(items)
+}
+
+/// Copies the image into `dir` (when known and not already there); returns its file name.
+fn copy_image(item: &LabelledImage, dir: &Path) -> Result<String> {
+    let name = image_name(&item.image, &item.stem);
+    if let Some(source) = &item.image {
+        let target = dir.join(&name);
+        if !target.exists() {
+            create_dir(dir)?;
+            let bytes = std::fs::read(source).map_err(|e| Error::io(source, e))?;
+            write_atomic(&target, &bytes)?;
+        }
+    }
+    Ok(name)
+}
+
+/// Writes `items` in `format` under `out`; returns the number of files written.
+pub fn write_target(format: TargetFormat, items: &[LabelledImage], out: &Path, classes: &ClassTable) -> Result<usize> {
+    create_dir(out)?;
+    match format {
+        TargetFormat::Psvmark => {
+            let labels_dir = out.join("labels");
+            create_dir(&labels_dir)?;
+            for item in items {
+                let name = copy_image(item, &out.join("images"))?;
+                let mut labels = item.labels.clone();
+                labels.image = format!("../images/{name}");
+                labels.save(&labels_dir.join(format!("{}.json", item.stem)))?;
+            }
+        }
+        TargetFormat::Labelme => {
+            for item in items {
+                let name = copy_image(item, out)?;
+                labelme::write(&out.join(format!("{}.json", item.stem)), &labelme::from_label_file(&item.labels, name))?;
+            }
+        }
+        TargetFormat::Masks => {
+            for item in items {
+                mask_png::write_mask(&out.join(format!("{}.png", item.stem)), &item.labels.to_mask(classes))?;
+            }
+        }
+        TargetFormat::Coco => {
+            let mut images = Vec::new();
+            for item in items {
+                images.push(CocoImage { file_name: copy_image(item, &out.join("images"))?, labels: &item.labels });
+            }
+            let mut text = serde_json::to_string_pretty(&coco::export(&images, classes)).expect("COCO always serializes");
+            text.push('\n');
+            write_atomic(&out.join("annotations.json"), text.as_bytes())?;
+            return Ok(1);
+        }
+    }
+    Ok(items.len())
+}

@@ -1,0 +1,59 @@
+//! `psvmark synth`: writes rendered scenes as an ordinary dataset folder (SPEC §3):
+//! `images/<stem>.jpg`, `labels/<stem>.json`, `masks/<stem>.png`, `splits/` 6:1:3.
+
+use super::render_scene;
+use crate::atomic::{create_dir, write_atomic_with};
+use crate::classes::ClassTable;
+use crate::dataset::{PAPER_SPLIT_RATIOS, split_by_ratio, write_splits};
+use crate::error::Result;
+use crate::formats::label_file::LabelFile;
+use crate::formats::mask_png::write_mask;
+use rayon::prelude::*;
+use std::io::BufWriter;
+use std::path::Path;
+
+/// JPEG like the cameras' own output; 92 keeps paint edges crisp.
+const JPEG_QUALITY: u8 = 92;
+
+/// The seed of scene `index`, so scene i is the same whatever `count` is.
+pub fn scene_seed(seed: u64, index: usize) -> u64 {
+    let mut z = seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+pub fn stem(index: usize) -> String {
+    format!("synth_{index:06}")
+}
+
+/// Renders one scene and its labels (the label file refers to `../images/<stem>.jpg`).
+pub fn render_labelled(seed: u64, index: usize, size: u32, classes: &ClassTable) -> (image::RgbImage, LabelFile) {
+    let scene = render_scene(scene_seed(seed, index), size);
+    let mut labels = LabelFile::new(format!("../images/{}.jpg", stem(index)), size, size);
+    for region in scene.regions {
+        labels.push_region(classes.name(region.class_index), region.points);
+    }
+    (scene.image, labels)
+}
+
+pub fn write_dataset(out: &Path, count: usize, seed: u64, size: u32, classes: &ClassTable, on_image: &(dyn Fn() + Sync)) -> Result<()> {
+    for sub in ["images", "labels", "masks"] {
+        create_dir(&out.join(sub))?;
+    }
+    (0..count).into_par_iter().try_for_each(|index| {
+        let (image, labels) = render_labelled(seed, index, size, classes);
+        let stem = stem(index);
+        let image_path = out.join("images").join(format!("{stem}.jpg"));
+        write_atomic_with(&image_path, |file| {
+            let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(BufWriter::new(file), JPEG_QUALITY);
+            image.write_with_encoder(encoder).map_err(std::io::Error::other)
+        })?;
+        write_mask(&out.join("masks").join(format!("{stem}.png")), &labels.to_mask(classes))?;
+        labels.save(&out.join("labels").join(format!("{stem}.json")))?;
+        on_image();
+        Ok(())
+    })?;
+    let stems: Vec<String> = (0..count).map(stem).collect();
+    write_splits(out, &split_by_ratio(&stems, PAPER_SPLIT_RATIOS))
+}

@@ -1,0 +1,459 @@
+//! Labelled markings: scene layouts (slot rows, lanes) designed in the road frame,
+//! their label polygons in image pixels, kept off the ego car, with the marking
+//! fraction held in range, and painted.
+
+use super::canvas::{Canvas, Field};
+use super::geom::*;
+use super::paint::{Paint, PaintStyle, paint_polygon};
+use super::rng::Rng;
+
+pub const PARKING_SLOT: u8 = 1;
+pub const WHITE_SOLID: u8 = 2;
+pub const WHITE_DASHED: u8 = 3;
+pub const YELLOW_SOLID: u8 = 4;
+pub const YELLOW_DASHED: u8 = 5;
+
+/// Marking pixel fraction kept per scene; the natural layouts average ~3 %.
+const MIN_FRACTION: f64 = 0.018;
+const MAX_FRACTION: f64 = 0.06;
+
+#[derive(Clone, Copy)]
+struct Dashes {
+    on: f64,
+    off: f64,
+    phase: f64,
+}
+
+/// One labelled marking in image pixels: a band around a polyline.
+pub struct Marking {
+    pub class_index: u8,
+    line: Vec<P>,
+    width: f64,
+    dashes: Option<Dashes>,
+    paint: Paint,
+}
+
+impl Marking {
+    /// The label polygon: the whole band, the gaps of a dashed lane included.
+    pub fn outline(&self) -> Vec<P> {
+        band_polygon(&self.line, self.width)
+    }
+
+    /// The polygons that receive paint: the whole band, or only the dashes.
+    fn painted_parts(&self) -> Vec<Vec<P>> {
+        let Some(dashes) = self.dashes else { return vec![self.outline()] };
+        let total = polyline_length(&self.line);
+        let mut parts = Vec::new();
+        let mut start = -dashes.phase;
+        while start < total {
+            let dash = sub_polyline(&self.line, start.max(0.0), (start + dashes.on).min(total));
+            if dash.len() >= 2 {
+                parts.push(band_polygon(&dash, self.width));
+            }
+            start += dashes.on + dashes.off;
+        }
+        parts
+    }
+}
+
+/// The inside of one parking slot, in the road frame (cm), for placing parked
+/// cars, stoppers and slot numbers.
+#[derive(Clone, Copy)]
+pub struct SlotSpace {
+    pub centre: P,
+    /// Unit vector along the row.
+    pub along: P,
+    /// Unit vector from the entrance into the slot.
+    pub into: P,
+    /// Clear width across `into` and depth along it.
+    pub width: f64,
+    pub depth: f64,
+}
+
+/// Which pixels are labelled; lets distractors stay off the markings.
+pub struct LabelMask {
+    width: usize,
+    height: usize,
+    labelled: Vec<bool>,
+}
+
+impl LabelMask {
+    fn new(width: usize, height: usize) -> LabelMask {
+        LabelMask { width, height, labelled: vec![false; width * height] }
+    }
+
+    fn draw(&mut self, poly: &[P]) {
+        let width = self.width;
+        fill_polygon(poly, width, self.height, |y, x0, x1| self.labelled[y * width + x0..y * width + x1].fill(true));
+    }
+
+    pub fn fraction(&self) -> f64 {
+        self.labelled.iter().filter(|&&l| l).count() as f64 / self.labelled.len() as f64
+    }
+
+    pub fn overlaps(&self, poly: &[P]) -> bool {
+        let mut hit = false;
+        fill_polygon(poly, self.width, self.height, |y, x0, x1| {
+            hit |= self.labelled[y * self.width + x0..y * self.width + x1].contains(&true)
+        });
+        hit
+    }
+}
+
+fn pixel_count(poly: &[P], size: usize) -> usize {
+    let mut count = 0;
+    fill_polygon(poly, size, size, |_, x0, x1| count += x1 - x0);
+    count
+}
+
+#[derive(Clone, Copy, PartialEq, Debug)]
+pub enum SceneKind {
+    /// Ego car driving along an aisle with slot rows beside it.
+    Aisle,
+    /// Ego car on a road with lane lines.
+    Road,
+    /// Ego car parked inside a slot.
+    InSlot,
+}
+
+pub struct Layout {
+    pub kind: SceneKind,
+    pub frame: RoadFrame,
+    pub markings: Vec<Marking>,
+    pub spaces: Vec<SlotSpace>,
+    pub labels: LabelMask,
+}
+
+/// Designs a scene around the ego car `car` (image pixels).
+pub fn generate(rng: &mut Rng, size: usize, car: &Rect) -> Layout {
+    let kind = rng.choose_weighted(&[(SceneKind::Aisle, 0.5), (SceneKind::Road, 0.3), (SceneKind::InSlot, 0.2)]);
+    let frame = RoadFrame::random(rng, size as f64, car.centre(), kind == SceneKind::InSlot);
+    let mut designer = Designer::new(rng.fork(), &frame, size);
+    match kind {
+        SceneKind::Aisle => designer.aisle_scene(),
+        SceneKind::Road => designer.road_scene(),
+        SceneKind::InSlot => designer.in_slot_scene(frame.cm(car.x1 - car.x0) / 2.0),
+    }
+    let mut markings = designer.take_markings(car);
+    for _ in 0..8 {
+        if label_mask(&markings, size).fraction() >= MIN_FRACTION {
+            break;
+        }
+        designer.filler_lane();
+        markings.extend(designer.take_markings(car));
+    }
+    while markings.len() > 1 && label_mask(&markings, size).fraction() > MAX_FRACTION {
+        markings.remove(designer.rng.int_range(0, markings.len() as i64 - 1) as usize);
+    }
+    let labels = label_mask(&markings, size);
+    let spaces = designer.spaces;
+    Layout { kind, frame, markings, spaces, labels }
+}
+
+fn label_mask(markings: &[Marking], size: usize) -> LabelMask {
+    let mut mask = LabelMask::new(size, size);
+    markings.iter().for_each(|m| mask.draw(&m.outline()));
+    mask
+}
+
+pub fn paint_markings(canvas: &mut Canvas, markings: &[Marking], rng: &mut Rng) {
+    let scale = canvas.width as f64 / 1000.0;
+    let period = rng.range(15.0, 90.0) * scale;
+    let wear_noise = Field::noise(canvas.width, canvas.height, (period / 6.0).max(1.0), period, 3, rng.next_u64());
+    let grain_seed = rng.next_u64();
+    for marking in markings {
+        for part in marking.painted_parts() {
+            paint_polygon(canvas, &part, &marking.paint, &wear_noise, grain_seed);
+        }
+    }
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum SlotStyle {
+    Separators,
+    SeparatorsAndBack,
+    T,
+    L,
+    U,
+    Rectangle,
+}
+
+/// A row of slots: separator k starts at `start + along * k * pitch` on the
+/// entrance line and runs `depth` along `into`.
+struct SlotRow {
+    start: P,
+    along: P,
+    into: P,
+    pitch: f64,
+    depth: f64,
+    first: i64,
+    last: i64,
+    style: SlotStyle,
+}
+
+impl SlotRow {
+    fn entrance(&self, k: i64) -> P {
+        add(self.start, mul(self.along, k as f64 * self.pitch))
+    }
+
+    fn back(&self, k: i64) -> P {
+        add(self.entrance(k), mul(self.into, self.depth))
+    }
+}
+
+/// A stroke in the road frame (cm) before it is mapped to the image.
+struct Stroke {
+    class_index: u8,
+    line: Vec<P>,
+    width: f64,
+    dashes: Option<Dashes>,
+    paint: Paint,
+}
+
+/// Builds the strokes of one scene in the road frame.
+struct Designer<'a> {
+    rng: Rng,
+    frame: &'a RoadFrame,
+    size: usize,
+    style: PaintStyle,
+    /// Typical stroke width of this scene, cm.
+    width: f64,
+    strokes: Vec<Stroke>,
+    spaces: Vec<SlotSpace>,
+}
+
+impl<'a> Designer<'a> {
+    fn new(mut rng: Rng, frame: &'a RoadFrame, size: usize) -> Designer<'a> {
+        let style = PaintStyle::random(&mut rng);
+        // 8-25 px at size 1000, thin ones more common (as in the PSV data).
+        let width = frame.cm((8.0 + 17.0 * rng.uniform().powi(2)) * size as f64 / 1000.0);
+        Designer { rng, frame, size, style, width, strokes: Vec::new(), spaces: Vec::new() }
+    }
+
+    fn stroke_width(&mut self) -> f64 {
+        self.width * self.rng.range(0.85, 1.15)
+    }
+
+    fn aisle_scene(&mut self) {
+        let half_aisle = self.rng.range(260.0, 420.0);
+        let offset = self.rng.range(-90.0, 90.0);
+        let yellow = self.rng.chance(0.25);
+        for side in [-1.0, 1.0] {
+            if self.rng.chance(0.8) {
+                let entrance = [offset + side * half_aisle, self.rng.range(0.0, 600.0)];
+                let row = self.random_row(entrance, [0.0, 1.0], side, None);
+                self.add_row(&row, yellow);
+            }
+            if self.rng.chance(0.15) {
+                let class = *self.rng.choose(&[WHITE_SOLID, YELLOW_SOLID]);
+                self.add_lane(offset + side * (half_aisle - 30.0), class, 0.0);
+            }
+        }
+        if self.rng.chance(0.35) {
+            let class = self.random_lane_class();
+            let x = offset + self.rng.range(-0.4, 0.4) * half_aisle;
+            self.add_lane(x, class, 0.0);
+        }
+    }
+
+    fn road_scene(&mut self) {
+        let lane = self.rng.range(280.0, 380.0);
+        let offset = self.rng.range(-70.0, 70.0);
+        let bend = self.rng.normal(0.0, 1.0);
+        let curvature = if self.rng.chance(0.35) { bend * 120.0 / self.frame.reach_cm.powi(2) } else { 0.0 };
+        let lanes_left = self.rng.int_range(0, 2);
+        let lanes_right = self.rng.int_range(0, 2);
+        let yellow_centre = self.rng.chance(0.4);
+        for k in -lanes_left - 1..=lanes_right {
+            let x = offset + (k as f64 + 0.5) * lane;
+            let outermost = k == -lanes_left - 1 || k == lanes_right;
+            let class = match (outermost, yellow_centre && k == -1) {
+                (_, true) => *self.rng.choose(&[YELLOW_SOLID, YELLOW_DASHED]),
+                (true, false) => WHITE_SOLID,
+                (false, false) => *self.rng.choose(&[WHITE_DASHED, WHITE_DASHED, WHITE_SOLID]),
+            };
+            if class == YELLOW_SOLID && self.rng.chance(0.4) {
+                let gap = self.rng.range(10.0, 30.0) + self.width;
+                self.add_lane(x - gap / 2.0, class, curvature);
+                self.add_lane(x + gap / 2.0, class, curvature);
+            } else {
+                self.add_lane(x, class, curvature);
+            }
+        }
+        if self.rng.chance(0.3) {
+            let side = self.rng.sign();
+            let edge = if side > 0.0 { lanes_right as f64 + 0.5 } else { -lanes_left as f64 - 0.5 };
+            let parallel = (self.rng.range(520.0, 650.0), self.rng.range(200.0, 250.0), [side, 0.0]);
+            let row = self.random_row([offset + edge * lane + side * 20.0, 0.0], [0.0, 1.0], side, Some(parallel));
+            self.add_row(&row, false);
+        }
+    }
+
+    /// The ego car sits in a slot, so separators run close beside it.
+    fn in_slot_scene(&mut self, car_half_width: f64) {
+        let pitch = self.rng.range(240.0, 300.0).max(2.0 * car_half_width + 50.0);
+        let depth = self.rng.range(480.0, 580.0);
+        let facing = self.rng.sign();
+        let entrance_y = facing * depth / 2.0 + self.rng.range(-40.0, 40.0);
+        let shift = self.rng.range(-20.0, 20.0);
+        let yellow = self.rng.chance(0.25);
+        let row = self.random_row([shift - pitch / 2.0, entrance_y], [1.0, 0.0], 0.0, Some((pitch, depth, [0.0, -facing])));
+        self.add_row(&row, yellow);
+        if self.rng.chance(0.6) {
+            let aisle = self.rng.range(550.0, 750.0);
+            let start = [self.rng.range(0.0, pitch), entrance_y + facing * aisle];
+            let opposite = self.random_row(start, [1.0, 0.0], 0.0, Some((pitch, depth, [0.0, facing])));
+            self.add_row(&opposite, yellow);
+        }
+    }
+
+    /// A random row along `along` starting at `entrance`, opening towards `side`
+    /// (-1 left, +1 right of the road axis), unless `geometry` fixes (pitch, depth, into).
+    fn random_row(&mut self, entrance: P, along: P, side: f64, geometry: Option<(f64, f64, P)>) -> SlotRow {
+        let (pitch, depth, into) = geometry.unwrap_or_else(|| self.random_slot_geometry(along, side));
+        let span = (self.frame.reach_cm / pitch).ceil() as i64 + 2;
+        let (mut first, mut last) = (-span, span);
+        if self.rng.chance(0.3) {
+            first = self.rng.int_range(-span, 0);
+        }
+        if self.rng.chance(0.3) {
+            last = self.rng.int_range(first + 1, span);
+        }
+        let style = self.rng.choose_weighted(&[
+            (SlotStyle::Separators, 0.15),
+            (SlotStyle::SeparatorsAndBack, 0.15),
+            (SlotStyle::T, 0.2),
+            (SlotStyle::L, 0.15),
+            (SlotStyle::U, 0.15),
+            (SlotStyle::Rectangle, 0.2),
+        ]);
+        SlotRow { start: entrance, along, into, pitch, depth, first, last, style }
+    }
+
+    /// Perpendicular, parallel or slanted slots: (pitch along the row, depth, into).
+    fn random_slot_geometry(&mut self, along: P, side: f64) -> (f64, f64, P) {
+        let outward = mul(perp(along), -side);
+        match self.rng.choose_weighted(&[(0, 0.5), (1, 0.2), (2, 0.3)]) {
+            0 => (self.rng.range(230.0, 300.0), self.rng.range(450.0, 560.0), outward),
+            1 => (self.rng.range(520.0, 650.0), self.rng.range(200.0, 260.0), outward),
+            _ => {
+                let slant = degrees(self.rng.range(40.0, 75.0));
+                let (s, c) = sin_cos(slant);
+                let lean = self.rng.sign();
+                let into = normalize(add(mul(outward, s), mul(along, c * lean)));
+                (self.rng.range(230.0, 300.0) / s, self.rng.range(450.0, 550.0), into)
+            }
+        }
+    }
+
+    fn add_row(&mut self, row: &SlotRow, yellow: bool) {
+        let paint = self.style.paint(&mut self.rng, yellow);
+        let width = self.stroke_width();
+        let bar = self.rng.range(0.15, 0.4) * row.pitch;
+        let stem = self.rng.range(0.15, 0.45) * row.depth;
+        let gap = self.rng.range(0.0, 20.0) + width;
+        let mut stroke = |line: Vec<P>| self.strokes.push(Stroke { class_index: PARKING_SLOT, line, width, dashes: None, paint });
+        let half_bar = mul(row.along, bar / 2.0);
+        for k in row.first..=row.last {
+            let (entrance, back) = (row.entrance(k), row.back(k));
+            match row.style {
+                SlotStyle::L => stroke(vec![add(entrance, mul(row.into, stem)), entrance, add(entrance, mul(half_bar, 2.0))]),
+                SlotStyle::U if k < row.last => {
+                    let inset = mul(row.along, gap / 2.0);
+                    let (next_entrance, next_back) = (row.entrance(k + 1), row.back(k + 1));
+                    stroke(vec![add(entrance, inset), add(back, inset), sub(next_back, inset), sub(next_entrance, inset)]);
+                }
+                SlotStyle::U => {}
+                _ => stroke(vec![entrance, back]),
+            }
+            if row.style == SlotStyle::T {
+                stroke(vec![sub(entrance, half_bar), add(entrance, half_bar)]);
+            }
+        }
+        if matches!(row.style, SlotStyle::SeparatorsAndBack | SlotStyle::Rectangle) {
+            stroke(vec![row.back(row.first), row.back(row.last)]);
+        }
+        if row.style == SlotStyle::Rectangle {
+            stroke(vec![row.entrance(row.first), row.entrance(row.last)]);
+        }
+        let clear_width = row.pitch * cross(row.along, row.into).abs() - width;
+        for k in row.first..row.last {
+            let centre = add(row.entrance(k), add(mul(row.along, row.pitch / 2.0), mul(row.into, row.depth / 2.0)));
+            self.spaces.push(SlotSpace { centre, along: row.along, into: row.into, width: clear_width, depth: row.depth - width });
+        }
+    }
+
+    fn random_lane_class(&mut self) -> u8 {
+        self.rng.choose_weighted(&[(WHITE_SOLID, 0.3), (WHITE_DASHED, 0.35), (YELLOW_SOLID, 0.2), (YELLOW_DASHED, 0.15)])
+    }
+
+    /// A lane line along the road axis at lateral offset `x`, bent by `curvature` (1/cm).
+    fn add_lane(&mut self, x: f64, class_index: u8, curvature: f64) {
+        let reach = self.frame.reach_cm;
+        let line = (-10..=10).map(|i| i as f64 * reach / 10.0).map(|y| [x + curvature * y * y / 2.0, y]).collect();
+        let yellow = matches!(class_index, YELLOW_SOLID | YELLOW_DASHED);
+        let paint = self.style.paint(&mut self.rng, yellow);
+        let width = self.stroke_width() * self.rng.range(1.0, 1.3);
+        let dashes = matches!(class_index, WHITE_DASHED | YELLOW_DASHED).then(|| {
+            let on = self.rng.range(150.0, 600.0);
+            Dashes { on, off: on * self.rng.range(0.5, 2.0), phase: self.rng.range(0.0, 2.0 * on) }
+        });
+        self.strokes.push(Stroke { class_index, line, width, dashes, paint });
+    }
+
+    /// An extra lane somewhere in view, for scenes with too little paint.
+    fn filler_lane(&mut self) {
+        let class = self.random_lane_class();
+        let x = self.rng.range(-0.6, 0.6) * self.frame.cm(self.size as f64);
+        self.add_lane(x, class, 0.0);
+    }
+
+    /// Maps the pending strokes to the image, splits them around the ego car and
+    /// drops those with too few visible pixels.
+    fn take_markings(&mut self, car: &Rect) -> Vec<Marking> {
+        let min_pixels = (self.size * self.size / 20_000).max(4);
+        let frame = self.frame;
+        let mut markings = Vec::new();
+        for stroke in self.strokes.drain(..) {
+            let width = frame.px(stroke.width);
+            let keep_out = car.expand(width * 0.75 + 2.0);
+            let dashes = stroke.dashes.map(|d| Dashes { on: frame.px(d.on), off: frame.px(d.off), phase: frame.px(d.phase) });
+            for line in split_outside_rect(&frame.points_to_image(&stroke.line), &keep_out) {
+                let marking = Marking { class_index: stroke.class_index, line, width, dashes, paint: stroke.paint };
+                if pixel_count(&marking.outline(), self.size) >= min_pixels {
+                    markings.push(marking);
+                }
+            }
+        }
+        markings
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A dashed lane is one label polygon holding all its painted dashes.
+    #[test]
+    fn dashed_lanes_are_single_regions() {
+        let mut multi_dash_lanes = 0;
+        for seed in 0..80 {
+            let mut rng = Rng::new(seed);
+            let car = Rect { x0: 400.0, y0: 300.0, x1: 600.0, y1: 700.0 };
+            let layout = generate(&mut rng, 1000, &car);
+            for marking in layout.markings.iter().filter(|m| matches!(m.class_index, WHITE_DASHED | YELLOW_DASHED)) {
+                let outline = marking.outline();
+                let dashes = marking.painted_parts();
+                multi_dash_lanes += usize::from(dashes.len() >= 2);
+                for dash in dashes {
+                    let centre = dash.iter().fold([0.0, 0.0], |s, &p| add(s, mul(p, 1.0 / dash.len() as f64)));
+                    let mut inside = false;
+                    fill_polygon(&outline, 2000, 2000, |y, x0, x1| inside |= y == centre[1] as usize && (x0..x1).contains(&(centre[0] as usize)));
+                    assert!(inside || centre[0] < 0.0 || centre[1] < 0.0, "seed {seed}: dash outside its lane outline");
+                }
+            }
+            assert!(layout.markings.iter().all(|m| m.dashes.is_none() || matches!(m.class_index, WHITE_DASHED | YELLOW_DASHED)));
+        }
+        assert!(multi_dash_lanes >= 10, "only {multi_dash_lanes} lanes with several dashes");
+    }
+}

@@ -1,0 +1,165 @@
+//! Synthetic panoramic surround-view (PSV) scenes with exact marking labels.
+//!
+//! A scene is designed in a road frame (cm), drawn onto a float canvas in layers
+//! (floor, markings, distractors, lighting), then passed through the camera
+//! model (seams, radial smear, blur, noise) and the black ego car is put on top.
+//! Labels are the marking polygons themselves, so they are exact by construction.
+
+pub mod dataset;
+mod camera;
+mod canvas;
+mod distractors;
+mod floor;
+mod geom;
+mod lighting;
+mod markings;
+mod paint;
+mod rng;
+
+use canvas::Canvas;
+use distractors::Scene;
+use floor::FloorKind;
+use geom::Rect;
+use lighting::Lighting;
+use rng::Rng;
+
+/// One labelled marking: class index (1 parking_slot, 2 white_solid, 3 white_dashed, 4 yellow_solid, 5 yellow_dashed)
+/// and a closed polygon (implicitly closed, no repeated last point) in image pixel coordinates (x right, y down, pixel (x,y) covers [x,x+1)x[y,y+1)).
+pub struct SynthRegion {
+    pub class_index: u8,
+    pub points: Vec<[f64; 2]>,
+}
+
+pub struct SynthScene {
+    pub image: image::RgbImage,
+    pub regions: Vec<SynthRegion>,
+}
+
+/// Deterministic: the same (seed, size) always gives the same scene, bit for bit, on any machine.
+pub fn render_scene(seed: u64, size: u32) -> SynthScene {
+    render_with_car(seed, size).0
+}
+
+/// The scene and the ego car rectangle it was drawn around.
+fn render_with_car(seed: u64, size: u32) -> (SynthScene, Rect) {
+    let size = size as usize;
+    // Each stage gets its own stream, so changing one stage leaves the others' draws alone.
+    let mut rng = Rng::new(seed);
+    let car = camera::random_ego_car(&mut rng.fork(), size);
+    let layout = markings::generate(&mut rng.fork(), size, &car);
+    let floor_kind = FloorKind::random(&mut rng);
+    let slot_centres: Vec<[f64; 2]> = layout.spaces.iter().map(|s| s.centre).collect();
+
+    let mut canvas = Canvas::new(size, size);
+    floor::paint_floor(&mut canvas, &mut rng.fork(), floor_kind, &layout.frame, &slot_centres);
+    markings::paint_markings(&mut canvas, &layout.markings, &mut rng.fork());
+    let mut lighting = Lighting::random(&mut rng.fork(), size);
+    let mut scene = Scene { canvas: &mut canvas, lighting: &mut lighting, layout: &layout, indoor: floor_kind.indoor() };
+    distractors::place_distractors(&mut scene, &mut rng.fork());
+    lighting.apply(&mut canvas);
+    camera::darken_car_surroundings(&mut canvas, &mut rng.fork(), &car);
+    camera::apply_camera_effects(&mut canvas, &mut rng.fork(), &car);
+    camera::paint_ego_car(&mut canvas, &car);
+
+    let regions = layout
+        .markings
+        .iter()
+        .map(|m| SynthRegion { class_index: m.class_index, points: m.outline() })
+        .collect();
+    (SynthScene { image: canvas.to_rgb_image(), regions }, car)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use imageproc::drawing::draw_polygon_mut;
+    use imageproc::point::Point;
+
+    /// Label mask as the rest of the crate will draw it (later regions on top).
+    fn rasterize(scene: &SynthScene) -> image::GrayImage {
+        let (w, h) = scene.image.dimensions();
+        let mut mask = image::GrayImage::new(w, h);
+        for region in &scene.regions {
+            let mut points: Vec<Point<i32>> =
+                region.points.iter().map(|p| Point::new(p[0].round() as i32, p[1].round() as i32)).collect();
+            points.dedup();
+            while points.len() > 1 && points.first() == points.last() {
+                points.pop();
+            }
+            if points.len() >= 3 {
+                draw_polygon_mut(&mut mask, &points, image::Luma([region.class_index]));
+            }
+        }
+        mask
+    }
+
+    fn marking_fraction(scene: &SynthScene) -> f64 {
+        let mask = rasterize(scene);
+        mask.pixels().filter(|p| p[0] > 0).count() as f64 / mask.len() as f64
+    }
+
+    #[test]
+    fn same_seed_gives_identical_scene() {
+        let (a, b) = (render_scene(7, 300), render_scene(7, 300));
+        assert_eq!(a.image, b.image);
+        assert_eq!(a.regions.len(), b.regions.len());
+        for (ra, rb) in a.regions.iter().zip(&b.regions) {
+            assert_eq!(ra.class_index, rb.class_index);
+            assert_eq!(ra.points, rb.points);
+        }
+    }
+
+    #[test]
+    fn different_seeds_give_different_scenes() {
+        assert_ne!(render_scene(1, 300).image, render_scene(2, 300).image);
+    }
+
+    #[test]
+    fn marking_fraction_is_realistic() {
+        let fractions: Vec<f64> = (0..50).map(|seed| marking_fraction(&render_scene(seed, 1000))).collect();
+        let mean = fractions.iter().sum::<f64>() / fractions.len() as f64;
+        println!("mean marking fraction over 50 scenes: {mean:.4}");
+        assert!((0.02..=0.05).contains(&mean), "mean marking fraction {mean}");
+        for (seed, f) in fractions.iter().enumerate() {
+            assert!((0.01..=0.08).contains(f), "seed {seed}: marking fraction {f}");
+        }
+    }
+
+    #[test]
+    fn ego_car_is_never_labelled() {
+        for seed in 0..30 {
+            let (scene, car) = render_with_car(seed, 500);
+            let mask = rasterize(&scene);
+            for y in car.y0.ceil() as u32..car.y1.floor() as u32 {
+                for x in car.x0.ceil() as u32..car.x1.floor() as u32 {
+                    assert_eq!(mask.get_pixel(x, y)[0], 0, "seed {seed}: car pixel ({x},{y}) labelled");
+                    assert_eq!(scene.image.get_pixel(x, y).0, [0, 0, 0], "seed {seed}: car pixel not black");
+                }
+            }
+        }
+    }
+
+
+    #[test]
+    fn small_size_works() {
+        for seed in 0..10 {
+            let scene = render_scene(seed, 256);
+            assert_eq!(scene.image.dimensions(), (256, 256));
+            assert!(!scene.regions.is_empty());
+            let f = marking_fraction(&scene);
+            assert!((0.005..=0.12).contains(&f), "seed {seed}: fraction {f} at size 256");
+        }
+    }
+
+    #[test]
+    fn regions_are_valid_polygons() {
+        for seed in 0..20 {
+            for region in render_scene(seed, 400).regions {
+                assert!((1..=5).contains(&region.class_index));
+                assert!(region.points.len() >= 4);
+                assert!(region.points.iter().flatten().all(|v| v.is_finite()));
+                assert_ne!(region.points.first(), region.points.last());
+            }
+        }
+    }
+}
