@@ -84,7 +84,7 @@ impl Rig {
         let cast = [0, 1, 2].map(|_| rng.normal(1.0, 0.04));
         let exposure = rng.range(0.65, 1.3);
         let gains = [0; 4].map(|_| {
-            let level = exposure * rng.normal(1.0, 0.1).clamp(0.75, 1.25);
+            let level = exposure * rng.normal(1.0, 0.14).clamp(0.7, 1.3);
             [0, 1, 2].map(|ch| (level * cast[ch] * rng.normal(1.0, 0.025)) as f32)
         });
         let streak_count = rng.int_range(60, 600) as usize;

@@ -28,7 +28,8 @@ impl Scene<'_> {
     /// repeatedly shifted outward to fake that.
     fn extruded(&self, shape: &[P], height: f64) -> Vec<Vec<P>> {
         let centre = shape.iter().fold([0.0, 0.0], |s, &p| add(s, mul(p, 1.0 / shape.len() as f64)));
-        let outward = normalize(add(centre, [1e-3, 1e-3]));
+        // The road-frame origin is the ego car, where the cameras are.
+        let outward = if length(centre) > 1.0 { normalize(centre) } else { [0.0, 1.0] };
         let steps = 6;
         (0..=steps).map(|i| shape.iter().map(|&p| add(p, mul(outward, height * i as f64 / steps as f64))).collect()).collect()
     }

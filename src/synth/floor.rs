@@ -46,18 +46,18 @@ impl Material {
         match kind {
             FloorKind::Asphalt => Material {
                 colour: jitter(rng, [95.0 * level, 95.0 * level, 98.0 * level], 0.04),
-                blotches: rng.range(0.05, 0.2) as f32,
+                blotches: rng.range(0.08, 0.3) as f32,
                 grain: rng.range(0.12, 0.3) as f32,
                 specks: rng.range(0.0, 0.06) as f32,
             },
             FloorKind::Concrete => Material {
                 colour: jitter(rng, [165.0 * level, 158.0 * level, 145.0 * level], 0.04),
-                blotches: rng.range(0.05, 0.2) as f32,
+                blotches: rng.range(0.08, 0.3) as f32,
                 grain: rng.range(0.05, 0.15) as f32,
                 specks: rng.range(0.0, 0.02) as f32,
             },
             FloorKind::GreenEpoxy => Material {
-                colour: jitter(rng, [85.0 * level, 150.0 * level, 125.0 * level], 0.06),
+                colour: jitter(rng, [100.0 * level, 145.0 * level, 118.0 * level], 0.06),
                 blotches: rng.range(0.03, 0.12) as f32,
                 grain: rng.range(0.02, 0.06) as f32,
                 specks: 0.0,
@@ -96,7 +96,7 @@ pub fn paint_floor(canvas: &mut Canvas, rng: &mut Rng, kind: FloorKind, frame: &
 fn paint_material(canvas: &mut Canvas, rng: &mut Rng, material: &Material, region: Option<&[P]>) {
     let (w, h) = (canvas.width, canvas.height);
     let period = rng.range(60.0, 400.0) * w as f64 / 1000.0;
-    let blotches = Field::noise(w, h, (period / 8.0).max(1.0), period, 4, rng.next_u64());
+    let blotches = Field::noise(w, h, (period / 12.0).max(1.0), period, 4, rng.next_u64());
     let seed = rng.next_u64();
     let shade = |x: usize, y: usize, px: &mut Rgb| {
         let grain = hash_unit(x as i64, y as i64, seed);

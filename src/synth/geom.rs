@@ -117,7 +117,7 @@ impl RoadFrame {
             tilt
         } else {
             let any = rng.range(-1.6, 1.6);
-            rng.choose_weighted(&[(tilt, 0.75), (tilt + degrees(90.0), 0.1), (any, 0.15)])
+            rng.choose_weighted(&[(tilt, 0.82), (tilt + degrees(90.0), 0.08), (any, 0.1)])
         };
         RoadFrame::new(size, centre, zoom, angle)
     }
@@ -233,33 +233,11 @@ fn segment_inside_interval(a: P, b: P, rect: &Rect) -> Option<(f64, f64)> {
 }
 
 /// Calls `span(y, x_start, x_end)` for each run of pixels whose centres lie inside
-/// `poly` (even-odd rule), clipped to `width` x `height`.
+/// `poly`, clipped to `width` x `height`: the label rasterizer's own rule, so paint
+/// and labels agree pixel for pixel.
 pub fn fill_polygon(poly: &[P], width: usize, height: usize, mut span: impl FnMut(usize, usize, usize)) {
-    if poly.len() < 3 {
-        return;
-    }
-    let (ymin, ymax) = poly.iter().fold((f64::MAX, f64::MIN), |(lo, hi), p| (lo.min(p[1]), hi.max(p[1])));
-    let first_row = (ymin - 0.5).ceil().clamp(0.0, height as f64) as usize;
-    let end_row = (ymax - 0.5).ceil().clamp(0.0, height as f64) as usize;
-    let mut crossings = Vec::with_capacity(8);
-    for y in first_row..end_row {
-        let yc = y as f64 + 0.5;
-        crossings.clear();
-        for (i, &a) in poly.iter().enumerate() {
-            let b = poly[(i + 1) % poly.len()];
-            if (a[1] <= yc) != (b[1] <= yc) {
-                crossings.push(a[0] + (yc - a[1]) * (b[0] - a[0]) / (b[1] - a[1]));
-            }
-        }
-        crossings.sort_by(f64::total_cmp);
-        for pair in crossings.chunks_exact(2) {
-            let x0 = (pair[0] - 0.5).ceil().clamp(0.0, width as f64) as usize;
-            let x1 = (pair[1] - 0.5).ceil().clamp(0.0, width as f64) as usize;
-            if x1 > x0 {
-                span(y, x0, x1);
-            }
-        }
-    }
+    crate::geometry::raster::Rasterizer::new(width as u32, height as u32)
+        .for_each_span(poly, |y, x0, x1| span(y as usize, x0 as usize, x1 as usize));
 }
 
 /// A smooth irregular blob: the radius wobbles by low harmonics plus a little jitter.

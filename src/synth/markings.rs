@@ -15,7 +15,7 @@ pub const YELLOW_DASHED: u8 = 5;
 
 /// Marking pixel fraction kept per scene; the natural layouts average ~3 %.
 const MIN_FRACTION: f64 = 0.018;
-const MAX_FRACTION: f64 = 0.06;
+const MAX_FRACTION: f64 = 0.055;
 
 #[derive(Clone, Copy)]
 struct Dashes {
@@ -235,7 +235,7 @@ impl<'a> Designer<'a> {
     }
 
     fn aisle_scene(&mut self) {
-        let half_aisle = self.rng.range(260.0, 420.0);
+        let half_aisle = self.rng.range(220.0, 360.0);
         let offset = self.rng.range(-90.0, 90.0);
         let yellow = self.rng.chance(0.25);
         for side in [-1.0, 1.0] {
@@ -395,8 +395,9 @@ impl<'a> Designer<'a> {
         let paint = self.style.paint(&mut self.rng, yellow);
         let width = self.stroke_width() * self.rng.range(1.0, 1.3);
         let dashes = matches!(class_index, WHITE_DASHED | YELLOW_DASHED).then(|| {
-            let on = self.rng.range(150.0, 600.0);
-            Dashes { on, off: on * self.rng.range(0.5, 2.0), phase: self.rng.range(0.0, 2.0 * on) }
+            // Short enough periods that every dashed lane shows dashes in view.
+            let on = self.rng.range(100.0, 400.0);
+            Dashes { on, off: on * self.rng.range(0.5, 1.5), phase: self.rng.range(0.0, 2.0 * on) }
         });
         self.strokes.push(Stroke { class_index, line, width, dashes, paint });
     }
@@ -409,7 +410,7 @@ impl<'a> Designer<'a> {
     }
 
     /// Maps the pending strokes to the image, splits them around the ego car and
-    /// drops those with too few visible pixels.
+    /// drops those with too few painted pixels in view.
     fn take_markings(&mut self, car: &Rect) -> Vec<Marking> {
         let min_pixels = (self.size * self.size / 20_000).max(4);
         let frame = self.frame;
@@ -420,7 +421,8 @@ impl<'a> Designer<'a> {
             let dashes = stroke.dashes.map(|d| Dashes { on: frame.px(d.on), off: frame.px(d.off), phase: frame.px(d.phase) });
             for line in split_outside_rect(&frame.points_to_image(&stroke.line), &keep_out) {
                 let marking = Marking { class_index: stroke.class_index, line, width, dashes, paint: stroke.paint };
-                if pixel_count(&marking.outline(), self.size) >= min_pixels {
+                let painted: usize = marking.painted_parts().iter().map(|p| pixel_count(p, self.size)).sum();
+                if painted >= min_pixels {
                     markings.push(marking);
                 }
             }

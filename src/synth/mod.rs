@@ -118,7 +118,8 @@ mod tests {
     fn marking_fraction_is_realistic() {
         let fractions: Vec<f64> = (0..50).map(|seed| marking_fraction(&render_scene(seed, 1000))).collect();
         let mean = fractions.iter().sum::<f64>() / fractions.len() as f64;
-        println!("mean marking fraction over 50 scenes: {mean:.4}");
+        let (min, max) = fractions.iter().fold((1.0f64, 0.0f64), |(lo, hi), &f| (lo.min(f), hi.max(f)));
+        println!("marking fraction over 50 scenes: mean {mean:.4}, min {min:.4}, max {max:.4}");
         assert!((0.02..=0.05).contains(&mean), "mean marking fraction {mean}");
         for (seed, f) in fractions.iter().enumerate() {
             assert!((0.01..=0.08).contains(f), "seed {seed}: marking fraction {f}");

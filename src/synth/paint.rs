@@ -12,8 +12,9 @@ pub struct Paint {
     pub opacity: f32,
     /// 0 = intact, 1 = mostly worn away.
     pub wear: f32,
-    /// Least brightening over the floor: white paint stays visible on light concrete.
-    lift: f32,
+    /// Least change over the floor per channel (+ brighter, - darker): white paint
+    /// stays brighter than light concrete, yellow keeps less blue than the floor.
+    lift: Rgb,
 }
 
 /// Scene-wide paint condition, so markings in one scene look alike.
@@ -34,7 +35,7 @@ impl PaintStyle {
         let colour = if yellow { yellow_paint(rng) } else { white_paint(rng) };
         Paint {
             colour,
-            lift: if yellow { 0.0 } else { rng.range(20.0, 50.0) as f32 },
+            lift: if yellow { [0.0, 0.0, -rng.range(30.0, 60.0) as f32] } else { [rng.range(20.0, 50.0) as f32; 3] },
             opacity: rng.range(self.opacity.0, self.opacity.1) as f32,
             wear: rng.range(self.wear.0, self.wear.1) as f32,
         }
@@ -59,9 +60,10 @@ pub fn paint_polygon(canvas: &mut Canvas, poly: &[P], paint: &Paint, wear_noise:
         let grain = hash_unit(x as i64, y as i64, seed);
         let noise = 0.5 + 0.5 * wear_noise.sample(x as f64, y as f64) + 0.3 * (grain - 0.5);
         let alpha = paint.opacity * ((noise - threshold) * 5.0).clamp(0.0, 1.0) * (0.85 + 0.15 * grain);
-        for c in 0..3 {
-            let target = paint.colour[c].max(px[c] + paint.lift).min(255.0);
-            px[c] += (target - px[c]) * alpha;
+        for (c, value) in px.iter_mut().enumerate() {
+            let (colour, lift) = (paint.colour[c], paint.lift[c]);
+            let target = if lift >= 0.0 { colour.max(*value + lift) } else { colour.min(*value + lift) };
+            *value += (target.clamp(0.0, 255.0) - *value) * alpha;
         }
     });
 }

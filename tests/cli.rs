@@ -1,0 +1,253 @@
+//! Integration tests: run the real `psvmark` binary on generated data.
+
+use assert_cmd::Command;
+use psvmark::ClassTable;
+use psvmark::dataset::MaskFolder;
+use psvmark::formats::label_file::LabelFile;
+use psvmark::formats::mask_png::{read_mask, write_mask};
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+fn psvmark() -> Command {
+    Command::cargo_bin("psvmark").unwrap()
+}
+
+fn synth(dir: &Path, count: usize, seed: u64, size: u32) -> PathBuf {
+    let out = dir.join(format!("synth_{seed}_{size}"));
+    psvmark()
+        .args(["synth", "--out", out.to_str().unwrap(), "--count", &count.to_string(), "--seed", &seed.to_string(), "--size", &size.to_string()])
+        .assert()
+        .success();
+    out
+}
+
+fn read_json(path: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+fn stdout_of(cmd: &mut Command) -> String {
+    String::from_utf8(cmd.output().unwrap().stdout).unwrap()
+}
+
+#[test]
+fn help_explains_every_subcommand() {
+    let help = stdout_of(psvmark().arg("--help"));
+    for command in ["report", "synth", "convert", "bench"] {
+        assert!(help.contains(command), "{help}");
+        psvmark().args([command, "--help"]).assert().success();
+    }
+}
+
+#[test]
+fn synth_writes_a_deterministic_dataset_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let a = synth(dir.path(), 10, 3, 256);
+    let b = dir.path().join("again");
+    psvmark().args(["synth", "--out", b.to_str().unwrap(), "--count", "10", "--seed", "3", "--size", "256"]).assert().success();
+    for sub in ["images", "labels", "masks"] {
+        assert_eq!(std::fs::read_dir(a.join(sub)).unwrap().count(), 10, "{sub}");
+    }
+    assert_eq!(std::fs::read(a.join("images/synth_000004.jpg")).unwrap(), std::fs::read(b.join("images/synth_000004.jpg")).unwrap());
+    assert_eq!(std::fs::read(a.join("labels/synth_000004.json")).unwrap(), std::fs::read(b.join("labels/synth_000004.json")).unwrap());
+    let lines = |name: &str| std::fs::read_to_string(a.join("splits").join(name)).unwrap().lines().count();
+    assert_eq!((lines("train.txt"), lines("val.txt"), lines("test.txt")), (6, 1, 3));
+    // The mask is exactly the rasterised label file.
+    let classes = ClassTable::default();
+    let label = LabelFile::load(&a.join("labels/synth_000004.json"), &classes).unwrap();
+    assert_eq!(label.to_mask(&classes), read_mask(&a.join("masks/synth_000004.png")).unwrap());
+    assert!(label.image_path(&a.join("labels/synth_000004.json")).is_file());
+}
+
+#[test]
+fn report_of_labels_against_their_own_masks_is_perfect_and_writes_every_format() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 6, 1, 256);
+    let out = dir.path().join("r");
+    psvmark()
+        .args(["report", "--labels", data.to_str().unwrap(), "--pred", data.join("masks").to_str().unwrap()])
+        .args(["--out", out.with_extension("json").to_str().unwrap(), "--csv", out.with_extension("csv").to_str().unwrap()])
+        .args(["--md", out.with_extension("md").to_str().unwrap(), "--html", out.with_extension("html").to_str().unwrap()])
+        .assert()
+        .success();
+    let report = read_json(&out.with_extension("json"));
+    assert_eq!(report["summary"]["images"], 6);
+    assert_eq!(report["summary"]["pixels"], 6 * 256 * 256);
+    assert_eq!(report["summary"]["pixel_accuracy"], 1.0);
+    assert_eq!(report["classes"][0]["name"], "background");
+    assert_eq!(report["confusion"].as_array().unwrap().len(), 6);
+    assert_eq!(report["images"].as_array().unwrap().len(), 6);
+    let csv = std::fs::read_to_string(out.with_extension("csv")).unwrap();
+    assert_eq!(csv.lines().count(), 7);
+    assert!(csv.starts_with("stem,pixel_accuracy,miou,iou_background,iou_parking_slot"));
+    let md = std::fs::read_to_string(out.with_extension("md")).unwrap();
+    assert!(md.contains("| prediction |"), "{md}");
+    let html = std::fs::read_to_string(out.with_extension("html")).unwrap();
+    assert!(html.contains("<svg") && html.contains("data:image/png;base64,") && !html.contains("src=\"http"));
+}
+
+#[test]
+fn report_compares_two_labelers_and_sorts_worst_first() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 4, 2, 256);
+    // Labeler B: shifts every region of one image by 4 px, drops the regions of another.
+    let classes = ClassTable::default();
+    let b = dir.path().join("labeler_b");
+    std::fs::create_dir_all(&b).unwrap();
+    for (stem, path) in MaskFolder::open(&data).unwrap().files {
+        let mut label = LabelFile::load(&path, &classes).unwrap();
+        if stem.ends_with('1') {
+            label.regions.iter_mut().flat_map(|r| r.points.iter_mut()).for_each(|p| p[0] += 4.0);
+        }
+        if stem.ends_with('2') {
+            label.regions.clear();
+        }
+        label.save(&b.join(format!("{stem}.json"))).unwrap();
+    }
+    let out = dir.path().join("r.json");
+    psvmark().args(["report", "--labels", data.to_str().unwrap(), "--pred", b.to_str().unwrap(), "--out", out.to_str().unwrap()]).assert().success();
+    let report = read_json(&out);
+    let images = report["images"].as_array().unwrap();
+    assert_eq!(images[0]["stem"], "synth_000002", "the image with every region dropped is worst");
+    assert_eq!(images[1]["stem"], "synth_000001");
+    assert_eq!(images[3]["miou"], 1.0);
+    assert!(report["summary"]["miou"].as_f64().unwrap() < 1.0);
+}
+
+#[test]
+fn report_fails_on_missing_mismatched_or_broken_files_unless_allowed() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 4, 5, 128);
+    let pred = dir.path().join("pred");
+    std::fs::create_dir_all(&pred).unwrap();
+    for stem in ["synth_000000", "synth_000001"] {
+        std::fs::copy(data.join(format!("masks/{stem}.png")), pred.join(format!("{stem}.png"))).unwrap();
+    }
+    write_mask(&pred.join("synth_000002.png"), &image::GrayImage::new(64, 64)).unwrap(); // wrong size
+    std::fs::write(pred.join("extra.png"), b"not a png").unwrap(); // no label, undecodable
+    let out = dir.path().join("r.json");
+    let run = |allow: bool| {
+        let mut cmd = psvmark();
+        cmd.args(["report", "--labels", data.join("labels").to_str().unwrap(), "--pred", pred.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        if allow {
+            cmd.arg("--allow-missing");
+        }
+        cmd.output().unwrap()
+    };
+    let failed = run(false);
+    assert_eq!(failed.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&failed.stderr);
+    assert!(stderr.contains("synth_000003: no prediction"), "{stderr}");
+    assert!(stderr.contains("synth_000002: prediction") && stderr.contains("is 64x64 but the label is 128x128"), "{stderr}");
+    assert!(stderr.contains("extra.png has no label"), "{stderr}");
+    assert!(!out.exists(), "no report is written when files are missing");
+
+    let allowed = run(true);
+    assert!(allowed.status.success(), "{}", String::from_utf8_lossy(&allowed.stderr));
+    let report = read_json(&out);
+    assert_eq!(report["summary"]["images"], 2);
+    let skipped: Vec<&str> = report["skipped"].as_array().unwrap().iter().map(|p| p["stem"].as_str().unwrap()).collect();
+    assert_eq!(skipped, ["extra", "synth_000002", "synth_000003"]);
+}
+
+#[test]
+fn broken_label_json_is_named_in_the_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 2, 6, 128);
+    std::fs::write(data.join("labels/synth_000001.json"), "{\"format\": \"psvmark.labels\", ").unwrap();
+    let out = psvmark()
+        .args(["report", "--labels", data.to_str().unwrap(), "--pred", data.join("masks").to_str().unwrap(), "--out", dir.path().join("r.json").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("synth_000001.json: invalid JSON"), "{stderr}");
+}
+
+#[test]
+fn report_can_restrict_itself_to_accepted_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 3, 8, 128);
+    let classes = ClassTable::default();
+    let path = data.join("labels/synth_000001.json");
+    let mut label = LabelFile::load(&path, &classes).unwrap();
+    label.review.status = psvmark::formats::label_file::ReviewStatus::Accepted;
+    label.save(&path).unwrap();
+    let out = dir.path().join("r.json");
+    psvmark()
+        .args(["report", "--labels", data.to_str().unwrap(), "--pred", data.join("masks").to_str().unwrap(), "--out", out.to_str().unwrap(), "--status", "accepted"])
+        .assert()
+        .success();
+    let report = read_json(&out);
+    assert_eq!(report["summary"]["images"], 1);
+    assert_eq!(report["images"][0]["stem"], "synth_000001");
+}
+
+/// IoU of every connected region of `original` against the same pixels in `back`.
+fn worst_region_iou(original: &image::GrayImage, back: &image::GrayImage) -> f64 {
+    use imageproc::region_labelling::{Connectivity, connected_components};
+    let components = connected_components(original, Connectivity::Four, image::Luma([0u8]));
+    let count = components.pixels().map(|p| p[0]).max().unwrap_or(0) as usize;
+    let (mut inter, mut union) = (vec![0u64; count + 1], vec![0u64; count + 1]);
+    // Pixels of `back` that belong to the region's class and lie in its bounding area
+    // are attributed through the original's component map; spurious pixels count
+    // against the component they touch via the component of the original pixel.
+    for ((o, b), c) in original.pixels().zip(back.pixels()).zip(components.pixels()) {
+        let c = c[0] as usize;
+        if c > 0 {
+            union[c] += 1;
+            inter[c] += (b[0] == o[0]) as u64;
+        }
+    }
+    let spurious = original.pixels().zip(back.pixels()).filter(|(o, b)| o[0] != b[0] && o[0] == 0).count();
+    assert!(spurious as f64 <= 0.005 * original.pixels().filter(|p| p[0] > 0).count() as f64, "{spurious} spurious pixels");
+    (1..=count).map(|c| inter[c] as f64 / union[c] as f64).fold(1.0, f64::min)
+}
+
+#[test]
+fn masks_to_polygons_and_back_keeps_iou_per_region() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 8, 11, 1000);
+    let as_polygons = dir.path().join("from_masks");
+    psvmark().args(["convert", "--from", "masks", "--to", "psvmark", "--in", data.to_str().unwrap(), "--out", as_polygons.to_str().unwrap()]).assert().success();
+    let back = dir.path().join("back");
+    psvmark().args(["convert", "--from", "psvmark", "--to", "masks", "--in", as_polygons.to_str().unwrap(), "--out", back.to_str().unwrap()]).assert().success();
+    let classes = ClassTable::default();
+    let mut worst = 1.0f64;
+    for (stem, path) in MaskFolder::open(&data.join("masks")).unwrap().files {
+        let original = read_mask(&path).unwrap();
+        let again = read_mask(&back.join(format!("{stem}.png"))).unwrap();
+        worst = worst.min(worst_region_iou(&original, &again));
+        let label = LabelFile::load(&as_polygons.join(format!("labels/{stem}.json")), &classes).unwrap();
+        assert!(label.image_path(&as_polygons.join("labels/x.json")).is_file(), "images are copied beside the labels");
+    }
+    eprintln!("worst region IoU after mask -> polygons -> mask: {worst:.4}");
+    assert!(worst >= 0.99, "worst region IoU {worst}");
+}
+
+#[test]
+fn labelme_and_coco_round_trip() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 3, 12, 256);
+    let labelme = dir.path().join("labelme");
+    psvmark().args(["convert", "--from", "psvmark", "--to", "labelme", "--in", data.to_str().unwrap(), "--out", labelme.to_str().unwrap()]).assert().success();
+    let lm = read_json(&labelme.join("synth_000000.json"));
+    assert_eq!(lm["imagePath"], "synth_000000.jpg");
+    assert!(labelme.join("synth_000000.jpg").is_file());
+    assert_eq!(lm["shapes"][0]["shape_type"], "polygon");
+
+    let again = dir.path().join("again");
+    psvmark().args(["convert", "--from", "labelme", "--to", "psvmark", "--in", labelme.to_str().unwrap(), "--out", again.to_str().unwrap()]).assert().success();
+    let classes = ClassTable::default();
+    for stem in ["synth_000000", "synth_000002"] {
+        let a = LabelFile::load(&data.join(format!("labels/{stem}.json")), &classes).unwrap();
+        let b = LabelFile::load(&again.join(format!("labels/{stem}.json")), &classes).unwrap();
+        assert_eq!(a.to_mask(&classes), b.to_mask(&classes));
+    }
+
+    let coco = dir.path().join("coco");
+    psvmark().args(["convert", "--from", "psvmark", "--to", "coco", "--in", data.to_str().unwrap(), "--out", coco.to_str().unwrap()]).assert().success();
+    let c = read_json(&coco.join("annotations.json"));
+    assert_eq!(c["images"].as_array().unwrap().len(), 3);
+    assert_eq!(c["categories"].as_array().unwrap().len(), 5);
+    assert!(c["annotations"].as_array().unwrap().iter().all(|a| a["iscrowd"] == 0 && a["area"].as_u64().unwrap() > 0));
+}
