@@ -5,6 +5,7 @@
 //! image -> model -> prediction -> overlay / slots. The CLI and the app are thin
 //! front ends over these modules.
 
+pub mod app;
 pub mod atomic;
 pub mod classes;
 pub mod convert;
@@ -13,6 +14,7 @@ pub mod error;
 pub mod formats;
 pub mod geometry;
 pub mod metrics;
+pub mod model;
 pub mod report;
 pub mod synth;
 

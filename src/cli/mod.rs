@@ -1,42 +1,74 @@
 //! Command-line interface: argument parsing and dispatch. Each subcommand lives
 //! in its own file and only calls library functions.
 
+mod ablate;
+mod app;
 mod bench;
 mod convert;
+mod eval;
+mod infer;
 mod progress;
 mod report;
 mod synth;
+mod train;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use std::process::ExitCode;
 
 #[derive(Parser)]
 #[command(name = "psvmark", version, about = "Label, train and review segmentation of parking-slot and lane markings on panoramic surround-view (PSV) images", long_about = None)]
 struct Cli {
+    /// Without a command, the labeling app opens on the bundled sample dataset.
     #[command(subcommand)]
-    command: Command,
+    command: Option<Command>,
 }
 
 #[derive(Subcommand)]
 enum Command {
+    /// Open the labeling app on a dataset folder or a folder of images
+    App(app::AppArgs),
     /// Score predictions against labels: mIoU, pixel accuracy, confusion matrix (JSON, CSV, Markdown, HTML)
     Report(report::ReportArgs),
     /// Write a synthetic PSV dataset (images, polygon labels, masks, 6:1:3 splits)
     Synth(synth::SynthArgs),
     /// Convert labels between psvmark, LabelMe, index masks and COCO
     Convert(convert::ConvertArgs),
+    /// Train a VH-HFCN family model on a dataset folder (paper defaults: batch 10, lr 1e-4, 50 epochs)
+    Train(train::TrainArgs),
+    /// Run a model over images: index-mask PNGs (and colour overlays)
+    Infer(infer::InferArgs),
+    /// Run a model on a labelled dataset and report mIoU in the paper's Table III layout
+    Eval(eval::EvalArgs),
+    /// Train the paper's comparison family with one short budget and print Table I-III style results
+    Ablate(ablate::AblateArgs),
     /// Benchmark the report pipeline and the rasterizer on synthetic data
     Bench(bench::BenchArgs),
 }
 
 pub fn run() -> ExitCode {
     let cli = Cli::parse();
-    let result = match cli.command {
+    let Some(command) = cli.command else {
+        if !app::has_display() {
+            eprintln!("no display to open the labeling app on; give a command:\n");
+            let _ = Cli::command().print_help();
+            return ExitCode::from(2);
+        }
+        return finish(app::run(app::AppArgs::default()));
+    };
+    finish(match command {
+        Command::App(args) => app::run(args),
         Command::Report(args) => report::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Convert(args) => convert::run(args),
+        Command::Train(args) => train::run(args),
+        Command::Infer(args) => infer::run(args),
+        Command::Eval(args) => eval::run(args),
+        Command::Ablate(args) => ablate::run(args),
         Command::Bench(args) => bench::run(args),
-    };
+    })
+}
+
+fn finish(result: anyhow::Result<ExitCode>) -> ExitCode {
     match result {
         Ok(code) => code,
         Err(error) => {

@@ -13,7 +13,7 @@ pub fn render(report: &Report) -> String {
         s.miou_classes,
         if s.miou_classes < report.classes.len() { "; classes with no pixel in labels or predictions have no IoU and are left out" } else { "" }
     ));
-    out.push_str(&table_iii(report));
+    out.push_str(&table_iii(&[("prediction", report)]));
     out.push_str(&format!("\nMean pixel accuracy: {} %\n", percent(s.mean_pixel_accuracy)));
 
     out.push_str("\n## Per class\n\n| class | IoU (%) | pixel accuracy (%) | label pixels | predicted pixels |\n|---|---:|---:|---:|---:|\n");
@@ -49,18 +49,23 @@ pub fn render(report: &Report) -> String {
     out
 }
 
-/// One row in the layout of the paper's Table III.
-pub fn table_iii(report: &Report) -> String {
+/// The layout of the paper's Table III: one row per (name, report), per-class IoU,
+/// pixel accuracy and mIoU in percent.
+pub fn table_iii(rows: &[(&str, &Report)]) -> String {
+    let Some((_, first)) = rows.first() else { return String::new() };
     let mut out = String::from("| model |");
-    for c in &report.classes {
+    for c in &first.classes {
         out.push_str(&format!(" {} |", c.name));
     }
     out.push_str(" pacc | mIoU |\n|---|");
-    out.push_str(&"---:|".repeat(report.classes.len() + 2));
-    out.push_str("\n| prediction |");
-    for c in &report.classes {
-        out.push_str(&format!(" {} |", percent(c.iou)));
+    out.push_str(&"---:|".repeat(first.classes.len() + 2));
+    out.push('\n');
+    for (name, report) in rows {
+        out.push_str(&format!("| {name} |"));
+        for c in &report.classes {
+            out.push_str(&format!(" {} |", percent(c.iou)));
+        }
+        out.push_str(&format!(" {} | {} |\n", percent(report.summary.pixel_accuracy), percent(report.summary.miou)));
     }
-    out.push_str(&format!(" {} | {} |\n", percent(report.summary.pixel_accuracy), percent(report.summary.miou)));
     out
 }

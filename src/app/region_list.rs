@@ -1,0 +1,66 @@
+//! The right panel: class visibility, and every region of the image with its
+//! class, vertex count and area; clicking a row selects the region.
+
+use super::app::PsvApp;
+use super::region_painter::class_color;
+use crate::geometry::polygon::area;
+use egui::{RichText, Ui};
+
+/// Square pixels per square metre (1 px = 1 cm).
+const PX_PER_M2: f64 = 10_000.0;
+
+impl PsvApp {
+    pub(super) fn region_list_ui(&mut self, ui: &mut Ui, now: f64) {
+        let Some(session) = self.session.as_ref() else { return };
+        let classes = session.classes.clone();
+        ui.label("Classes shown");
+        ui.horizontal_wrapped(|ui| {
+            for class in classes.markings() {
+                let mut shown = !self.style.hidden_classes[class.index as usize];
+                let text = RichText::new(&class.name).color(class_color(&classes, class.index));
+                if ui.checkbox(&mut shown, text).on_hover_text("Show or hide every region of this class").changed() {
+                    self.style.hidden_classes[class.index as usize] = !shown;
+                }
+            }
+        });
+        ui.separator();
+        let Some(labels) = session.labels() else { return };
+        ui.label(format!("{} regions (last drawn on top)", labels.regions.len()));
+        let mut select = None;
+        let mut toggle: Option<(usize, bool)> = None;
+        let row_height = ui.spacing().interact_size.y + 2.0;
+        egui::ScrollArea::vertical().auto_shrink(false).show_rows(ui, row_height, labels.regions.len(), |ui, rows| {
+            for index in rows {
+                let region = &labels.regions[index];
+                let class_index = classes.index_of(&region.class).unwrap_or(0);
+                ui.horizontal(|ui| {
+                    let (swatch, _) = ui.allocate_exact_size(egui::vec2(12.0, 12.0), egui::Sense::hover());
+                    ui.painter().rect_filled(swatch, 2.0, class_color(&classes, class_index));
+                    let px = area(&region.points);
+                    let text = format!("{} · {} pts · {px:.0} px · {:.2} m²", region.class, region.points.len(), px / PX_PER_M2);
+                    let selected = self.editor.selected_region() == Some(index);
+                    if ui.selectable_label(selected, text).on_hover_text("Select this region").clicked() {
+                        select = Some(index);
+                    }
+                    let eye = if region.hidden { "show" } else { "hide" };
+                    if ui.small_button(eye).on_hover_text("Hide / show this region (H)").clicked() {
+                        toggle = Some((index, false));
+                    }
+                    let lock = if region.locked { "unlock" } else { "lock" };
+                    if ui.small_button(lock).on_hover_text("Lock / unlock this region against edits (K)").clicked() {
+                        toggle = Some((index, true));
+                    }
+                });
+            }
+        });
+        if let Some(index) = select {
+            self.editor.select(Some(index));
+        }
+        if let Some((index, lock)) = toggle {
+            self.edit(now, |labels| {
+                let region = &mut labels.regions[index];
+                if lock { region.locked ^= true } else { region.hidden ^= true }
+            });
+        }
+    }
+}

@@ -1,0 +1,69 @@
+use super::progress;
+use anyhow::Context;
+use clap::Args;
+use psvmark::ClassTable;
+use psvmark::dataset::{Dataset, MaskFolder};
+use psvmark::model::backend::Backend;
+use psvmark::model::infer::Predictor;
+use psvmark::model::predict_folder::{default_model_path, predict_images};
+use psvmark::report::{self, ReportFiles, ReportOptions, table_iii};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Args)]
+pub struct EvalArgs {
+    /// Model checkpoint (.safetensors); default: the bundled model
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Labelled dataset folder
+    #[arg(long)]
+    data: PathBuf,
+    /// JSON report
+    #[arg(long)]
+    out: PathBuf,
+    /// Which split to score: train, val, test or all
+    #[arg(long, default_value = "test")]
+    split: String,
+    /// Keep the predicted masks here (default: a temp folder)
+    #[arg(long)]
+    pred_out: Option<PathBuf>,
+    #[arg(long)]
+    csv: Option<PathBuf>,
+    #[arg(long)]
+    md: Option<PathBuf>,
+    #[arg(long)]
+    html: Option<PathBuf>,
+    /// flex (default, fast) or ndarray
+    #[arg(long, default_value = "flex")]
+    backend: Backend,
+}
+
+pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
+    let model = args.model.clone().unwrap_or_else(default_model_path);
+    let (predictor, _) = Predictor::from_checkpoint(&model, args.backend.device()).with_context(|| format!("loading model {}", model.display()))?;
+    let classes = ClassTable::for_dataset(&args.data)?;
+    let dataset = Dataset::open(&args.data)?;
+    let stems = if args.split == "all" { dataset.images.keys().cloned().collect() } else { dataset.split_or_default(&args.split)? };
+    anyhow::ensure!(!stems.is_empty(), "{}: the {} split has no images", args.data.display(), args.split);
+    let images: Vec<(String, PathBuf)> = stems.iter().filter_map(|s| Some((s.clone(), dataset.images.get(s)?.clone()))).collect();
+
+    let temp = tempfile::tempdir()?;
+    let pred_dir = args.pred_out.clone().unwrap_or_else(|| temp.path().to_path_buf());
+    let bar = progress::bar(images.len(), "inferring");
+    predict_images(&predictor, &images, &pred_dir, None, &classes, &mut |_| {
+        bar.inc(1);
+        true
+    })?;
+    bar.finish_and_clear();
+
+    let mut labels = MaskFolder::open(&args.data)?;
+    labels.files.retain(|stem, _| stems.contains(stem));
+    let predictions = MaskFolder::open(&pred_dir)?;
+    let report = report::evaluate(&labels, &predictions, &classes, &ReportOptions::default(), &|| {})?;
+    let files = ReportFiles { json: Some(&args.out), csv: args.csv.as_deref(), markdown: args.md.as_deref(), html: args.html.as_deref() };
+    report::write_files(&report, &files, &labels, &predictions, &classes)?;
+    let name = model.file_stem().unwrap_or_default().to_string_lossy().into_owned();
+    println!("{} images of the {} split of {}:\n", report.summary.images, args.split, args.data.display());
+    print!("{}", table_iii(&[(name.as_str(), &report)]));
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,99 @@
+use super::progress;
+use clap::Args;
+use psvmark::ClassTable;
+use psvmark::model::backend::Backend;
+use psvmark::model::config::ModelConfig;
+use psvmark::model::data::DatasetSamples;
+use psvmark::model::loss::LossKind;
+use psvmark::model::train::{SampleSource, TrainEvent, TrainOptions, train};
+use psvmark::report::percent;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Dataset folder (images/, masks/ or labels/, splits/; 6:1:3 when splits/ is absent)
+    #[arg(long)]
+    data: PathBuf,
+    /// Model config JSON (see configs/)
+    #[arg(long)]
+    config: PathBuf,
+    /// Run folder: best.safetensors, last.safetensors, resume/
+    #[arg(long)]
+    out: PathBuf,
+    /// Epochs (paper: 50)
+    #[arg(long, default_value_t = TrainOptions::default().epochs)]
+    epochs: usize,
+    /// Batch size (paper: 10)
+    #[arg(long, default_value_t = TrainOptions::default().batch_size)]
+    batch: usize,
+    /// Adam learning rate (paper: 1e-4)
+    #[arg(long, default_value_t = TrainOptions::default().learning_rate)]
+    lr: f64,
+    /// flex (default, fast) or ndarray
+    #[arg(long, default_value = "flex")]
+    backend: Backend,
+    /// Continue from the run folder's last completed epoch
+    #[arg(long)]
+    resume: bool,
+    /// Random square crop at full resolution, in pixels (0 = whole images)
+    #[arg(long, default_value_t = 512)]
+    crop: u32,
+    /// Cost function: paper (class-weighted squared error, Eq. 1-2) or ce (weighted cross-entropy)
+    #[arg(long, default_value = "paper")]
+    loss: String,
+    #[arg(long, default_value_t = TrainOptions::default().seed)]
+    seed: u64,
+    /// Cap on steps per epoch (quick experiments)
+    #[arg(long)]
+    max_steps: Option<usize>,
+}
+
+pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
+    let config = ModelConfig::from_json_file(&args.config)?;
+    let classes = ClassTable::for_dataset(&args.data)?;
+    let train_set = DatasetSamples::split(&args.data, "train", &classes)?;
+    let val_set = DatasetSamples::split(&args.data, "val", &classes)?;
+    let loss = match args.loss.as_str() {
+        "paper" => LossKind::PaperWeightedL2,
+        "ce" => LossKind::CrossEntropy,
+        other => anyhow::bail!("unknown loss `{other}` (expected paper or ce)"),
+    };
+    let options = TrainOptions {
+        epochs: args.epochs,
+        batch_size: args.batch,
+        learning_rate: args.lr,
+        crop_size: (args.crop > 0).then_some(args.crop),
+        loss,
+        seed: args.seed,
+        backend: args.backend,
+        out_dir: args.out.clone(),
+        resume: args.resume,
+        class_table_json: serde_json::to_string(&classes)?,
+        max_steps_per_epoch: args.max_steps,
+        ..TrainOptions::default()
+    };
+    println!("training {} images, validating on {} ({:?}, {} epochs, batch {}, lr {})", train_set.len(), val_set.len(), args.backend, args.epochs, args.batch, args.lr);
+    let bar = progress::bar(0, "epoch");
+    let summary = train(&config, &options, &train_set, &val_set, &mut |event| match event {
+        TrainEvent::Step { epoch, step, steps_per_epoch, loss, images_per_sec } => {
+            bar.set_length(steps_per_epoch as u64);
+            bar.set_position(step as u64);
+            bar.set_message(format!("epoch {epoch} loss {loss:.4} {images_per_sec:.1} img/s"));
+        }
+        TrainEvent::Validated { epoch, miou, per_class_iou } => {
+            let per_class: Vec<String> = per_class_iou.iter().map(|v| percent(*v)).collect();
+            bar.suspend(|| println!("epoch {epoch}: val mIoU {} % (per class {})", percent(miou), per_class.join(" ")));
+        }
+        TrainEvent::Checkpoint { path } => bar.suspend(|| println!("saved {}", path.display())),
+    })?;
+    bar.finish_and_clear();
+    println!(
+        "done: {} epochs, best val mIoU {} % at epoch {}, last loss {}",
+        summary.epochs_completed,
+        percent(summary.best_miou),
+        summary.best_epoch.map_or("–".into(), |e| e.to_string()),
+        summary.last_train_loss.map_or("–".into(), |l| format!("{l:.4}"))
+    );
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,292 @@
+//! Training-time augmentation suited to panoramic surround-view images, deterministic for a
+//! seed.
+//!
+//! PSV images are top-down views, so horizontal and vertical flips keep every marking's class
+//! (lanes stay lanes, slots stay slots); 90° rotations are left out because "lane markings
+//! appear as vertical lines" is a prior the VH-stage exploits. Colour jitter is kept mild
+//! because white and yellow markings are different classes. Brightness steps, blur and noise
+//! imitate camera seams, warp smear and sensor noise.
+
+use image::{GrayImage, Luma, Rgb, RgbImage};
+
+/// SplitMix64 (Steele, Lea & Flood 2014): tiny, fast, and good enough for augmentation.
+#[derive(Debug, Clone)]
+pub struct SplitMix64 {
+    state: u64,
+}
+
+impl SplitMix64 {
+    pub fn new(seed: u64) -> Self {
+        Self { state: seed }
+    }
+
+    /// A generator for one item of a stream, independent of the order items are drawn in.
+    pub fn for_item(seed: u64, stream: u64, item: u64) -> Self {
+        let mut mixer = Self::new(seed ^ stream.wrapping_mul(0xA24B_AED4_963E_E407));
+        let salt = mixer.next_u64();
+        Self::new(salt ^ item.wrapping_mul(0x9FB2_1C65_1E98_DF25))
+    }
+
+    pub fn next_u64(&mut self) -> u64 {
+        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        z ^ (z >> 31)
+    }
+
+    /// Uniform in [0, 1).
+    pub fn next_f64(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    /// Uniform in [low, high).
+    pub fn uniform(&mut self, low: f64, high: f64) -> f64 {
+        low + (high - low) * self.next_f64()
+    }
+
+    /// Uniform integer in 0..=max.
+    pub fn below_or_equal(&mut self, max: u32) -> u32 {
+        (self.next_u64() % (max as u64 + 1)) as u32
+    }
+
+    pub fn chance(&mut self, probability: f64) -> bool {
+        self.next_f64() < probability
+    }
+
+    /// Standard normal sample (Box-Muller).
+    pub fn normal(&mut self) -> f64 {
+        let u1 = self.next_f64().max(f64::MIN_POSITIVE);
+        let u2 = self.next_f64();
+        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+    }
+
+    /// In-place Fisher-Yates shuffle.
+    pub fn shuffle<T>(&mut self, items: &mut [T]) {
+        for i in (1..items.len()).rev() {
+            let j = self.below_or_equal(i as u32) as usize;
+            items.swap(i, j);
+        }
+    }
+}
+
+/// Strength of each augmentation; [`AugmentOptions::none`] switches everything off.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct AugmentOptions {
+    pub flips: bool,
+    /// Brightness offset, a fraction of full scale: uniform in ±this.
+    pub brightness: f64,
+    /// Contrast factor 1 ± this.
+    pub contrast: f64,
+    /// Per-channel gain 1 ± this.
+    pub colour: f64,
+    pub blur_probability: f64,
+    /// Gaussian blur sigma range in pixels.
+    pub blur_sigma: (f32, f32),
+    pub noise_probability: f64,
+    /// Largest standard deviation of additive Gaussian noise, in grey levels.
+    pub noise_sigma: f64,
+}
+
+impl Default for AugmentOptions {
+    fn default() -> Self {
+        Self {
+            flips: true,
+            brightness: 0.15,
+            contrast: 0.2,
+            colour: 0.05,
+            blur_probability: 0.2,
+            blur_sigma: (0.3, 1.2),
+            noise_probability: 0.3,
+            noise_sigma: 6.0,
+        }
+    }
+}
+
+impl AugmentOptions {
+    pub fn none() -> Self {
+        Self {
+            flips: false,
+            brightness: 0.0,
+            contrast: 0.0,
+            colour: 0.0,
+            blur_probability: 0.0,
+            blur_sigma: (0.0, 0.0),
+            noise_probability: 0.0,
+            noise_sigma: 0.0,
+        }
+    }
+}
+
+/// Crops a random `crop` x `crop` window (padding with background / black where the image is
+/// smaller), then applies flips and photometric changes. Label geometry follows the image.
+pub fn augment(
+    image: &RgbImage,
+    label: &GrayImage,
+    crop: Option<u32>,
+    options: &AugmentOptions,
+    rng: &mut SplitMix64,
+) -> (RgbImage, GrayImage) {
+    let (mut image, mut label) = match crop {
+        Some(size) => random_crop(image, label, size, rng),
+        None => (image.clone(), label.clone()),
+    };
+    if options.flips {
+        if rng.chance(0.5) {
+            image::imageops::flip_horizontal_in_place(&mut image);
+            image::imageops::flip_horizontal_in_place(&mut label);
+        }
+        if rng.chance(0.5) {
+            image::imageops::flip_vertical_in_place(&mut image);
+            image::imageops::flip_vertical_in_place(&mut label);
+        }
+    }
+    jitter_colours(&mut image, options, rng);
+    if rng.chance(options.blur_probability) {
+        let (low, high) = options.blur_sigma;
+        image = image::imageops::blur(&image, rng.uniform(low as f64, high as f64) as f32);
+    }
+    if rng.chance(options.noise_probability) {
+        let sigma = rng.uniform(0.0, options.noise_sigma);
+        for value in image.iter_mut() {
+            *value = (*value as f64 + sigma * rng.normal())
+                .round()
+                .clamp(0.0, 255.0) as u8;
+        }
+    }
+    (image, label)
+}
+
+fn random_crop(
+    image: &RgbImage,
+    label: &GrayImage,
+    size: u32,
+    rng: &mut SplitMix64,
+) -> (RgbImage, GrayImage) {
+    let (width, height) = image.dimensions();
+    let x0 = rng.below_or_equal(width.saturating_sub(size));
+    let y0 = rng.below_or_equal(height.saturating_sub(size));
+    let mut image_crop = RgbImage::from_pixel(size, size, Rgb([0, 0, 0]));
+    let mut label_crop = GrayImage::from_pixel(size, size, Luma([0]));
+    let (copy_width, copy_height) = (size.min(width), size.min(height));
+    for y in 0..copy_height {
+        for x in 0..copy_width {
+            image_crop.put_pixel(x, y, *image.get_pixel(x0 + x, y0 + y));
+            label_crop.put_pixel(x, y, *label.get_pixel(x0 + x, y0 + y));
+        }
+    }
+    (image_crop, label_crop)
+}
+
+fn jitter_colours(image: &mut RgbImage, options: &AugmentOptions, rng: &mut SplitMix64) {
+    let brightness = rng.uniform(-options.brightness, options.brightness) * 255.0;
+    let contrast = 1.0 + rng.uniform(-options.contrast, options.contrast);
+    let gains: [f64; 3] =
+        std::array::from_fn(|_| 1.0 + rng.uniform(-options.colour, options.colour));
+    if brightness == 0.0 && contrast == 1.0 && gains == [1.0; 3] {
+        return;
+    }
+    // One lookup table per channel: value -> (value - 128) * contrast + 128 + brightness, * gain.
+    let tables: [[u8; 256]; 3] = gains.map(|gain| {
+        std::array::from_fn(|value| {
+            let adjusted = ((value as f64 - 128.0) * contrast + 128.0 + brightness) * gain;
+            adjusted.round().clamp(0.0, 255.0) as u8
+        })
+    });
+    for pixel in image.pixels_mut() {
+        for channel in 0..3 {
+            pixel[channel] = tables[channel][pixel[channel] as usize];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> (RgbImage, GrayImage) {
+        let image = RgbImage::from_fn(40, 30, |x, y| Rgb([(x * 6) as u8, (y * 8) as u8, 100]));
+        let label = GrayImage::from_fn(40, 30, |x, _| Luma([if x < 5 { 2 } else { 0 }]));
+        (image, label)
+    }
+
+    #[test]
+    fn same_seed_same_result() {
+        let (image, label) = sample();
+        let run = |seed| {
+            augment(
+                &image,
+                &label,
+                Some(16),
+                &AugmentOptions::default(),
+                &mut SplitMix64::new(seed),
+            )
+        };
+        assert_eq!(run(7), run(7));
+        assert_ne!(run(7).0, run(8).0);
+    }
+
+    #[test]
+    fn item_streams_do_not_depend_on_draw_order() {
+        let first = SplitMix64::for_item(1, 2, 3).next_u64();
+        let _ = SplitMix64::for_item(1, 2, 4).next_u64();
+        assert_eq!(SplitMix64::for_item(1, 2, 3).next_u64(), first);
+        assert_ne!(SplitMix64::for_item(1, 2, 4).next_u64(), first);
+        assert_ne!(SplitMix64::for_item(1, 3, 3).next_u64(), first);
+    }
+
+    #[test]
+    fn geometry_moves_image_and_label_together() {
+        let (image, label) = sample();
+        let options = AugmentOptions {
+            flips: true,
+            ..AugmentOptions::none()
+        };
+        for seed in 0..8 {
+            let (out_image, out_label) = augment(
+                &image,
+                &label,
+                Some(16),
+                &options,
+                &mut SplitMix64::new(seed),
+            );
+            assert_eq!(out_image.dimensions(), (16, 16));
+            // class 2 exactly where the source column was x < 5, whose red channel is < 30
+            for (pixel, class) in out_image.pixels().zip(out_label.pixels()) {
+                assert_eq!(class[0] == 2, pixel[0] < 30);
+            }
+        }
+    }
+
+    #[test]
+    fn crops_larger_than_the_image_pad_with_background() {
+        let (image, label) = sample();
+        let (out_image, out_label) = augment(
+            &image,
+            &label,
+            Some(64),
+            &AugmentOptions::none(),
+            &mut SplitMix64::new(0),
+        );
+        assert_eq!(out_label.dimensions(), (64, 64));
+        assert_eq!(out_label.get_pixel(63, 63)[0], 0);
+        assert_eq!(out_image.get_pixel(63, 63), &Rgb([0, 0, 0]));
+        assert_eq!(out_image.get_pixel(39, 29), image.get_pixel(39, 29));
+    }
+
+    #[test]
+    fn uniform_and_shuffle_behave() {
+        let mut rng = SplitMix64::new(42);
+        assert!(
+            (0..1000)
+                .map(|_| rng.uniform(2.0, 3.0))
+                .all(|v| (2.0..3.0).contains(&v))
+        );
+        let mut items: Vec<u32> = (0..50).collect();
+        rng.shuffle(&mut items);
+        let mut sorted = items.clone();
+        sorted.sort();
+        assert_eq!(sorted, (0..50).collect::<Vec<_>>());
+        assert_ne!(items, sorted);
+    }
+}

@@ -1,0 +1,163 @@
+//! Inference: RGB image in, index mask (0..num_classes) of the same size out.
+
+use std::path::Path;
+
+use anyhow::ensure;
+use burn::{
+    prelude::*,
+    tensor::{
+        module::interpolate,
+        ops::{InterpolateMode, InterpolateOptions},
+    },
+};
+use image::{GrayImage, RgbImage, imageops::FilterType};
+
+use super::{
+    config::ModelConfig,
+    network::SegmentationNet,
+    weights::{CheckpointInfo, load_checkpoint},
+};
+
+/// Pixel normalisation: value / 255 mapped to roughly [-2, 2] around mid-grey, so that the
+/// zero padding of the network input is neutral grey.
+const PIXEL_MEAN: f32 = 0.5;
+const PIXEL_STD: f32 = 0.25;
+
+/// Resizes an image to the network input size of `config` (no copy when the scale is 1).
+pub fn resize_for_network(image: &RgbImage, config: &ModelConfig) -> RgbImage {
+    let (width, height) = config.scaled_size(image.width(), image.height());
+    if (width, height) == image.dimensions() {
+        return image.clone();
+    }
+    image::imageops::resize(image, width, height, FilterType::Triangle)
+}
+
+/// Stacks same-size images into a normalised `[batch, 3, h, w]` tensor.
+pub fn images_to_tensor(images: &[RgbImage], device: &Device) -> Tensor<4> {
+    let (width, height) = images[0].dimensions();
+    let plane = (width * height) as usize;
+    let mut values = vec![0f32; images.len() * 3 * plane];
+    for (image, chunk) in images.iter().zip(values.chunks_mut(3 * plane)) {
+        assert_eq!(
+            image.dimensions(),
+            (width, height),
+            "batch images must share one size"
+        );
+        for (index, pixel) in image.pixels().enumerate() {
+            for channel in 0..3 {
+                chunk[channel * plane + index] =
+                    (pixel[channel] as f32 / 255.0 - PIXEL_MEAN) / PIXEL_STD;
+            }
+        }
+    }
+    let shape = [images.len(), 3, height as usize, width as usize];
+    Tensor::from_data(TensorData::new(values, shape), device)
+}
+
+/// Per-pixel argmax over classes of `[batch, classes, h, w]` logits, one mask per image.
+pub fn argmax_masks(logits: Tensor<4>) -> Vec<GrayImage> {
+    let [batch, _, height, width] = logits.dims();
+    let classes = logits.argmax(1).into_data().convert::<i32>();
+    let classes = classes.as_slice::<i32>().expect("converted to i32");
+    classes
+        .chunks(height * width)
+        .take(batch)
+        .map(|mask| {
+            let pixels = mask.iter().map(|&class| class as u8).collect();
+            GrayImage::from_raw(width as u32, height as u32, pixels).expect("size matches")
+        })
+        .collect()
+}
+
+/// Bilinear resize of `[batch, channels, h, w]` to any size (half-pixel centres). Inference
+/// only: burn-ndarray has no backward pass for it.
+pub fn resize_bilinear(x: Tensor<4>, size: [usize; 2]) -> Tensor<4> {
+    let [_, _, height, width] = x.dims();
+    if [height, width] == size {
+        return x;
+    }
+    let mut options = InterpolateOptions::new(InterpolateMode::Bilinear).with_output_size(size);
+    options.align_corners = false;
+    interpolate(x, options)
+}
+
+/// Runs a model on images of any size.
+pub struct Predictor {
+    model: SegmentationNet,
+    config: ModelConfig,
+    device: Device,
+}
+
+impl Predictor {
+    /// `model` may come from training: it is switched to inference mode (running batch-norm
+    /// statistics, no autodiff) and `device` stripped of autodiff.
+    pub fn new(model: SegmentationNet, config: ModelConfig, device: Device) -> Self {
+        Self {
+            model: model.valid(),
+            config,
+            device: device.without_autodiff(),
+        }
+    }
+
+    /// Loads a checkpoint onto `device` (see `weights.rs`).
+    pub fn from_checkpoint(path: &Path, device: Device) -> anyhow::Result<(Self, CheckpointInfo)> {
+        let (model, info) = load_checkpoint(path, &device)?;
+        Ok((Self::new(model, info.config.clone(), device), info))
+    }
+
+    pub fn config(&self) -> &ModelConfig {
+        &self.config
+    }
+
+    /// Logits `[1, classes, H, W]` at the image's own size.
+    pub fn predict_logits(&self, image: &RgbImage) -> anyhow::Result<Tensor<4>> {
+        let (width, height) = image.dimensions();
+        ensure!(
+            width > 0 && height > 0,
+            "cannot segment an empty {width}x{height} image"
+        );
+        let input = images_to_tensor(&[resize_for_network(image, &self.config)], &self.device);
+        let logits = self.model.forward(input).logits;
+        Ok(resize_bilinear(logits, [height as usize, width as usize]))
+    }
+
+    /// Index mask (class per pixel) of the image's own size.
+    pub fn predict(&self, image: &RgbImage) -> anyhow::Result<GrayImage> {
+        let logits = self.predict_logits(image)?;
+        Ok(argmax_masks(logits).remove(0))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::config::ModelConfig;
+
+    #[test]
+    fn prediction_has_the_image_size_and_valid_classes() {
+        let device = Device::flex();
+        let config = ModelConfig {
+            width: None,
+            channels: Some([2, 3, 4, 5, 6]),
+            input_scale: 0.5,
+            ..Default::default()
+        };
+        let predictor = Predictor::new(SegmentationNet::new(&config, &device), config, device);
+        let image = RgbImage::from_pixel(75, 41, image::Rgb([120, 130, 140]));
+        let mask = predictor.predict(&image).unwrap();
+        assert_eq!(mask.dimensions(), (75, 41));
+        assert!(mask.pixels().all(|p| p[0] < 6));
+        assert!(predictor.predict(&RgbImage::new(0, 5)).is_err());
+    }
+
+    #[test]
+    fn argmax_picks_the_largest_logit() {
+        let device = Device::flex();
+        // one image, 3 classes, 1x2 pixels: pixel 0 -> class 2, pixel 1 -> class 0
+        let logits = Tensor::<4>::from_data(
+            TensorData::new(vec![0.0f32, 5.0, 1.0, 0.0, 3.0, -1.0], [1, 3, 1, 2]),
+            &device,
+        );
+        assert_eq!(argmax_masks(logits)[0].as_raw(), &vec![2, 0]);
+    }
+}

@@ -1,0 +1,12 @@
+//! The VH-HFCN model family: configuration, network, loss, checkpoints, inference, training.
+
+pub mod augment;
+pub mod backend;
+pub mod config;
+pub mod data;
+pub mod infer;
+pub mod loss;
+pub mod network;
+pub mod predict_folder;
+pub mod train;
+pub mod weights;

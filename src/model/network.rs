@@ -1,0 +1,408 @@
+//! The paper's network family (§IV.A, Table III) as burn modules.
+//!
+//! Common to all: an encoder of five stages, each two 3x3 conv + batch-norm + ReLU layers
+//! followed by a 2x2 max-pool (VGG-16 has 2-2-3-3-3 convolutions; two per stage keeps the CPU
+//! cost down). Batch norm is not in the paper (which fine-tuned from VGG); it is used here
+//! because these networks are trained from scratch with small batches on a CPU, where it makes
+//! training converge markedly faster and less sensitive to the learning rate.
+//!
+//! Up-sampling choices (the brief left them open):
+//! * decoder steps (HFCN, VH-HFCN): learned 2x2 stride-2 transposed convolutions;
+//! * the "extra one-step up-sampling" to a pre-output, and FCN/FCCN score maps: a 1x1
+//!   convolution to class scores, then fixed bilinear up-sampling ([`upsample_bilinear`]).
+//!
+//! Tensor names (stable, PyTorch style, see `weights.rs`) follow the field names:
+//! `enc.{0-4}.conv{1,2}.{conv,bn}.*`, `vh.{vertical,horizontal,plain}.{0-4}.{conv,bn}.*`,
+//! `up.{0-4}.*`, `dec.{0-4}.{conv,bn}.*`, `pre.{0-4}.*`, `fuse.*`, `score.{i}.*`.
+
+use burn::{
+    nn::{
+        BatchNorm, BatchNormConfig, PaddingConfig2d, Relu,
+        conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig},
+        pool::{MaxPool2d, MaxPool2dConfig},
+    },
+    prelude::*,
+    tensor::{
+        module::conv_transpose2d,
+        ops::{ConvTransposeOptions, PadMode},
+    },
+};
+
+use super::config::{Architecture, ModelConfig, SIZE_MULTIPLE, VhCombine};
+
+/// Number of VH-stage layers per path ("each contains five convolution layers and Relu layers").
+const VH_DEPTH: usize = 5;
+
+/// Logits of one forward pass, all at the network input size `[batch, classes, h, w]`.
+pub struct NetOutput {
+    /// The final output.
+    pub logits: Tensor<4>,
+    /// The five pre-outputs (HFCN, VH-HFCN), coarsest first; empty for FCN and FCCN, which
+    /// have no deep supervision.
+    pub pre_outputs: Vec<Tensor<4>>,
+}
+
+/// conv (no bias: batch norm follows) + batch norm + ReLU.
+#[derive(Module, Debug)]
+pub struct ConvBnRelu {
+    conv: Conv2d,
+    bn: BatchNorm,
+    act: Relu,
+}
+
+impl ConvBnRelu {
+    fn new(channels_in: usize, channels_out: usize, kernel: [usize; 2], device: &Device) -> Self {
+        let padding =
+            PaddingConfig2d::Explicit(kernel[0] / 2, kernel[1] / 2, kernel[0] / 2, kernel[1] / 2);
+        Self {
+            conv: Conv2dConfig::new([channels_in, channels_out], kernel)
+                .with_padding(padding)
+                .with_bias(false)
+                .init(device),
+            bn: BatchNormConfig::new(channels_out).init(device),
+            act: Relu::new(),
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.act.forward(self.bn.forward(self.conv.forward(x)))
+    }
+}
+
+/// "the first down-sampling part for feature extraction" (Fig. 5): one of five stages.
+#[derive(Module, Debug)]
+pub struct EncoderStage {
+    conv1: ConvBnRelu,
+    conv2: ConvBnRelu,
+}
+
+impl EncoderStage {
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        self.conv2.forward(self.conv1.forward(x))
+    }
+}
+
+/// "The VH-stage consists of two independent special convolution paths; each contains five
+/// convolution layers and Relu layers. The first path uses a series of vertical convolution
+/// kernels with a size of 9x1 ... horizontal convolution kernels with a size of 1x9."
+#[derive(Module, Debug)]
+pub struct VhStage {
+    vertical: Vec<ConvBnRelu>,
+    horizontal: Vec<ConvBnRelu>,
+    /// Table II "conv+": "a third independent convolution path ... to retain feature
+    /// information extracted in lower layers" (plain 3x3 kernels), summed with the others.
+    plain: Vec<ConvBnRelu>,
+    #[module(skip)]
+    concat: bool,
+}
+
+impl VhStage {
+    fn new(channels: usize, kernel: usize, combine: VhCombine, device: &Device) -> Self {
+        let path = |shape: [usize; 2]| {
+            (0..VH_DEPTH)
+                .map(|_| ConvBnRelu::new(channels, channels, shape, device))
+                .collect()
+        };
+        Self {
+            vertical: path([kernel, 1]),
+            horizontal: path([1, kernel]),
+            plain: if combine == VhCombine::ConvPlus {
+                path([3, 3])
+            } else {
+                Vec::new()
+            },
+            concat: combine == VhCombine::Concat,
+        }
+    }
+
+    /// Channels out of the stage for `channels` in.
+    fn output_channels(channels: usize, combine: VhCombine) -> usize {
+        if combine == VhCombine::Concat {
+            2 * channels
+        } else {
+            channels
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        let run = |path: &[ConvBnRelu]| path.iter().fold(x.clone(), |y, layer| layer.forward(y));
+        let vertical = run(&self.vertical);
+        let horizontal = run(&self.horizontal);
+        if self.concat {
+            // Table II "concat": "features are still separated by a concatenation".
+            return Tensor::cat(vec![vertical, horizontal], 1);
+        }
+        // "We then sum these two paths and set the result as input to the subsequent
+        // up-sampling process."
+        let sum = vertical + horizontal;
+        if self.plain.is_empty() {
+            sum
+        } else {
+            sum + run(&self.plain)
+        }
+    }
+}
+
+/// The whole family; which fields are populated depends on [`Architecture`].
+#[derive(Module, Debug)]
+pub struct SegmentationNet {
+    enc: Vec<EncoderStage>,
+    pool: MaxPool2d,
+    /// VH-HFCN only: "we add an extra VH-stage before the up-sampling operation".
+    vh: Option<VhStage>,
+    /// HFCN / VH-HFCN: "divide the up-sampling operation on the feature maps into five steps.
+    /// After each step, the feature maps expand to double size in both width and height".
+    up: Vec<ConvTranspose2d>,
+    /// "We then make a combination of each pair of up-sampled and down-sampled feature maps":
+    /// the up-sampled map and the encoder map of the same size are summed, then convolved.
+    dec: Vec<ConvBnRelu>,
+    /// "we add an extra one-step up-sampling operation on each up-sampling layer and acquire a
+    /// pre-output after each one-step up-sampling": 1x1 class-score heads, upsampled bilinearly.
+    pre: Vec<Conv2d>,
+    /// "Finally, we concatenate these pre-outputs, followed by a convolution layer to generate
+    /// the final output" (1x1, to keep the full-resolution cost low).
+    fuse: Option<Conv2d>,
+    /// FCN / FCCN: 1x1 class-score heads on encoder features, coarsest first.
+    score: Vec<Conv2d>,
+}
+
+impl SegmentationNet {
+    pub fn new(config: &ModelConfig, device: &Device) -> Self {
+        let channels = config.stage_channels();
+        let classes = config.num_classes;
+        let enc = (0..5)
+            .map(|stage| {
+                let channels_in = if stage == 0 { 3 } else { channels[stage - 1] };
+                EncoderStage {
+                    conv1: ConvBnRelu::new(channels_in, channels[stage], [3, 3], device),
+                    conv2: ConvBnRelu::new(channels[stage], channels[stage], [3, 3], device),
+                }
+            })
+            .collect();
+        let head =
+            |channels_in: usize| Conv2dConfig::new([channels_in, classes], [1, 1]).init(device);
+
+        let mut net = Self {
+            enc,
+            pool: MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init(),
+            vh: None,
+            up: Vec::new(),
+            dec: Vec::new(),
+            pre: Vec::new(),
+            fuse: None,
+            score: Vec::new(),
+        };
+        match config.arch {
+            // FCN-8s: scores from the 1/32 bottleneck and the 1/16 and 1/8 encoder stages.
+            Architecture::Fcn => {
+                net.score = [channels[4], channels[4], channels[3]].map(head).into();
+            }
+            // FCCN read as a "fully combined" FCN: scores from the bottleneck and from all five
+            // encoder stages, combined coarse to fine down to full resolution.
+            Architecture::Fccn => {
+                net.score = std::iter::once(channels[4])
+                    .chain(channels.iter().rev().copied())
+                    .map(head)
+                    .collect();
+            }
+            Architecture::Hfcn | Architecture::VhHfcn => {
+                let mut channels_in = channels[4];
+                if config.arch == Architecture::VhHfcn {
+                    net.vh = Some(VhStage::new(
+                        channels[4],
+                        config.vh_kernel,
+                        config.vh_combine,
+                        device,
+                    ));
+                    channels_in = VhStage::output_channels(channels[4], config.vh_combine);
+                }
+                for stage in (0..5).rev() {
+                    let channels_out = channels[stage];
+                    net.up.push(
+                        ConvTranspose2dConfig::new([channels_in, channels_out], [2, 2])
+                            .with_stride([2, 2])
+                            .init(device),
+                    );
+                    net.dec
+                        .push(ConvBnRelu::new(channels_out, channels_out, [3, 3], device));
+                    net.pre.push(head(channels_out));
+                    channels_in = channels_out;
+                }
+                net.fuse = Some(Conv2dConfig::new([5 * classes, classes], [1, 1]).init(device));
+            }
+        }
+        net
+    }
+
+    /// Runs the network on `[batch, 3, h, w]` normalised images of any size: the input is
+    /// zero-padded (bottom and right) to a multiple of 32 and the outputs cropped back.
+    pub fn forward(&self, images: Tensor<4>) -> NetOutput {
+        let [batch, _, height, width] = images.dims();
+        let pad = |side: usize| side.next_multiple_of(SIZE_MULTIPLE) - side;
+        let padded = images.pad((0, pad(width), 0, pad(height)), PadMode::Constant(0.0));
+        let crop = |t: Tensor<4>| {
+            let classes = t.dims()[1];
+            t.slice([0..batch, 0..classes, 0..height, 0..width])
+        };
+        let output = self.forward_padded(padded);
+        NetOutput {
+            logits: crop(output.logits),
+            pre_outputs: output.pre_outputs.into_iter().map(crop).collect(),
+        }
+    }
+
+    fn forward_padded(&self, x: Tensor<4>) -> NetOutput {
+        let height = x.dims()[2];
+        let mut skips = Vec::with_capacity(5);
+        let mut x = x;
+        for stage in &self.enc {
+            x = stage.forward(x);
+            skips.push(x.clone());
+            x = self.pool.forward(x);
+        }
+        if let Some(vh) = &self.vh {
+            x = vh.forward(x);
+        }
+        if let Some(fuse) = &self.fuse {
+            let mut pre_outputs = Vec::with_capacity(5);
+            for ((up, dec), head) in self.up.iter().zip(&self.dec).zip(&self.pre) {
+                let skip = skips.pop().expect("one encoder map per up-sampling step");
+                x = dec.forward(up.forward(x) + skip);
+                pre_outputs.push(upsample_bilinear(
+                    head.forward(x.clone()),
+                    height / x.dims()[2],
+                ));
+            }
+            let logits = fuse.forward(Tensor::cat(pre_outputs.clone(), 1));
+            return NetOutput {
+                logits,
+                pre_outputs,
+            };
+        }
+        // FCN / FCCN: the first head scores the bottleneck, each further head one encoder
+        // stage (finest last); "upsampled and summed" step by step.
+        let mut heads = self.score.iter();
+        let mut scores = heads
+            .next()
+            .expect("score heads exist for FCN/FCCN")
+            .forward(x);
+        for (head, skip) in heads.zip(skips.into_iter().rev()) {
+            scores = upsample_bilinear(scores, 2) + head.forward(skip);
+        }
+        let factor = height / scores.dims()[2];
+        NetOutput {
+            logits: upsample_bilinear(scores, factor),
+            pre_outputs: Vec::new(),
+        }
+    }
+}
+
+/// Bilinear up-sampling by a power-of-two `factor` (half-pixel centres, edges replicated, as
+/// `interpolate(.., align_corners = false)`), written as FCN's bilinear "deconvolution": a fixed
+/// depthwise transposed convolution. Unlike burn's `interpolate`, its backward pass exists on
+/// every backend (burn-ndarray 0.22 has no bilinear-interpolate backward).
+pub fn upsample_bilinear(x: Tensor<4>, factor: usize) -> Tensor<4> {
+    if factor == 1 {
+        return x;
+    }
+    assert!(
+        factor.is_power_of_two(),
+        "up-sampling factor {factor} is not a power of two"
+    );
+    let [_, channels, height, width] = x.dims();
+    let device = x.device();
+    let size = 2 * factor;
+    let centre = factor as f32 - 0.5;
+    let taps: Vec<f32> = (0..size)
+        .map(|i| 1.0 - (i as f32 - centre).abs() / factor as f32)
+        .collect();
+    let kernel: Vec<f32> = taps
+        .iter()
+        .flat_map(|row| taps.iter().map(move |col| row * col))
+        .collect();
+    let kernel = Tensor::<4>::from_data(TensorData::new(kernel, [1, 1, size, size]), &device);
+    let upsample = |input: Tensor<4>, groups: usize| {
+        let options =
+            ConvTransposeOptions::new([factor; 2], [factor / 2; 2], [0, 0], [1, 1], groups);
+        conv_transpose2d(input, kernel.clone().repeat_dim(0, groups), None, options)
+    };
+    // Border outputs miss taps that fall outside the input; dividing by the up-sampled
+    // all-ones map renormalises them, which is exactly edge replication.
+    let coverage = upsample(Tensor::ones([1, 1, height, width], &device), 1);
+    upsample(x, channels) / coverage
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::config::{Architecture::*, VhCombine::*};
+
+    fn tiny(arch: Architecture, combine: VhCombine) -> ModelConfig {
+        ModelConfig {
+            arch,
+            vh_combine: combine,
+            vh_kernel: 3,
+            width: None,
+            channels: Some([2, 3, 4, 5, 6]),
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn every_variant_keeps_the_input_size() {
+        let device = Device::flex();
+        let variants = [
+            (Fcn, Sum),
+            (Fccn, Sum),
+            (Hfcn, Sum),
+            (VhHfcn, Sum),
+            (VhHfcn, Concat),
+            (VhHfcn, ConvPlus),
+        ];
+        for (arch, combine) in variants {
+            let net = SegmentationNet::new(&tiny(arch, combine), &device);
+            for [h, w] in [[64, 64], [50, 70], [33, 31]] {
+                let output = net.forward(Tensor::zeros([2, 3, h, w], &device));
+                assert_eq!(output.logits.dims(), [2, 6, h, w], "{arch:?} {combine:?}");
+                let expected_pre = if matches!(arch, Fcn | Fccn) { 0 } else { 5 };
+                assert_eq!(output.pre_outputs.len(), expected_pre, "{arch:?}");
+                for pre in output.pre_outputs {
+                    assert_eq!(pre.dims(), [2, 6, h, w], "{arch:?} {combine:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn bilinear_upsampling_matches_interpolate() {
+        use burn::tensor::{
+            module::interpolate,
+            ops::{InterpolateMode, InterpolateOptions},
+        };
+        let device = Device::flex();
+        let x = Tensor::<4>::random([2, 3, 5, 4], burn::tensor::Distribution::Default, &device);
+        for factor in [2, 4, 8] {
+            let mut options = InterpolateOptions::new(InterpolateMode::Bilinear)
+                .with_output_size([5 * factor, 4 * factor]);
+            options.align_corners = false;
+            let reference = interpolate(x.clone(), options);
+            let ours = upsample_bilinear(x.clone(), factor);
+            let diff = (ours - reference).abs().max().into_scalar::<f32>();
+            assert!(diff < 1e-5, "factor {factor}: max difference {diff}");
+        }
+    }
+
+    #[test]
+    fn vh_kernel_sets_the_conv_shapes() {
+        let device = Device::flex();
+        let config = ModelConfig {
+            vh_kernel: 11,
+            ..tiny(VhHfcn, Sum)
+        };
+        let net = SegmentationNet::new(&config, &device);
+        let vh = net.vh.expect("vh-hfcn has a VH-stage");
+        assert_eq!(vh.vertical[0].conv.weight.dims(), [6, 6, 11, 1]);
+        assert_eq!(vh.horizontal[4].conv.weight.dims(), [6, 6, 1, 11]);
+        assert!(vh.plain.is_empty());
+    }
+}

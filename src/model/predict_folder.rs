@@ -1,0 +1,46 @@
+//! Running a model over many images: index-mask PNGs (the format `report` reads)
+//! and optional colour overlays. Used by `psvmark infer`, `eval` and the app.
+
+use super::infer::Predictor;
+use crate::classes::ClassTable;
+use crate::formats::mask_png::{write_mask, write_png};
+use crate::formats::overlay::overlay;
+use anyhow::Context;
+use std::path::{Path, PathBuf};
+
+/// The default model shipped with psvmark.
+pub fn default_model_path() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/default.safetensors")
+}
+
+/// Predicts every `(stem, image path)` into `out/<stem>.png`, and into
+/// `overlays/<stem>.png` when given. `on_image` runs after each image; returning
+/// `false` from `keep_going` stops early (cancel).
+pub fn predict_images(
+    predictor: &Predictor,
+    images: &[(String, PathBuf)],
+    out: &Path,
+    overlays: Option<&Path>,
+    classes: &ClassTable,
+    on_image: &mut dyn FnMut(&str) -> bool,
+) -> anyhow::Result<usize> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    if let Some(dir) = overlays {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let mut done = 0;
+    for (stem, path) in images {
+        let image = image::open(path).with_context(|| format!("{}: cannot decode image", path.display()))?.to_rgb8();
+        let mask = predictor.predict(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+        write_mask(&out.join(format!("{stem}.png")), &mask)?;
+        if let Some(dir) = overlays {
+            let blended = overlay(&image, &mask, classes, 0.6);
+            write_png(&dir.join(format!("{stem}.png")), &image::DynamicImage::ImageRgb8(blended))?;
+        }
+        done += 1;
+        if !on_image(stem) {
+            break;
+        }
+    }
+    Ok(done)
+}

@@ -1,0 +1,557 @@
+//! Custom training loop: Adam, the paper's deep-supervised cost, per-epoch validation mIoU,
+//! `best.safetensors` / `last.safetensors` checkpoints and resumption.
+//!
+//! Resumption: besides `last.safetensors`, every epoch writes `resume/model.bpk` (burnpack,
+//! which keeps burn's parameter ids), `resume/optimizer.bpk` (Adam moments, keyed by those
+//! ids) and `resume/state.json` (progress), in that order. With `resume: true` training goes on
+//! after the last completed epoch with the Adam state restored. The data order and the
+//! augmentation of each epoch depend only on (seed, epoch), so a resumed run sees the same
+//! batches as an uninterrupted one (not checked bit for bit).
+
+use std::{
+    path::{Path, PathBuf},
+    sync::{
+        Arc,
+        atomic::{AtomicBool, Ordering},
+    },
+    time::Instant,
+};
+
+use anyhow::{Context, bail, ensure};
+use burn::{
+    optim::{AdamConfig, GradientsParams, ModuleOptimizer},
+    prelude::*,
+    store::{BurnpackStore, ModuleSnapshot},
+};
+use image::{GrayImage, RgbImage};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use super::{
+    augment::{AugmentOptions, SplitMix64, augment},
+    backend::Backend,
+    config::ModelConfig,
+    infer::{Predictor, images_to_tensor, resize_for_network},
+    loss::{LossKind, label_targets, total_loss},
+    network::SegmentationNet,
+    weights::{CheckpointInfo, save_checkpoint},
+};
+use crate::classes::NUM_CLASSES;
+use crate::metrics::ConfusionMatrix;
+
+/// A dataset split: image `index` and its index mask (same size, values 0..6).
+pub trait SampleSource: Sync {
+    fn len(&self) -> usize;
+    fn load(&self, index: usize) -> anyhow::Result<(RgbImage, GrayImage)>;
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+#[derive(Debug, Clone)]
+pub struct TrainOptions {
+    pub epochs: usize,
+    pub batch_size: usize,
+    pub learning_rate: f64,
+    /// Side of the random square crop taken at full resolution, before `input_scale`;
+    /// `None` trains on whole images (they must then share one size).
+    pub crop_size: Option<u32>,
+    pub loss: LossKind,
+    pub seed: u64,
+    pub backend: Backend,
+    pub out_dir: PathBuf,
+    /// Continue from `out_dir/resume/` instead of starting afresh.
+    pub resume: bool,
+    pub augment: AugmentOptions,
+    /// Stored verbatim in every checkpoint (JSON).
+    pub class_table_json: String,
+    /// Cap on optimisation steps per epoch (quick runs); `None` = the whole training set.
+    pub max_steps_per_epoch: Option<usize>,
+    /// Set from another thread to stop after the current step; the summary says `cancelled`.
+    pub cancel: Option<Arc<AtomicBool>>,
+}
+
+impl Default for TrainOptions {
+    /// The paper's settings (§V.A): batch 10, learning rate 1e-4, 50 epochs.
+    fn default() -> Self {
+        Self {
+            epochs: 50,
+            batch_size: 10,
+            learning_rate: 1e-4,
+            crop_size: Some(512),
+            loss: LossKind::PaperWeightedL2,
+            seed: 42,
+            backend: Backend::Flex,
+            out_dir: PathBuf::from("runs/vh-hfcn"),
+            resume: false,
+            augment: AugmentOptions::default(),
+            class_table_json: "null".into(),
+            max_steps_per_epoch: None,
+            cancel: None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub enum TrainEvent {
+    Step {
+        epoch: usize,
+        step: usize,
+        steps_per_epoch: usize,
+        loss: f64,
+        images_per_sec: f64,
+    },
+    Validated {
+        epoch: usize,
+        miou: Option<f64>,
+        per_class_iou: [Option<f64>; NUM_CLASSES],
+    },
+    Checkpoint {
+        path: PathBuf,
+    },
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrainSummary {
+    /// Epochs finished, counting those of a resumed run (1-based numbering).
+    pub epochs_completed: usize,
+    pub last_train_loss: Option<f64>,
+    pub best_epoch: Option<usize>,
+    pub best_miou: Option<f64>,
+    pub last_checkpoint: Option<PathBuf>,
+    /// Written only when there is a validation set.
+    pub best_checkpoint: Option<PathBuf>,
+    pub cancelled: bool,
+}
+
+/// Progress saved with the resume state.
+#[derive(Debug, Serialize, Deserialize)]
+struct ResumeState {
+    config: ModelConfig,
+    epochs_completed: usize,
+    best_epoch: Option<usize>,
+    best_miou: Option<f64>,
+}
+
+pub fn train(
+    config: &ModelConfig,
+    options: &TrainOptions,
+    train: &dyn SampleSource,
+    val: &dyn SampleSource,
+    on_event: &mut dyn FnMut(TrainEvent),
+) -> anyhow::Result<TrainSummary> {
+    config.validate()?;
+    ensure!(
+        config.num_classes == NUM_CLASSES,
+        "training needs num_classes = {NUM_CLASSES} (the PSV class table)"
+    );
+    ensure!(!train.is_empty(), "the training set is empty");
+    ensure!(options.batch_size > 0, "batch_size must be at least 1");
+    std::fs::create_dir_all(options.out_dir.join("resume"))
+        .with_context(|| format!("cannot create output folder {}", options.out_dir.display()))?;
+
+    let base_device = options.backend.device();
+    base_device.seed(options.seed);
+    let device = base_device.clone().autodiff();
+    let mut model = SegmentationNet::new(config, &device);
+    let mut optimizer = AdamConfig::new().init();
+    let mut summary = TrainSummary {
+        epochs_completed: 0,
+        last_train_loss: None,
+        best_epoch: None,
+        best_miou: None,
+        last_checkpoint: None,
+        best_checkpoint: None,
+        cancelled: false,
+    };
+    if options.resume {
+        let state;
+        (model, optimizer, state) = load_resume_state(&options.out_dir, config, model, optimizer)?;
+        summary.epochs_completed = state.epochs_completed;
+        summary.best_epoch = state.best_epoch;
+        summary.best_miou = state.best_miou;
+    }
+
+    let steps_in_data = train.len().div_ceil(options.batch_size);
+    let steps_per_epoch = options
+        .max_steps_per_epoch
+        .map_or(steps_in_data, |cap| cap.clamp(1, steps_in_data));
+    for epoch in summary.epochs_completed + 1..=options.epochs {
+        let mut order: Vec<usize> = (0..train.len()).collect();
+        SplitMix64::for_item(options.seed, 0, epoch as u64).shuffle(&mut order);
+        let mut loss_sum = 0.0;
+        for (step, indices) in order
+            .chunks(options.batch_size)
+            .take(steps_per_epoch)
+            .enumerate()
+        {
+            if options
+                .cancel
+                .as_ref()
+                .is_some_and(|flag| flag.load(Ordering::Relaxed))
+            {
+                summary.cancelled = true;
+                return Ok(summary);
+            }
+            let started = Instant::now();
+            let (images, targets) = load_batch(train, indices, config, options, epoch, &device)?;
+            let loss;
+            (model, loss) = train_step(
+                model,
+                &mut optimizer,
+                images,
+                targets,
+                options.learning_rate,
+                options.loss,
+            );
+            loss_sum += loss;
+            let images_per_sec = indices.len() as f64 / started.elapsed().as_secs_f64();
+            on_event(TrainEvent::Step {
+                epoch,
+                step: step + 1,
+                steps_per_epoch,
+                loss,
+                images_per_sec,
+            });
+        }
+        let train_loss = loss_sum / steps_per_epoch as f64;
+        summary.last_train_loss = Some(train_loss);
+
+        let mut metrics = serde_json::json!({ "epoch": epoch, "train_loss": train_loss });
+        let mut improved = false;
+        if !val.is_empty() {
+            let predictor = Predictor::new(model.clone(), config.clone(), base_device.clone());
+            let matrix = evaluate(&predictor, val)?;
+            let (miou, per_class_iou) = (matrix.miou(), matrix.iou());
+            on_event(TrainEvent::Validated {
+                epoch,
+                miou,
+                per_class_iou,
+            });
+            metrics["miou"] = serde_json::json!(miou);
+            metrics["per_class_iou"] = serde_json::json!(per_class_iou);
+            metrics["pixel_accuracy"] = serde_json::json!(matrix.pixel_accuracy());
+            improved = miou.unwrap_or(0.0) > summary.best_miou.unwrap_or(f64::NEG_INFINITY);
+            if improved {
+                (summary.best_epoch, summary.best_miou) = (Some(epoch), Some(miou.unwrap_or(0.0)));
+            }
+        }
+
+        let info = CheckpointInfo {
+            config: config.clone(),
+            class_table_json: options.class_table_json.clone(),
+            metrics_json: metrics.to_string(),
+        };
+        let last = options.out_dir.join("last.safetensors");
+        save_checkpoint(&last, &model, &info)?;
+        on_event(TrainEvent::Checkpoint { path: last.clone() });
+        summary.last_checkpoint = Some(last);
+        if improved {
+            let best = options.out_dir.join("best.safetensors");
+            save_checkpoint(&best, &model, &info)?;
+            on_event(TrainEvent::Checkpoint { path: best.clone() });
+            summary.best_checkpoint = Some(best);
+        }
+        summary.epochs_completed = epoch;
+        let state = ResumeState {
+            config: config.clone(),
+            epochs_completed: epoch,
+            best_epoch: summary.best_epoch,
+            best_miou: summary.best_miou,
+        };
+        save_resume_state(&options.out_dir, &model, &optimizer, &state)?;
+    }
+    Ok(summary)
+}
+
+/// One optimisation step (forward, deep-supervised loss, backward, Adam); returns the loss.
+pub fn train_step(
+    model: SegmentationNet,
+    optimizer: &mut ModuleOptimizer,
+    images: Tensor<4>,
+    targets: Tensor<4>,
+    learning_rate: f64,
+    loss_kind: LossKind,
+) -> (SegmentationNet, f64) {
+    let loss = total_loss(model.forward(images), targets, loss_kind);
+    let loss_value = loss.clone().into_scalar::<f64>();
+    let gradients = GradientsParams::from_grads(loss.backward(), &model);
+    (optimizer.step(learning_rate, model, gradients), loss_value)
+}
+
+/// Confusion matrix of `predictor` over every sample, at each image's own resolution.
+pub fn evaluate(
+    predictor: &Predictor,
+    samples: &dyn SampleSource,
+) -> anyhow::Result<ConfusionMatrix> {
+    let mut matrix = ConfusionMatrix::new();
+    for index in 0..samples.len() {
+        let (image, label) = samples
+            .load(index)
+            .with_context(|| format!("cannot load validation sample {index}"))?;
+        ensure!(
+            image.dimensions() == label.dimensions(),
+            "validation sample {index}: image is {:?} but label is {:?}",
+            image.dimensions(),
+            label.dimensions()
+        );
+        let prediction = predictor.predict(&image)?;
+        matrix
+            .add_masks(label.as_raw(), prediction.as_raw())
+            .with_context(|| format!("validation sample {index}"))?;
+    }
+    Ok(matrix)
+}
+
+/// Loads, augments and resizes one batch in parallel; each sample's randomness depends only
+/// on (seed, epoch, sample index).
+fn load_batch(
+    source: &dyn SampleSource,
+    indices: &[usize],
+    config: &ModelConfig,
+    options: &TrainOptions,
+    epoch: usize,
+    device: &Device,
+) -> anyhow::Result<(Tensor<4>, Tensor<4>)> {
+    let samples: Vec<(RgbImage, GrayImage)> = indices
+        .par_iter()
+        .map(|&index| {
+            let (image, label) = source
+                .load(index)
+                .with_context(|| format!("cannot load training sample {index}"))?;
+            ensure!(
+                image.dimensions() == label.dimensions(),
+                "training sample {index}: image is {:?} but label is {:?}",
+                image.dimensions(),
+                label.dimensions()
+            );
+            let mut rng = SplitMix64::for_item(options.seed, epoch as u64, index as u64);
+            let (image, label) = augment(
+                &image,
+                &label,
+                options.crop_size,
+                &options.augment,
+                &mut rng,
+            );
+            Ok((resize_for_network(&image, config), label))
+        })
+        .collect::<anyhow::Result<_>>()?;
+    let size = samples[0].0.dimensions();
+    if let Some(index) = samples
+        .iter()
+        .position(|(image, _)| image.dimensions() != size)
+    {
+        bail!(
+            "training sample {} has another size than the rest of its batch; set crop_size",
+            indices[index]
+        );
+    }
+    let (images, labels): (Vec<_>, Vec<_>) = samples.into_iter().unzip();
+    let targets = label_targets(&labels, size, config.num_classes, device)?;
+    Ok((images_to_tensor(&images, device), targets))
+}
+
+fn resume_paths(out_dir: &Path) -> [PathBuf; 3] {
+    let dir = out_dir.join("resume");
+    [
+        dir.join("model.bpk"),
+        dir.join("optimizer.bpk"),
+        dir.join("state.json"),
+    ]
+}
+
+fn save_resume_state(
+    out_dir: &Path,
+    model: &SegmentationNet,
+    optimizer: &ModuleOptimizer,
+    state: &ResumeState,
+) -> anyhow::Result<()> {
+    let [model_path, optimizer_path, state_path] = resume_paths(out_dir);
+    model
+        .valid()
+        .save_into(&mut BurnpackStore::from_file(&model_path).overwrite(true))
+        .map_err(|error| anyhow::anyhow!("cannot save {}: {error}", model_path.display()))?;
+    optimizer
+        .save(&optimizer_path)
+        .map_err(|error| anyhow::anyhow!("cannot save {}: {error}", optimizer_path.display()))?;
+    let temporary = state_path.with_extension("json.tmp");
+    std::fs::write(&temporary, serde_json::to_string_pretty(state)?)
+        .and_then(|()| std::fs::rename(&temporary, &state_path))
+        .with_context(|| format!("cannot save {}", state_path.display()))
+}
+
+fn load_resume_state(
+    out_dir: &Path,
+    config: &ModelConfig,
+    mut model: SegmentationNet,
+    optimizer: ModuleOptimizer,
+) -> anyhow::Result<(SegmentationNet, ModuleOptimizer, ResumeState)> {
+    let [model_path, optimizer_path, state_path] = resume_paths(out_dir);
+    let text = std::fs::read_to_string(&state_path)
+        .with_context(|| format!("nothing to resume: cannot read {}", state_path.display()))?;
+    let state: ResumeState = serde_json::from_str(&text)
+        .with_context(|| format!("corrupt resume state {}", state_path.display()))?;
+    ensure!(
+        &state.config == config,
+        "{} was trained with another model config:\n{}",
+        state_path.display(),
+        state.config.to_json()
+    );
+    model
+        .load_from(&mut BurnpackStore::from_file(&model_path))
+        .map_err(|error| anyhow::anyhow!("cannot load {}: {error}", model_path.display()))?;
+    let optimizer = optimizer
+        .load(&optimizer_path)
+        .map_err(|error| anyhow::anyhow!("cannot load {}: {error}", optimizer_path.display()))?;
+    Ok((model, optimizer, state))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::config::Architecture;
+    use image::{Luma, Rgb};
+
+    /// Grey images with white vertical stripes (class 2) and a yellow horizontal one (class 4),
+    /// at positions that vary per sample.
+    struct Stripes;
+
+    impl SampleSource for Stripes {
+        fn len(&self) -> usize {
+            4
+        }
+        fn load(&self, index: usize) -> anyhow::Result<(RgbImage, GrayImage)> {
+            let (size, offset) = (64, 7 * index as u32);
+            let white = |x: u32| (x + offset) % 24 < 4;
+            let yellow = |y: u32| (20 + offset..25 + offset).contains(&y);
+            let image = RgbImage::from_fn(size, size, |x, y| match (yellow(y), white(x)) {
+                (true, _) => Rgb([220, 190, 40]),
+                (false, true) => Rgb([235, 235, 235]),
+                _ => Rgb([90, 90, 90]),
+            });
+            let label = GrayImage::from_fn(size, size, |x, y| {
+                Luma([if yellow(y) {
+                    4
+                } else if white(x) {
+                    2
+                } else {
+                    0
+                }])
+            });
+            Ok((image, label))
+        }
+    }
+
+    fn options(dir: &Path, epochs: usize) -> TrainOptions {
+        TrainOptions {
+            epochs,
+            batch_size: 2,
+            learning_rate: 1e-2,
+            crop_size: Some(48),
+            augment: AugmentOptions::none(),
+            out_dir: dir.to_path_buf(),
+            class_table_json: r#"["background","parking_slot","white_solid","white_dashed","yellow_solid","yellow_dashed"]"#.into(),
+            ..Default::default()
+        }
+    }
+
+    fn config() -> ModelConfig {
+        ModelConfig {
+            arch: Architecture::VhHfcn,
+            vh_kernel: 3,
+            width: None,
+            channels: Some([4, 8, 8, 16, 16]),
+            input_scale: 1.0,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn overfits_synthetic_stripes_and_resumes() {
+        let dir = tempfile::tempdir().unwrap();
+        let (mut losses, mut mious) = (Vec::new(), Vec::new());
+        let mut record = |event: TrainEvent| match event {
+            TrainEvent::Step { loss, .. } => losses.push(loss),
+            TrainEvent::Validated { miou, .. } => mious.push(miou.unwrap()),
+            TrainEvent::Checkpoint { .. } => {}
+        };
+        let summary = train(
+            &config(),
+            &options(dir.path(), 12),
+            &Stripes,
+            &Stripes,
+            &mut record,
+        )
+        .unwrap();
+        eprintln!("losses {losses:.3?}\nmIoU {mious:.3?}");
+        assert!(
+            losses[losses.len() - 2..].iter().sum::<f64>() < 0.5 * losses[..2].iter().sum::<f64>()
+        );
+        assert!(
+            mious.last().unwrap() > &(mious[0] + 0.2),
+            "mIoU did not rise: {mious:?}"
+        );
+        assert_eq!(summary.epochs_completed, 12);
+        assert!(
+            dir.path().join("best.safetensors").exists()
+                && dir.path().join("last.safetensors").exists()
+        );
+
+        // resuming continues after epoch 12 from the saved weights and Adam state
+        let mut resumed_mious = Vec::new();
+        let options = TrainOptions {
+            resume: true,
+            ..options(dir.path(), 13)
+        };
+        let resumed = train(&config(), &options, &Stripes, &Stripes, &mut |event| {
+            if let TrainEvent::Validated { miou, epoch, .. } = event {
+                assert_eq!(epoch, 13);
+                resumed_mious.push(miou.unwrap());
+            }
+        })
+        .unwrap();
+        assert_eq!(resumed.epochs_completed, 13);
+        assert!(
+            resumed_mious[0] > mious[0] + 0.2,
+            "resumed run restarted from scratch: {resumed_mious:?}"
+        );
+    }
+
+    #[test]
+    fn resume_without_state_or_with_another_config_fails_clearly() {
+        let dir = tempfile::tempdir().unwrap();
+        let options = TrainOptions {
+            resume: true,
+            ..options(dir.path(), 1)
+        };
+        let message = format!(
+            "{:#}",
+            train(&config(), &options, &Stripes, &Stripes, &mut |_| {}).unwrap_err()
+        );
+        assert!(
+            message.contains("nothing to resume") && message.contains("state.json"),
+            "{message}"
+        );
+
+        train(
+            &config(),
+            &TrainOptions {
+                resume: false,
+                ..options.clone()
+            },
+            &Stripes,
+            &Stripes,
+            &mut |_| {},
+        )
+        .unwrap();
+        let other = ModelConfig {
+            vh_kernel: 5,
+            ..config()
+        };
+        let message = format!(
+            "{:#}",
+            train(&other, &options, &Stripes, &Stripes, &mut |_| {}).unwrap_err()
+        );
+        assert!(message.contains("another model config"), "{message}");
+    }
+}

@@ -1,0 +1,297 @@
+//! Checkpoints: one safetensors file holding the weights, the model config, the class table
+//! and training metrics.
+//!
+//! Tensor names are the module paths of [`SegmentationNet`] in PyTorch style (batch-norm
+//! `gamma`/`beta` written as `weight`/`bias`), all f32, for example:
+//! `enc.0.conv1.conv.weight [8, 3, 3, 3]`, `enc.0.conv1.bn.{weight,bias,running_mean,running_var}`,
+//! `vh.vertical.0.conv.weight [c, c, k, 1]`, `vh.horizontal.0.conv.weight [c, c, 1, k]`,
+//! `vh.plain.*` (conv+ only), `up.{0-4}.{weight,bias}` (transposed convs, coarsest first),
+//! `dec.{0-4}.{conv,bn}.*`, `pre.{0-4}.{weight,bias}` (pre-output heads), `fuse.{weight,bias}`,
+//! `score.{i}.{weight,bias}` (FCN/FCCN heads, coarsest first).
+//!
+//! Metadata (the safetensors `__metadata__` string map):
+//! `psvmark.format` = [`FORMAT`], `psvmark.model_config` (JSON [`ModelConfig`]),
+//! `psvmark.class_table` and `psvmark.metrics` (JSON strings given by the caller), plus burn's
+//! own `format`, `producer` and `version`.
+
+use std::path::Path;
+
+use anyhow::{Context, bail, ensure};
+use burn::{
+    prelude::*,
+    store::{BurnToPyTorchAdapter, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore},
+};
+use safetensors::SafeTensors;
+
+use super::{config::ModelConfig, network::SegmentationNet};
+
+/// Identifies a psvmark checkpoint and its layout version.
+pub const FORMAT: &str = "psvmark-segmentation/1";
+const KEY_FORMAT: &str = "psvmark.format";
+const KEY_CONFIG: &str = "psvmark.model_config";
+const KEY_CLASSES: &str = "psvmark.class_table";
+const KEY_METRICS: &str = "psvmark.metrics";
+
+/// What a checkpoint carries besides its weights.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CheckpointInfo {
+    pub config: ModelConfig,
+    pub class_table_json: String,
+    pub metrics_json: String,
+}
+
+/// Writes `model` and `info` to `path` (atomically: a failed save leaves an older file intact).
+pub fn save_checkpoint(
+    path: &Path,
+    model: &SegmentationNet,
+    info: &CheckpointInfo,
+) -> anyhow::Result<()> {
+    for (what, json) in [
+        ("class table", &info.class_table_json),
+        ("metrics", &info.metrics_json),
+    ] {
+        serde_json::from_str::<serde_json::Value>(json).with_context(|| {
+            format!(
+                "cannot save checkpoint {}: the {what} is not valid JSON",
+                path.display()
+            )
+        })?;
+    }
+    let mut store = SafetensorsStore::from_file(path)
+        .overwrite(true)
+        .with_to_adapter(BurnToPyTorchAdapter)
+        .metadata(KEY_FORMAT, FORMAT)
+        .metadata(KEY_CONFIG, serde_json::to_string(&info.config)?)
+        .metadata(KEY_CLASSES, info.class_table_json.as_str())
+        .metadata(KEY_METRICS, info.metrics_json.as_str());
+    // `valid()` folds pending batch-norm running-statistic updates in; saving the training
+    // module directly can write statistics one update old.
+    model
+        .valid()
+        .save_into(&mut store)
+        .map_err(|error| anyhow::anyhow!("cannot save checkpoint {}: {error}", path.display()))
+}
+
+/// Reads only the metadata of a checkpoint.
+pub fn read_checkpoint_info(path: &Path) -> anyhow::Result<CheckpointInfo> {
+    let bytes = read_file(path)?;
+    parse_info(&bytes)
+        .with_context(|| format!("{} is not a usable psvmark checkpoint", path.display()))
+}
+
+/// Builds the network described by the checkpoint's config and loads its weights.
+pub fn load_checkpoint(
+    path: &Path,
+    device: &Device,
+) -> anyhow::Result<(SegmentationNet, CheckpointInfo)> {
+    let bytes = read_file(path)?;
+    let load = || -> anyhow::Result<_> {
+        let info = parse_info(&bytes)?;
+        let mut model = SegmentationNet::new(&info.config, device);
+        let mut store = SafetensorsStore::from_bytes(Some(bytes.clone()))
+            .with_from_adapter(PyTorchToBurnAdapter)
+            .allow_partial(true);
+        let result = model
+            .load_from(&mut store)
+            .map_err(|error| anyhow::anyhow!("{error}"))?;
+        ensure!(result.errors.is_empty(), "bad tensors: {:?}", result.errors);
+        ensure!(
+            result.missing.is_empty() && result.unused.is_empty(),
+            "tensors do not match its model config: missing {:?}, unexpected {:?}",
+            result
+                .missing
+                .iter()
+                .map(|(name, _)| name)
+                .collect::<Vec<_>>(),
+            result.unused,
+        );
+        Ok((model, info))
+    };
+    load().with_context(|| format!("cannot load checkpoint {}", path.display()))
+}
+
+fn read_file(path: &Path) -> anyhow::Result<Vec<u8>> {
+    std::fs::read(path).with_context(|| format!("cannot read checkpoint {}", path.display()))
+}
+
+fn parse_info(bytes: &[u8]) -> anyhow::Result<CheckpointInfo> {
+    let (_, header) = SafeTensors::read_metadata(bytes)
+        .map_err(|error| anyhow::anyhow!("not a complete safetensors file ({error:?})"))?;
+    let metadata = header.metadata().clone().unwrap_or_default();
+    let get = |key: &str| metadata.get(key).cloned();
+    match get(KEY_FORMAT) {
+        Some(format) if format == FORMAT => {}
+        Some(other) => bail!("unsupported checkpoint format {other:?} (expected {FORMAT:?})"),
+        None => bail!("a safetensors file without psvmark metadata (not a psvmark checkpoint)"),
+    }
+    let config_json = get(KEY_CONFIG).context("metadata lacks the model config")?;
+    let config =
+        ModelConfig::from_json_str(&config_json).context("bad model config in metadata")?;
+    Ok(CheckpointInfo {
+        config,
+        class_table_json: get(KEY_CLASSES).unwrap_or_else(|| "null".into()),
+        metrics_json: get(KEY_METRICS).unwrap_or_else(|| "null".into()),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::config::{Architecture, VhCombine};
+
+    fn info() -> CheckpointInfo {
+        CheckpointInfo {
+            config: ModelConfig {
+                arch: Architecture::VhHfcn,
+                vh_combine: VhCombine::ConvPlus,
+                width: None,
+                channels: Some([2, 3, 4, 5, 6]),
+                ..Default::default()
+            },
+            class_table_json: r#"[{"index":0,"name":"background"}]"#.into(),
+            metrics_json: r#"{"epoch":3,"miou":0.5}"#.into(),
+        }
+    }
+
+    /// Saves a model whose batch-norm running statistics have moved off their initial values.
+    fn saved(dir: &Path) -> (std::path::PathBuf, SegmentationNet) {
+        let path = dir.join("model.safetensors");
+        let device = Device::flex().autodiff();
+        let model = SegmentationNet::new(&info().config, &device);
+        let input =
+            Tensor::<4>::random([2, 3, 32, 32], burn::tensor::Distribution::Default, &device);
+        let _ = model.forward(input);
+        save_checkpoint(&path, &model, &info()).unwrap();
+        (path, model)
+    }
+
+    #[test]
+    fn round_trip_keeps_weights_and_metadata() {
+        let dir = tempfile::tempdir().unwrap();
+        let (path, model) = saved(dir.path());
+        let device = Device::flex();
+        let (loaded, loaded_info) = load_checkpoint(&path, &device).unwrap();
+        assert_eq!(loaded_info, info());
+        assert_eq!(read_checkpoint_info(&path).unwrap(), info());
+        let input =
+            Tensor::<4>::random([1, 3, 40, 40], burn::tensor::Distribution::Default, &device);
+        let diff = (model.valid().forward(input.clone()).logits - loaded.forward(input).logits)
+            .abs()
+            .max();
+        assert_eq!(diff.into_scalar::<f32>(), 0.0);
+    }
+
+    #[test]
+    fn tensor_names_are_pytorch_style() {
+        let dir = tempfile::tempdir().unwrap();
+        let (path, _) = saved(dir.path());
+        let bytes = std::fs::read(path).unwrap();
+        let names = SafeTensors::deserialize(&bytes)
+            .unwrap()
+            .names()
+            .into_iter()
+            .map(String::from)
+            .collect::<Vec<_>>();
+        for name in [
+            "enc.0.conv1.conv.weight",
+            "enc.0.conv1.bn.weight",
+            "enc.4.conv2.bn.running_var",
+            "vh.vertical.4.conv.weight",
+            "vh.plain.0.bn.bias",
+            "up.0.weight",
+            "dec.4.conv.weight",
+            "pre.2.bias",
+            "fuse.weight",
+        ] {
+            assert!(
+                names.iter().any(|n| n == name),
+                "{name} missing from {names:?}"
+            );
+        }
+        assert!(
+            !names
+                .iter()
+                .any(|n| n.contains("gamma") || n.contains("beta"))
+        );
+    }
+
+    #[test]
+    fn truncated_file_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let (path, _) = saved(dir.path());
+        let bytes = std::fs::read(&path).unwrap();
+        std::fs::write(&path, &bytes[..bytes.len() - 100]).unwrap();
+        let message = format!("{:#}", load_checkpoint(&path, &Device::flex()).unwrap_err());
+        assert!(
+            message.contains("model.safetensors") && message.contains("not a complete safetensors"),
+            "{message}"
+        );
+    }
+
+    #[test]
+    fn foreign_safetensors_file_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("foreign.safetensors");
+        let data = vec![0u8; 16];
+        let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, vec![2, 2], &data)
+            .unwrap();
+        safetensors::serialize_to_file([("backbone.fc.weight", view)], None, &path).unwrap();
+        let message = format!("{:#}", load_checkpoint(&path, &Device::flex()).unwrap_err());
+        assert!(
+            message.contains("foreign.safetensors") && message.contains("not a psvmark checkpoint"),
+            "{message}"
+        );
+
+        // psvmark metadata but tensors of another architecture
+        let (own, _) = saved(dir.path());
+        let mut other = info();
+        other.config.arch = Architecture::Fcn;
+        let mismatched = dir.path().join("mismatched.safetensors");
+        save_checkpoint(
+            &mismatched,
+            &SegmentationNet::new(&other.config, &Device::flex()),
+            &info(),
+        )
+        .unwrap();
+        let message = format!(
+            "{:#}",
+            load_checkpoint(&mismatched, &Device::flex()).unwrap_err()
+        );
+        assert!(
+            message.contains("mismatched.safetensors") && message.contains("do not match"),
+            "{message}"
+        );
+        assert!(load_checkpoint(&own, &Device::flex()).is_ok());
+    }
+
+    #[test]
+    fn non_safetensors_file_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("notes.txt");
+        std::fs::write(&path, "just some text, not a checkpoint").unwrap();
+        let message = format!("{:#}", load_checkpoint(&path, &Device::flex()).unwrap_err());
+        assert!(
+            message.contains("notes.txt") && message.contains("safetensors"),
+            "{message}"
+        );
+        let missing = dir.path().join("absent.safetensors");
+        let message = format!(
+            "{:#}",
+            load_checkpoint(&missing, &Device::flex()).unwrap_err()
+        );
+        assert!(message.contains("absent.safetensors"), "{message}");
+    }
+
+    #[test]
+    fn invalid_metadata_json_is_refused_before_writing() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bad.safetensors");
+        let model = SegmentationNet::new(&info().config, &Device::flex());
+        let bad = CheckpointInfo {
+            metrics_json: "{oops".into(),
+            ..info()
+        };
+        assert!(save_checkpoint(&path, &model, &bad).is_err());
+        assert!(!path.exists());
+    }
+}

@@ -1,0 +1,86 @@
+//! Frame time of the app at the load the issue names: a 1000 x 1000 image with
+//! 500 regions (concave ones included), fill on, one region selected, the cursor
+//! moving over the canvas. A measurement, not a timed assertion:
+//!
+//! `cargo test --release --test app_frame_time -- --ignored --nocapture`
+//!
+//! It reports the CPU time of the egui pass (the app's own code and layout) and of
+//! tessellation (turning shapes into triangles), which is the CPU cost of a frame
+//! before the GPU draws it.
+
+mod app_support;
+
+use app_support::*;
+use psvmark::formats::label_file::LabelFile;
+use std::time::Instant;
+
+const FRAMES: usize = 300;
+
+fn dataset_with_500_regions() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    for sub in ["images", "labels"] {
+        std::fs::create_dir(dir.path().join(sub)).unwrap();
+    }
+    let image = image::RgbImage::from_fn(1000, 1000, |x, y| image::Rgb([(x % 251) as u8, (y % 241) as u8, 90]));
+    image.save(dir.path().join("images/busy.png")).unwrap();
+    let mut labels = LabelFile::new("../images/busy.png", 1000, 1000);
+    let classes = ["parking_slot", "white_solid", "white_dashed", "yellow_solid", "yellow_dashed"];
+    for i in 0..500 {
+        let (x, y) = ((i % 25) as f64 * 40.0, (i / 25) as f64 * 50.0);
+        let points = if i % 2 == 0 {
+            // An L-shaped slot corner: concave, 6 vertices.
+            vec![[x, y], [x + 8.0, y], [x + 8.0, y + 30.0], [x + 35.0, y + 30.0], [x + 35.0, y + 38.0], [x, y + 38.0]]
+        } else {
+            // A slanted lane piece: 10 vertices.
+            (0..5).map(|k| [x + 2.0 * k as f64, y + 10.0 * k as f64]).chain((0..5).rev().map(|k| [x + 12.0 + 2.0 * k as f64, y + 10.0 * k as f64])).collect()
+        };
+        labels.push_region(classes[i % 5], points);
+    }
+    labels.save(&dir.path().join("labels/busy.json")).unwrap();
+    dir
+}
+
+fn report(name: &str, mut times_ms: Vec<f64>) {
+    times_ms.sort_by(f64::total_cmp);
+    let mean = times_ms.iter().sum::<f64>() / times_ms.len() as f64;
+    let p95 = times_ms[times_ms.len() * 95 / 100];
+    println!("{name:>28}: mean {mean:6.2} ms, median {:6.2} ms, p95 {p95:6.2} ms", times_ms[times_ms.len() / 2]);
+}
+
+#[test]
+#[ignore = "a measurement; run with --ignored --nocapture"]
+fn frame_time_with_500_regions() {
+    let dir = dataset_with_500_regions();
+    let mut h = harness(dir.path());
+    assert_eq!(h.state().session.as_ref().unwrap().labels().unwrap().regions.len(), 500);
+    h.state_mut().editor.select(Some(250));
+    let (mut pass, mut tessellate, mut total) = (Vec::new(), Vec::new(), Vec::new());
+    for frame in 0..FRAMES {
+        let t = frame as f64 / FRAMES as f64;
+        h.hover_at(screen(&h, [100.0 + 800.0 * t, 500.0 + 300.0 * (t * 20.0).sin()]));
+        let start = Instant::now();
+        h.step();
+        let after_pass = Instant::now();
+        let output = h.output().clone();
+        let primitives = h.ctx.tessellate(output.shapes, output.pixels_per_point);
+        let end = Instant::now();
+        if frame == 0 {
+            let vertices: usize = primitives
+                .iter()
+                .map(|p| match &p.primitive {
+                    egui::epaint::Primitive::Mesh(mesh) => mesh.vertices.len(),
+                    egui::epaint::Primitive::Callback(_) => 0,
+                })
+                .sum();
+            println!("{} primitives, {vertices} vertices per frame", primitives.len());
+            assert!(vertices > 500 * 6, "every region is drawn");
+        }
+        pass.push((after_pass - start).as_secs_f64() * 1e3);
+        tessellate.push((end - after_pass).as_secs_f64() * 1e3);
+        total.push((end - start).as_secs_f64() * 1e3);
+    }
+    println!("{FRAMES} frames, 1000x1000 image, 500 regions, fill {:.2}, one selected:", h.state().style.fill_opacity);
+    report("egui pass (app + layout)", pass);
+    report("tessellation", tessellate);
+    report("CPU per frame", total);
+}

@@ -1,0 +1,97 @@
+//! Integration tests of the model commands on tiny generated data and tiny models.
+
+use assert_cmd::Command;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+
+fn psvmark() -> Command {
+    Command::cargo_bin("psvmark").unwrap()
+}
+
+fn arg(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+/// A 20-image synthetic dataset at 96 px and a tiny VH-HFCN config.
+fn setup(dir: &Path) -> (PathBuf, PathBuf) {
+    let data = dir.join("data");
+    psvmark().args(["synth", "--out", arg(&data), "--count", "20", "--seed", "4", "--size", "96"]).assert().success();
+    let config = dir.join("tiny.json");
+    std::fs::write(&config, r#"{"arch":"vh-hfcn","vh_kernel":3,"vh_combine":"sum","channels":[2,2,4,4,4],"input_scale":1.0,"num_classes":6}"#).unwrap();
+    (data, config)
+}
+
+fn stderr_of(cmd: &mut Command) -> String {
+    let out = cmd.output().unwrap();
+    assert!(!out.status.success(), "expected failure");
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn train_infer_eval_resume_end_to_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, config) = setup(dir.path());
+    let run = dir.path().join("run");
+    let train = |epochs: &str, resume: bool| {
+        let mut cmd = psvmark();
+        cmd.args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run)])
+            .args(["--epochs", epochs, "--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2"]);
+        if resume {
+            cmd.arg("--resume");
+        }
+        cmd.output().unwrap()
+    };
+    let first = train("1", false);
+    assert!(first.status.success(), "{}", String::from_utf8_lossy(&first.stderr));
+    assert!(String::from_utf8_lossy(&first.stdout).contains("epoch 1: val mIoU"));
+    assert!(run.join("last.safetensors").is_file() && run.join("best.safetensors").is_file());
+    let resumed = train("2", true);
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    let stdout = String::from_utf8_lossy(&resumed.stdout);
+    assert!(stdout.contains("epoch 2: val mIoU") && !stdout.contains("epoch 1:"), "{stdout}");
+
+    let model = run.join("last.safetensors");
+    let pred = dir.path().join("pred");
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&pred), "--overlay"]).assert().success();
+    assert_eq!(std::fs::read_dir(&pred).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count(), 20);
+    assert!(pred.join("overlays/synth_000003.png").is_file());
+    let mask = psvmark::formats::mask_png::read_mask(&pred.join("synth_000003.png")).unwrap();
+    assert_eq!(mask.dimensions(), (96, 96));
+
+    let report = dir.path().join("eval.json");
+    let out = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--out", arg(&report)]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("| model | background | parking_slot |") && table.contains("| pacc | mIoU |"), "{table}");
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(json["summary"]["images"], 6, "the test split of 20 is 6 images");
+}
+
+#[test]
+fn bad_model_inputs_get_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, config) = setup(dir.path());
+    let pred = dir.path().join("pred");
+
+    let truncated = dir.path().join("truncated.safetensors");
+    std::fs::write(&truncated, b"\x40\x00\x00\x00\x00\x00\x00\x00{\"__metadata__\":").unwrap();
+    let err = stderr_of(psvmark().args(["infer", "--model", arg(&truncated), "--images", arg(&data), "--out", arg(&pred)]));
+    assert!(err.contains("truncated.safetensors"), "{err}");
+
+    let foreign = dir.path().join("foreign.bin");
+    std::fs::write(&foreign, b"PK\x03\x04 this is a zip file, not a model").unwrap();
+    let err = stderr_of(psvmark().args(["infer", "--model", arg(&foreign), "--images", arg(&data), "--out", arg(&pred)]));
+    assert!(err.contains("foreign.bin"), "{err}");
+
+    let bad_config = dir.path().join("bad.json");
+    std::fs::write(&bad_config, r#"{"arch":"unet","vh_kernel":9,"vh_combine":"sum","width":0.1,"input_scale":0.5,"num_classes":6}"#).unwrap();
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&bad_config), "--out", arg(&dir.path().join("r"))]));
+    assert!(err.contains("bad.json") && err.contains("unet"), "{err}");
+
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&empty), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]));
+    assert!(err.contains("no images"), "{err}");
+    let err = stderr_of(psvmark().args(["infer", "--images", arg(&empty), "--out", arg(&pred), "--model", arg(&truncated)]));
+    assert!(err.contains("truncated.safetensors"), "{err}");
+}
