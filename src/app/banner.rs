@@ -1,7 +1,7 @@
 //! A strip above the canvas for what needs the labeler's attention: a broken label
 //! file, a file changed by another program, or a mask that can become polygons.
 
-use super::app::PsvApp;
+use super::psv_app::PsvApp;
 use super::document::Problem;
 use egui::{Color32, Ui};
 

@@ -1,7 +1,7 @@
 //! The image canvas: zoom and pan, drawing and editing regions with the mouse,
 //! and painting the image, the regions and the handles.
 
-use super::app::PsvApp;
+use super::psv_app::PsvApp;
 use super::edit;
 use super::editor::{Drag, Selection, Tool};
 use super::region_painter::{HANDLE_RADIUS, class_color, edges};
@@ -52,10 +52,10 @@ impl PsvApp {
         let Some(session) = self.session.as_ref() else { return };
         let Some(labels) = session.labels() else { return };
         self.painter.paint_regions(&painter, &self.view, labels, &session.classes, &self.style);
-        if let Some(selection) = self.editor.selection {
-            if let Some(region) = labels.regions.get(selection.region) {
-                self.painter.paint_selection(&painter, &self.view, region, selection.vertex);
-            }
+        if let Some(selection) = self.editor.selection
+            && let Some(region) = labels.regions.get(selection.region)
+        {
+            self.painter.paint_selection(&painter, &self.view, region, selection.vertex);
         }
         let cursor = response.hover_pos().map(|p| self.snapped(ui, labels, self.view.to_image(p), None));
         let color = class_color(&session.classes, self.editor.class);
@@ -86,18 +86,19 @@ impl PsvApp {
                 self.begin_drag(self.view.to_image(origin), now);
             }
         }
-        if response.dragged_by(PointerButton::Primary) {
-            if let Some(pos) = response.interact_pointer_pos() {
-                self.continue_drag(ui, self.view.to_image(pos), now);
-            }
+        if response.dragged_by(PointerButton::Primary)
+            && let Some(pos) = response.interact_pointer_pos()
+        {
+            self.continue_drag(ui, self.view.to_image(pos), now);
         }
         if response.drag_stopped() {
             self.end_drag();
         }
-        if response.clicked_by(PointerButton::Primary) && !space {
-            if let Some(pos) = response.interact_pointer_pos() {
-                self.click(ui, self.view.to_image(pos), shift, response.double_clicked(), now);
-            }
+        if response.clicked_by(PointerButton::Primary)
+            && !space
+            && let Some(pos) = response.interact_pointer_pos()
+        {
+            self.click(ui, self.view.to_image(pos), shift, response.double_clicked(), now);
         }
     }
 

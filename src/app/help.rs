@@ -1,7 +1,7 @@
 //! The shortcut window (F1 or ?): every key from the action table and every mouse gesture.
 
 use super::actions::{MOUSE_HELP, SHORTCUTS};
-use super::app::PsvApp;
+use super::psv_app::PsvApp;
 
 impl PsvApp {
     pub(super) fn help_ui(&mut self, ctx: &egui::Context) {

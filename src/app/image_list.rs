@@ -2,7 +2,7 @@
 //! previous / next.
 
 use super::actions::Action;
-use super::app::{PsvApp, hint};
+use super::psv_app::{PsvApp, hint};
 use super::session::Status;
 use egui::{Color32, RichText, Ui};
 
@@ -18,7 +18,7 @@ pub fn status_color(status: Status) -> Color32 {
 }
 
 impl PsvApp {
-    pub(super) fn image_list_ui(&mut self, ui: &mut Ui) {
+    pub(super) fn image_list_ui(&mut self, ui: &mut Ui, now: f64) {
         let Some(session) = self.session.as_ref() else {
             ui.label("No folder open");
             return;
@@ -42,10 +42,10 @@ impl PsvApp {
         });
         ui.horizontal(|ui| {
             if ui.button("< Previous").on_hover_text(hint(ui, Action::PreviousImage)).clicked() {
-                self.apply(Action::PreviousImage, 0.0);
+                self.apply(Action::PreviousImage, now);
             }
             if ui.button("Next >").on_hover_text(hint(ui, Action::NextImage)).clicked() {
-                self.apply(Action::NextImage, 0.0);
+                self.apply(Action::NextImage, now);
             }
         });
         ui.separator();

@@ -6,7 +6,7 @@
 //! file, that draw that state and turn input into [`actions::Action`]s and edits.
 
 pub mod actions;
-mod app;
+mod psv_app;
 mod banner;
 mod canvas;
 pub mod document;
@@ -24,7 +24,7 @@ mod status_bar;
 mod toolbar;
 pub mod view;
 
-pub use app::{ImageFilter, PsvApp};
+pub use psv_app::{ImageFilter, PsvApp};
 
 use std::path::Path;
 

@@ -1,7 +1,7 @@
 //! The right panel: class visibility, and every region of the image with its
 //! class, vertex count and area; clicking a row selects the region.
 
-use super::app::PsvApp;
+use super::psv_app::PsvApp;
 use super::region_painter::class_color;
 use crate::geometry::polygon::area;
 use egui::{RichText, Ui};

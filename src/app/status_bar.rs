@@ -1,7 +1,7 @@
 //! The bottom bar: what the current tool expects next, the cursor in pixels and
 //! in centimetres from the car centre, zoom, save state and frame time.
 
-use super::app::PsvApp;
+use super::psv_app::PsvApp;
 use super::document::Problem;
 use egui::Ui;
 

@@ -1,7 +1,7 @@
 //! The top bar: folder, tools, classes, lane width, overlay style, undo, done, help.
 
 use super::actions::Action;
-use super::app::{PsvApp, hint};
+use super::psv_app::{PsvApp, hint};
 use super::editor::Tool;
 use super::region_painter::class_color;
 use egui::{Button, RichText, Ui};
@@ -53,10 +53,10 @@ impl PsvApp {
     }
 
     fn folder_buttons(&mut self, ui: &mut Ui) {
-        if ui.button("Open…").on_hover_text("Open a dataset folder or a folder of images").clicked() {
-            if let Some(folder) = rfd::FileDialog::new().set_title("Open a PSV dataset folder").pick_folder() {
-                self.open_folder(&folder);
-            }
+        if ui.button("Open…").on_hover_text("Open a dataset folder or a folder of images").clicked()
+            && let Some(folder) = rfd::FileDialog::new().set_title("Open a PSV dataset folder").pick_folder()
+        {
+            self.open_folder(&folder);
         }
         let mut chosen = None;
         ui.menu_button("Recent", |ui| {

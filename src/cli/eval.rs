@@ -6,7 +6,7 @@ use psvmark::dataset::{Dataset, MaskFolder};
 use psvmark::model::backend::Backend;
 use psvmark::model::infer::Predictor;
 use psvmark::model::predict_folder::{default_model_path, predict_images};
-use psvmark::report::{self, ReportFiles, ReportOptions, table_iii};
+use psvmark::report::{self, ReportOptions, table_iii};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -18,21 +18,14 @@ pub struct EvalArgs {
     /// Labelled dataset folder
     #[arg(long)]
     data: PathBuf,
-    /// JSON report
-    #[arg(long)]
-    out: PathBuf,
+    #[command(flatten)]
+    outputs: super::report::ReportOutputs,
     /// Which split to score: train, val, test or all
     #[arg(long, default_value = "test")]
     split: String,
     /// Keep the predicted masks here (default: a temp folder)
     #[arg(long)]
     pred_out: Option<PathBuf>,
-    #[arg(long)]
-    csv: Option<PathBuf>,
-    #[arg(long)]
-    md: Option<PathBuf>,
-    #[arg(long)]
-    html: Option<PathBuf>,
     /// flex (default, fast) or ndarray
     #[arg(long, default_value = "flex")]
     backend: Backend,
@@ -60,8 +53,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     labels.files.retain(|stem, _| stems.contains(stem));
     let predictions = MaskFolder::open(&pred_dir)?;
     let report = report::evaluate(&labels, &predictions, &classes, &ReportOptions::default(), &|| {})?;
-    let files = ReportFiles { json: Some(&args.out), csv: args.csv.as_deref(), markdown: args.md.as_deref(), html: args.html.as_deref() };
-    report::write_files(&report, &files, &labels, &predictions, &classes)?;
+    report::write_files(&report, &args.outputs.files(), &labels, &predictions, &classes)?;
     let name = model.file_stem().unwrap_or_default().to_string_lossy().into_owned();
     println!("{} images of the {} split of {}:\n", report.summary.images, args.split, args.data.display());
     print!("{}", table_iii(&[(name.as_str(), &report)]));

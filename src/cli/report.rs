@@ -16,18 +16,8 @@ pub struct ReportArgs {
     /// Predictions: a folder of index masks (.png) or of polygon label files (to compare two labelers)
     #[arg(long)]
     pred: PathBuf,
-    /// JSON report (full detail)
-    #[arg(long)]
-    out: PathBuf,
-    /// CSV with one row per image
-    #[arg(long)]
-    csv: Option<PathBuf>,
-    /// Markdown summary in the paper's Table III layout
-    #[arg(long)]
-    md: Option<PathBuf>,
-    /// Self-contained HTML page with charts
-    #[arg(long)]
-    html: Option<PathBuf>,
+    #[command(flatten)]
+    outputs: ReportOutputs,
     /// Skip and list unmatched, unreadable or mis-sized files instead of failing
     #[arg(long)]
     allow_missing: bool,
@@ -37,6 +27,29 @@ pub struct ReportArgs {
     /// Class table (default: the dataset's classes.json, else the bundled one)
     #[arg(long)]
     classes: Option<PathBuf>,
+}
+
+/// The report files, shared by `report` and `eval`.
+#[derive(Args)]
+pub struct ReportOutputs {
+    /// JSON report (full detail)
+    #[arg(long)]
+    pub out: PathBuf,
+    /// CSV with one row per image
+    #[arg(long)]
+    pub csv: Option<PathBuf>,
+    /// Markdown summary in the paper's Table III layout
+    #[arg(long)]
+    pub md: Option<PathBuf>,
+    /// Self-contained HTML page with charts
+    #[arg(long)]
+    pub html: Option<PathBuf>,
+}
+
+impl ReportOutputs {
+    pub fn files(&self) -> ReportFiles<'_> {
+        ReportFiles { json: Some(&self.out), csv: self.csv.as_deref(), markdown: self.md.as_deref(), html: self.html.as_deref() }
+    }
 }
 
 pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
@@ -58,8 +71,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
         }
         Err(ReportError::Input(e)) => return Err(e.into()),
     };
-    let files = ReportFiles { json: Some(&args.out), csv: args.csv.as_deref(), markdown: args.md.as_deref(), html: args.html.as_deref() };
-    report::write_files(&report, &files, &labels, &predictions, &classes).context("writing the report")?;
+    report::write_files(&report, &args.outputs.files(), &labels, &predictions, &classes).context("writing the report")?;
     let s = &report.summary;
     println!(
         "{} images: mIoU {} %, pixel accuracy {} %, mean pixel accuracy {} %",

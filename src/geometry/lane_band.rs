@@ -17,7 +17,7 @@ pub fn lane_band(centre: &[Point], width: f64) -> Option<Vec<Point>> {
         }
         kept
     });
-    if line.len() < 2 || !(width > 0.0) {
+    if line.len() < 2 || width.is_nan() || width <= 0.0 {
         return None;
     }
     let half = width / 2.0;

@@ -109,10 +109,10 @@ impl PsvApp {
         self.settings.band_widths_cm = self.editor.band_widths;
         self.settings.fill_opacity = self.style.fill_opacity;
         self.settings.outline_only = self.style.outline_only;
-        if let Some(path) = &self.settings_path {
-            if let Err(error) = self.settings.save(path) {
-                self.message = Some(format!("settings not saved: {error}"));
-            }
+        if let Some(path) = &self.settings_path
+            && let Err(error) = self.settings.save(path)
+        {
+            self.message = Some(format!("settings not saved: {error}"));
         }
     }
 
@@ -221,10 +221,10 @@ impl PsvApp {
             }
             Action::Paste => self.paste(self.clipboard.clone(), now),
             Action::Duplicate => {
-                if let Some(region) = self.selected_region() {
-                    if let Some(last) = self.edit(now, |labels| edit::add_copies(labels, &[region], [COPY_OFFSET_PX; 2])).flatten() {
-                        self.editor.select(Some(last));
-                    }
+                if let Some(region) = self.selected_region()
+                    && let Some(last) = self.edit(now, |labels| edit::add_copies(labels, &[region], [COPY_OFFSET_PX; 2])).flatten()
+                {
+                    self.editor.select(Some(last));
                 }
             }
             Action::Fit => self.view.fit_pending = true,
@@ -326,7 +326,7 @@ impl PsvApp {
         }
         egui::Panel::top("toolbar").show(ui, |ui| self.toolbar_ui(ui, now));
         egui::Panel::bottom("status_bar").show(ui, |ui| self.status_bar_ui(ui));
-        egui::Panel::left("image_list").default_size(230.0).resizable(true).show(ui, |ui| self.image_list_ui(ui));
+        egui::Panel::left("image_list").default_size(230.0).resizable(true).show(ui, |ui| self.image_list_ui(ui, now));
         egui::Panel::right("region_list").default_size(300.0).resizable(true).show(ui, |ui| self.region_list_ui(ui, now));
         egui::CentralPanel::default().frame(egui::Frame::NONE).show(ui, |ui| {
             self.banner_ui(ui, now);
