@@ -4,7 +4,7 @@ use psvmark::ClassTable;
 use psvmark::model::backend::Backend;
 use psvmark::model::config::ModelConfig;
 use psvmark::model::data::DatasetSamples;
-use psvmark::model::loss::LossKind;
+use psvmark::model::loss::{Cost, LossKind};
 use psvmark::model::train::{SampleSource, TrainEvent, TrainOptions, train};
 use psvmark::report::percent;
 use std::path::PathBuf;
@@ -42,6 +42,9 @@ pub struct TrainArgs {
     /// Cost function: paper (class-weighted squared error, Eq. 1-2) or ce (weighted cross-entropy)
     #[arg(long, default_value = "paper")]
     loss: String,
+    /// Class weight = proportion^-power (paper: 1.0; 0.5 = inverse square root; 0 = unweighted)
+    #[arg(long, default_value_t = Cost::default().class_weight_power)]
+    class_weight_power: f32,
     #[arg(long, default_value_t = TrainOptions::default().seed)]
     seed: u64,
     /// Cap on steps per epoch (quick experiments)
@@ -54,11 +57,13 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let classes = ClassTable::for_dataset(&args.data)?;
     let train_set = DatasetSamples::split(&args.data, "train", &classes)?;
     let val_set = DatasetSamples::split(&args.data, "val", &classes)?;
-    let loss = match args.loss.as_str() {
+    let kind = match args.loss.as_str() {
         "paper" => LossKind::PaperWeightedL2,
         "ce" => LossKind::CrossEntropy,
         other => anyhow::bail!("unknown loss `{other}` (expected paper or ce)"),
     };
+    anyhow::ensure!((0.0..=1.0).contains(&args.class_weight_power), "--class-weight-power must be in 0..=1");
+    let loss = Cost { kind, class_weight_power: args.class_weight_power };
     let options = TrainOptions {
         epochs: args.epochs,
         batch_size: args.batch,

@@ -92,13 +92,33 @@ fn area_weights(source: u32, destination: u32) -> Vec<Vec<(u32, f32)>> {
         .collect()
 }
 
-/// Per-pixel weights `[batch, 1, h, w]`: w_c of each pixel's class (mixed for soft targets).
-pub fn pixel_weights(target: Tensor<4>) -> Tensor<4> {
+/// The cost function: which per-pixel error, and how strongly rare classes are weighted.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Cost {
+    pub kind: LossKind,
+    /// Class weight = proportion^(-power), normalised so pixel weights average 1 per image:
+    /// 1.0 is the paper's inverse proportion, 0.5 the gentler inverse square root (fewer
+    /// false positives on thin markings), 0.0 no class weighting.
+    pub class_weight_power: f32,
+}
+
+impl Default for Cost {
+    /// The paper's cost: class-weighted squared error with inverse-proportion weights.
+    fn default() -> Self {
+        Self { kind: LossKind::PaperWeightedL2, class_weight_power: 1.0 }
+    }
+}
+
+/// Per-pixel weights `[batch, 1, h, w]`: w_c of each pixel's class (mixed for soft targets),
+/// w_c = p_c^(-power) / sum over present classes of p^(1 - power), so that sum_c p_c w_c = 1.
+/// With power 1 this is the paper's w_c = 1 / (K p_c).
+pub fn pixel_weights(target: Tensor<4>, power: f32) -> Tensor<4> {
     let [batch, classes, _, _] = target.dims();
     let proportions = target.clone().mean_dims(&[2, 3]); // [batch, classes, 1, 1]
     let present = proportions.clone().greater_elem(0.0).float();
-    let present_count = present.clone().sum_dim(1); // [batch, 1, 1, 1], >= 1 for a real label
-    let class_weights = present / (present_count * proportions.clamp_min(MIN_CLASS_PROPORTION));
+    let floored = proportions.clamp_min(MIN_CLASS_PROPORTION);
+    let normaliser = (present.clone() * floored.clone().powf_scalar(1.0 - power)).sum_dim(1); // [batch, 1, 1, 1]
+    let class_weights = present * floored.powf_scalar(-power) / normaliser;
     debug_assert_eq!(class_weights.dims(), [batch, classes, 1, 1]);
     (target * class_weights).sum_dim(1)
 }
@@ -118,8 +138,9 @@ pub fn weighted_loss(
 }
 
 /// Eq. 1: loss of the final output plus λ_i times the loss of each pre-output.
-pub fn total_loss(output: NetOutput, target: Tensor<4>, kind: LossKind) -> Tensor<1> {
-    let weights = pixel_weights(target.clone());
+pub fn total_loss(output: NetOutput, target: Tensor<4>, cost: Cost) -> Tensor<1> {
+    let kind = cost.kind;
+    let weights = pixel_weights(target.clone(), cost.class_weight_power);
     let final_loss = weighted_loss(output.logits, target.clone(), weights.clone(), kind);
     output.pre_outputs.into_iter().fold(final_loss, |sum, pre| {
         sum + weighted_loss(pre, target.clone(), weights.clone(), kind)
@@ -157,20 +178,30 @@ mod tests {
         let device = Device::flex();
         let (_, target) = case(&device);
         // p0 = 2/3, p1 = 1/3, K = 2: w0 = 1 / (2 * 2/3) = 0.75, w1 = 1 / (2 * 1/3) = 1.5
-        let weights = pixel_weights(target)
+        let weights = pixel_weights(target.clone(), 1.0)
             .into_data()
             .try_to_vec::<f32>()
             .unwrap();
         for (got, want) in weights.iter().zip([0.75, 0.75, 1.5]) {
             assert!((got - want).abs() < 1e-6, "{weights:?}");
         }
+        // power 0.5: w_c = p_c^-0.5 / (sqrt(2/3) + sqrt(1/3)), still averaging 1 over pixels
+        let norm = (2f32 / 3.0).sqrt() + (1f32 / 3.0).sqrt();
+        let gentle = pixel_weights(target.clone(), 0.5).into_data().try_to_vec::<f32>().unwrap();
+        for (got, want) in gentle.iter().zip([(1.5f32).sqrt() / norm, (1.5f32).sqrt() / norm, 3f32.sqrt() / norm]) {
+            assert!((got - want).abs() < 1e-5, "{gentle:?}");
+        }
+        assert!((gentle.iter().sum::<f32>() / 3.0 - 1.0).abs() < 1e-5);
+        // power 0: no class weighting
+        let flat = pixel_weights(target, 0.0).into_data().try_to_vec::<f32>().unwrap();
+        assert!(flat.iter().all(|w| (w - 1.0).abs() < 1e-6), "{flat:?}");
         // a single-class image: that class gets weight 1, the absent one 0
         let uniform = Tensor::<4>::from_data(
             TensorData::new(vec![0.0f32, 0.0, 1.0, 1.0], [1, 2, 1, 2]),
             &device,
         );
         assert_eq!(
-            pixel_weights(uniform)
+            pixel_weights(uniform, 1.0)
                 .into_data()
                 .try_to_vec::<f32>()
                 .unwrap(),
@@ -209,7 +240,7 @@ mod tests {
         let loss = weighted_loss(
             logits,
             target.clone(),
-            pixel_weights(target),
+            pixel_weights(target, 1.0),
             LossKind::PaperWeightedL2,
         );
         assert!((value(loss) - 0.19625).abs() < 1e-6);
@@ -223,7 +254,7 @@ mod tests {
         let loss = weighted_loss(
             logits,
             target.clone(),
-            pixel_weights(target),
+            pixel_weights(target, 1.0),
             LossKind::CrossEntropy,
         );
         assert!((value(loss) - want).abs() < 1e-6);
@@ -237,7 +268,7 @@ mod tests {
             logits: logits.clone(),
             pre_outputs: vec![logits.clone(); 5],
         };
-        let loss = total_loss(output, target, LossKind::PaperWeightedL2);
+        let loss = total_loss(output, target, Cost::default());
         assert!((value(loss) - 6.0 * 0.19625).abs() < 1e-5);
     }
 }

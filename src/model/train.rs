@@ -32,7 +32,7 @@ use super::{
     backend::Backend,
     config::ModelConfig,
     infer::{Predictor, images_to_tensor, resize_for_network},
-    loss::{LossKind, label_targets, total_loss},
+    loss::{Cost, label_targets, total_loss},
     network::SegmentationNet,
     weights::{CheckpointInfo, save_checkpoint},
 };
@@ -56,7 +56,7 @@ pub struct TrainOptions {
     /// Side of the random square crop taken at full resolution, before `input_scale`;
     /// `None` trains on whole images (they must then share one size).
     pub crop_size: Option<u32>,
-    pub loss: LossKind,
+    pub loss: Cost,
     pub seed: u64,
     pub backend: Backend,
     pub out_dir: PathBuf,
@@ -79,7 +79,7 @@ impl Default for TrainOptions {
             batch_size: 10,
             learning_rate: 1e-4,
             crop_size: Some(512),
-            loss: LossKind::PaperWeightedL2,
+            loss: Cost::default(),
             seed: 42,
             backend: Backend::Flex,
             out_dir: PathBuf::from("runs/vh-hfcn"),
@@ -271,9 +271,9 @@ pub fn train_step(
     images: Tensor<4>,
     targets: Tensor<4>,
     learning_rate: f64,
-    loss_kind: LossKind,
+    cost: Cost,
 ) -> (SegmentationNet, f64) {
-    let loss = total_loss(model.forward(images), targets, loss_kind);
+    let loss = total_loss(model.forward(images), targets, cost);
     let loss_value = loss.clone().into_scalar::<f64>();
     let gradients = GradientsParams::from_grads(loss.backward(), &model);
     (optimizer.step(learning_rate, model, gradients), loss_value)
