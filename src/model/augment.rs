@@ -74,6 +74,9 @@ impl SplitMix64 {
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AugmentOptions {
     pub flips: bool,
+    /// Random zoom: the crop window is `crop * s` pixels for s uniform in this range, then
+    /// resized to `crop`, so markings appear at other widths (other cameras and cm per pixel).
+    pub scale: (f64, f64),
     /// Brightness offset, a fraction of full scale: uniform in ±this.
     pub brightness: f64,
     /// Contrast factor 1 ± this.
@@ -92,6 +95,7 @@ impl Default for AugmentOptions {
     fn default() -> Self {
         Self {
             flips: true,
+            scale: (0.7, 1.4),
             brightness: 0.15,
             contrast: 0.2,
             colour: 0.05,
@@ -107,6 +111,7 @@ impl AugmentOptions {
     pub fn none() -> Self {
         Self {
             flips: false,
+            scale: (1.0, 1.0),
             brightness: 0.0,
             contrast: 0.0,
             colour: 0.0,
@@ -128,7 +133,17 @@ pub fn augment(
     rng: &mut SplitMix64,
 ) -> (RgbImage, GrayImage) {
     let (mut image, mut label) = match crop {
-        Some(size) => random_crop(image, label, size, rng),
+        Some(size) => {
+            let (low, high) = options.scale;
+            let window = ((size as f64 * rng.uniform(low, high)).round() as u32).max(1);
+            let (image, label) = random_crop(image, label, window, rng);
+            if window == size {
+                (image, label)
+            } else {
+                use image::imageops::{FilterType, resize};
+                (resize(&image, size, size, FilterType::Triangle), resize(&label, size, size, FilterType::Nearest))
+            }
+        }
         None => (image.clone(), label.clone()),
     };
     if options.flips {
@@ -256,6 +271,20 @@ mod tests {
                 assert_eq!(class[0] == 2, pixel[0] < 30);
             }
         }
+    }
+
+    #[test]
+    fn zoom_keeps_the_crop_size_and_scales_markings() {
+        let (image, label) = sample();
+        let zoom_in = AugmentOptions { scale: (0.5, 0.5), ..AugmentOptions::none() };
+        let (out_image, out_label) = augment(&image, &label, Some(16), &zoom_in, &mut SplitMix64::new(3));
+        assert_eq!((out_image.dimensions(), out_label.dimensions()), ((16, 16), (16, 16)));
+        // An 8-pixel window blown up to 16: each source column becomes two, labels stay classes.
+        assert!(out_label.pixels().all(|p| p[0] == 0 || p[0] == 2));
+        let zoom_out = AugmentOptions { scale: (2.0, 2.0), ..AugmentOptions::none() };
+        let (_, small) = augment(&image, &label, Some(16), &zoom_out, &mut SplitMix64::new(3));
+        let marked = |l: &GrayImage| l.pixels().filter(|p| p[0] == 2).count();
+        assert!(marked(&small) < marked(&out_label) || marked(&out_label) == 0);
     }
 
     #[test]

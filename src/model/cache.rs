@@ -1,0 +1,154 @@
+//! Predictions cached on disk next to a dataset: `predictions/<model-name>/<stem>.png`,
+//! the same index masks `psvmark infer` writes, so `psvmark report --pred` reads them.
+//!
+//! A prediction is reused only when it was made by a model file with the same
+//! content: `.psvmark-cache.json` in the folder maps each stem to the fingerprint
+//! (length and FNV-1a hash) of the checkpoint that made it. Masks without an entry
+//! (written by `infer`, or by an older model) are never trusted, never deleted:
+//! they are overwritten when the model runs on that image again.
+
+use super::infer::Predictor;
+use crate::atomic::{create_dir, write_atomic};
+use crate::dataset::{MaskFolder, MaskKind};
+use crate::error::{Error, Result};
+use crate::formats::mask_png::{read_mask, write_mask};
+use image::GrayImage;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// The folder under a dataset root that holds one sub-folder per model.
+pub const PREDICTIONS_DIR: &str = "predictions";
+/// Which model file made each cached mask; its leading dot keeps it out of stem listings.
+const STAMP_FILE: &str = ".psvmark-cache.json";
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+struct Stamps {
+    /// Stem -> fingerprint of the model file that wrote its mask.
+    masks: BTreeMap<String, String>,
+}
+
+#[derive(Debug, Clone)]
+pub struct PredictionCache {
+    pub dir: PathBuf,
+    fingerprint: String,
+    stamps: Stamps,
+}
+
+/// A model's name in the cache and the app: its file name without the extension.
+pub fn model_name(model_path: &Path) -> String {
+    model_path.file_stem().map_or_else(|| "model".to_string(), |s| s.to_string_lossy().to_string())
+}
+
+/// Identifies a model file's content: its length and 64-bit FNV-1a hash, in hex.
+pub fn fingerprint(model_path: &Path) -> Result<String> {
+    let bytes = std::fs::read(model_path).map_err(|e| Error::io(model_path, e))?;
+    let hash = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+    Ok(format!("{:x}-{hash:016x}", bytes.len()))
+}
+
+impl PredictionCache {
+    /// The cache of `model_path`'s predictions under `dataset_root`, named `name`
+    /// (usually [`model_name`]). Nothing is written until the first [`Self::store`].
+    pub fn open(dataset_root: &Path, name: &str, model_path: &Path) -> Result<Self> {
+        let dir = dataset_root.join(PREDICTIONS_DIR).join(name);
+        let stamp_path = dir.join(STAMP_FILE);
+        let stamps = match std::fs::read_to_string(&stamp_path) {
+            // An unreadable stamp file only means nothing is known to be fresh.
+            Ok(text) => serde_json::from_str(&text).unwrap_or_default(),
+            Err(_) => Stamps::default(),
+        };
+        Ok(Self { dir, fingerprint: fingerprint(model_path)?, stamps })
+    }
+
+    pub fn mask_path(&self, stem: &str) -> PathBuf {
+        self.dir.join(format!("{stem}.png"))
+    }
+
+    /// Whether `stem` has a mask made by this very model file.
+    pub fn is_fresh(&self, stem: &str) -> bool {
+        self.stamps.masks.get(stem) == Some(&self.fingerprint) && self.mask_path(stem).is_file()
+    }
+
+    /// The fresh prediction of `stem`, if there is one.
+    pub fn load(&self, stem: &str) -> Option<Result<GrayImage>> {
+        self.is_fresh(stem).then(|| read_mask(&self.mask_path(stem)))
+    }
+
+    /// Writes `mask` as the prediction of `stem` (atomically), then records it as fresh.
+    pub fn store(&mut self, stem: &str, mask: &GrayImage) -> Result<()> {
+        create_dir(&self.dir)?;
+        write_mask(&self.mask_path(stem), mask)?;
+        self.stamps.masks.insert(stem.to_string(), self.fingerprint.clone());
+        let text = serde_json::to_string_pretty(&self.stamps).expect("stamps always serialize");
+        write_atomic(&self.dir.join(STAMP_FILE), text.as_bytes())
+    }
+
+    /// The fresh predictions only, as a folder to score.
+    pub fn fresh_masks(&self) -> MaskFolder {
+        let files = self.stamps.masks.keys().filter(|s| self.is_fresh(s)).map(|s| (s.clone(), self.mask_path(s))).collect();
+        MaskFolder { dir: self.dir.clone(), kind: MaskKind::IndexMasks, files }
+    }
+
+    /// Masks in the folder that this model file did not make (older model, `infer`).
+    pub fn stale_count(&self) -> usize {
+        let all = crate::dataset::files_by_stem(&self.dir, &["png"]).unwrap_or_default();
+        all.keys().filter(|s| !self.is_fresh(s)).count()
+    }
+
+    /// Predicts every image of `images` (stem, path) that has no fresh prediction.
+    /// `on_image(stem, reused)` runs after each image; returning `false` stops (cancel).
+    /// Returns how many images it predicted (reused ones not counted).
+    pub fn predict_missing(
+        &mut self,
+        predictor: &Predictor,
+        images: &[(String, PathBuf)],
+        on_image: &mut dyn FnMut(&str, bool) -> bool,
+    ) -> anyhow::Result<usize> {
+        let mut predicted = 0;
+        for (stem, path) in images {
+            let reused = self.is_fresh(stem);
+            if !reused {
+                let image = image::open(path).map_err(|e| Error::image(path, e))?.to_rgb8();
+                let mask = predictor.predict(&image).map_err(|e| anyhow::anyhow!("{}: inference failed: {e}", path.display()))?;
+                self.store(stem, &mask)?;
+                predicted += 1;
+            }
+            if !on_image(stem, reused) {
+                break;
+            }
+        }
+        Ok(predicted)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_prediction_is_fresh_only_for_the_model_file_that_made_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let model = dir.path().join("m.safetensors");
+        std::fs::write(&model, b"weights v1").unwrap();
+        let mut cache = PredictionCache::open(dir.path(), &model_name(&model), &model).unwrap();
+        assert_eq!(cache.dir, dir.path().join("predictions/m"));
+        assert!(cache.load("a").is_none());
+        let mask = GrayImage::from_raw(2, 1, vec![0, 3]).unwrap();
+        cache.store("a", &mask).unwrap();
+        assert_eq!(cache.load("a").unwrap().unwrap(), mask);
+        // A mask that `infer` wrote is not trusted.
+        write_mask(&cache.mask_path("b"), &mask).unwrap();
+        assert!(!cache.is_fresh("b"));
+        assert_eq!(cache.fresh_masks().files.keys().collect::<Vec<_>>(), ["a"]);
+        assert_eq!(cache.stale_count(), 1);
+
+        // Reopened with the same file: still fresh. With changed weights: stale, but kept on disk.
+        assert!(PredictionCache::open(dir.path(), "m", &model).unwrap().is_fresh("a"));
+        std::fs::write(&model, b"weights v2").unwrap();
+        let changed = PredictionCache::open(dir.path(), "m", &model).unwrap();
+        assert!(!changed.is_fresh("a"));
+        assert!(changed.mask_path("a").is_file());
+        assert_eq!(MaskFolder::open(&changed.dir).unwrap().files.len(), 2, "the stamp file is not a mask");
+    }
+}
