@@ -8,7 +8,11 @@ use crate::dataset::{IMAGE_EXTENSIONS, MaskFolder, MaskKind, files_by_stem};
 use crate::error::{Error, Result};
 use crate::formats::coco::{self, CocoImage};
 use crate::formats::label_file::LabelFile;
+use crate::formats::overlay::{colorize, overlay};
 use crate::formats::{labelme, mask_png};
+
+/// Opacity of the class colours in overlay exports: markings stay readable underneath.
+const OVERLAY_OPACITY: f32 = 0.6;
 use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
 use std::path::{Path, PathBuf};
 
@@ -25,6 +29,9 @@ pub enum TargetFormat {
     Labelme,
     Masks,
     Coco,
+    /// Colour PNGs: the image with the labels blended in the class colours
+    /// (on black when the image is not found).
+    Overlay,
 }
 
 /// One image's labels, with the image file when it was found.
@@ -123,6 +130,17 @@ pub fn write_target(format: TargetFormat, items: &[LabelledImage], out: &Path, c
         TargetFormat::Masks => {
             for item in items {
                 mask_png::write_mask(&out.join(format!("{}.png", item.stem)), &item.labels.to_mask(classes))?;
+            }
+        }
+        TargetFormat::Overlay => {
+            for item in items {
+                let mask = item.labels.to_mask(classes);
+                let image = item.image.as_ref().and_then(|p| image::open(p).ok()).map(|i| i.to_rgb8()).filter(|i| i.dimensions() == mask.dimensions());
+                let colours = match image {
+                    Some(image) => overlay(&image, &mask, classes, OVERLAY_OPACITY),
+                    None => colorize(&mask, classes),
+                };
+                mask_png::write_png(&out.join(format!("{}.png", item.stem)), &image::DynamicImage::ImageRgb8(colours))?;
             }
         }
         TargetFormat::Coco => {

@@ -244,6 +244,17 @@ fn labelme_and_coco_round_trip() {
         assert_eq!(a.to_mask(&classes), b.to_mask(&classes));
     }
 
+    let overlays = dir.path().join("overlays");
+    psvmark().args(["convert", "--from", "psvmark", "--to", "overlay", "--in", data.to_str().unwrap(), "--out", overlays.to_str().unwrap()]).assert().success();
+    let overlay = image::open(overlays.join("synth_000000.png")).unwrap().to_rgb8();
+    let photo = image::open(data.join("images/synth_000000.jpg")).unwrap().to_rgb8();
+    let mask = read_mask(&data.join("masks/synth_000000.png")).unwrap();
+    let (marked, plain) = mask.enumerate_pixels().fold((0, 0), |(m, p), (x, y, v)| {
+        let same = overlay.get_pixel(x, y) == photo.get_pixel(x, y);
+        if v[0] == 0 { (m, p + same as u32) } else { (m + !same as u32, p) }
+    });
+    assert!(marked > 0 && plain as usize == mask.pixels().filter(|v| v[0] == 0).count(), "background keeps the image, markings are coloured");
+
     let coco = dir.path().join("coco");
     psvmark().args(["convert", "--from", "psvmark", "--to", "coco", "--in", data.to_str().unwrap(), "--out", coco.to_str().unwrap()]).assert().success();
     let c = read_json(&coco.join("annotations.json"));

@@ -242,6 +242,27 @@ mod tests {
     }
 
     #[test]
+    fn the_published_schema_describes_what_we_write() {
+        let schema: Value = serde_json::from_str(include_str!("../../labels/label-file.schema.json")).unwrap();
+        assert_eq!(schema["properties"]["format"]["const"], LABEL_FORMAT);
+        assert_eq!(schema["properties"]["version"]["const"], LABEL_VERSION);
+        let mut file = sample();
+        file.done = true;
+        file.regions[0].note = Some("n".into());
+        file.regions[0].source = Some("model:x".into());
+        file.regions[0].hidden = true;
+        file.regions[0].locked = true;
+        let written = serde_json::to_value(&file).unwrap();
+        let keys = |v: &Value| v.as_object().unwrap().keys().cloned().collect::<std::collections::BTreeSet<_>>();
+        let described = |path: &Value| keys(&path["properties"]);
+        assert_eq!(keys(&written), described(&schema));
+        assert_eq!(keys(&written["regions"][0]), described(&schema["properties"]["regions"]["items"]));
+        assert_eq!(keys(&written["review"]), described(&schema["properties"]["review"]));
+        let classes: Vec<String> = ClassTable::default().markings().map(|c| c.name.clone()).collect();
+        assert_eq!(schema["properties"]["regions"]["items"]["properties"]["class"]["enum"], serde_json::json!(classes));
+    }
+
+    #[test]
     fn round_trips_through_disk() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("a.json");
