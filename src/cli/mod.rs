@@ -4,6 +4,7 @@
 mod ablate;
 mod app;
 mod bench;
+mod bench_model;
 mod convert;
 mod eval;
 mod infer;
@@ -43,6 +44,8 @@ enum Command {
     Ablate(ablate::AblateArgs),
     /// Benchmark the report pipeline and the rasterizer on synthetic data
     Bench(bench::BenchArgs),
+    /// Benchmark a model: inference on one 1000x1000 image and a training step, per backend
+    BenchModel(bench_model::BenchModelArgs),
 }
 
 pub fn run() -> ExitCode {
@@ -65,6 +68,7 @@ pub fn run() -> ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Ablate(args) => ablate::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::BenchModel(args) => bench_model::run(args),
     })
 }
 
