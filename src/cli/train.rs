@@ -36,6 +36,9 @@ pub struct TrainArgs {
     /// Continue from the run folder's last completed epoch
     #[arg(long)]
     resume: bool,
+    /// Start from a checkpoint's weights (same config), with a fresh optimizer
+    #[arg(long, conflicts_with = "resume")]
+    init: Option<PathBuf>,
     /// Random square crop at full resolution, in pixels (0 = whole images)
     #[arg(long, default_value_t = 512)]
     crop: u32,
@@ -74,6 +77,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         backend: args.backend,
         out_dir: args.out.clone(),
         resume: args.resume,
+        init: args.init.clone(),
         class_table_json: serde_json::to_string(&classes)?,
         max_steps_per_epoch: args.max_steps,
         ..TrainOptions::default()

@@ -77,6 +77,9 @@ pub struct AugmentOptions {
     /// Random zoom: the crop window is `crop * s` pixels for s uniform in this range, then
     /// resized to `crop`, so markings appear at other widths (other cameras and cm per pixel).
     pub scale: (f64, f64),
+    /// Chance that the crop is centred on a random marking pixel instead of placed
+    /// uniformly: markings cover ~3 % of a PSV image, so uniform crops are mostly floor.
+    pub focus_on_markings: f64,
     /// Brightness offset, a fraction of full scale: uniform in ±this.
     pub brightness: f64,
     /// Contrast factor 1 ± this.
@@ -96,6 +99,7 @@ impl Default for AugmentOptions {
         Self {
             flips: true,
             scale: (0.7, 1.4),
+            focus_on_markings: 0.7,
             brightness: 0.15,
             contrast: 0.2,
             colour: 0.05,
@@ -112,6 +116,7 @@ impl AugmentOptions {
         Self {
             flips: false,
             scale: (1.0, 1.0),
+            focus_on_markings: 0.0,
             brightness: 0.0,
             contrast: 0.0,
             colour: 0.0,
@@ -136,7 +141,8 @@ pub fn augment(
         Some(size) => {
             let (low, high) = options.scale;
             let window = ((size as f64 * rng.uniform(low, high)).round() as u32).max(1);
-            let (image, label) = random_crop(image, label, window, rng);
+            let focus = rng.chance(options.focus_on_markings);
+            let (image, label) = random_crop(image, label, window, focus, rng);
             if window == size {
                 (image, label)
             } else {
@@ -176,11 +182,15 @@ fn random_crop(
     image: &RgbImage,
     label: &GrayImage,
     size: u32,
+    focus_on_marking: bool,
     rng: &mut SplitMix64,
 ) -> (RgbImage, GrayImage) {
     let (width, height) = image.dimensions();
-    let x0 = rng.below_or_equal(width.saturating_sub(size));
-    let y0 = rng.below_or_equal(height.saturating_sub(size));
+    let (max_x, max_y) = (width.saturating_sub(size), height.saturating_sub(size));
+    let (x0, y0) = match focus_on_marking.then(|| random_marking_pixel(label, rng)).flatten() {
+        Some((x, y)) => ((x.saturating_sub(size / 2)).min(max_x), (y.saturating_sub(size / 2)).min(max_y)),
+        None => (rng.below_or_equal(max_x), rng.below_or_equal(max_y)),
+    };
     let mut image_crop = RgbImage::from_pixel(size, size, Rgb([0, 0, 0]));
     let mut label_crop = GrayImage::from_pixel(size, size, Luma([0]));
     let (copy_width, copy_height) = (size.min(width), size.min(height));
@@ -191,6 +201,16 @@ fn random_crop(
         }
     }
     (image_crop, label_crop)
+}
+
+/// A uniformly drawn labelled pixel, found by rejection sampling (a few hundred draws
+/// at most on a PSV image); `None` when the label has (almost) no markings.
+fn random_marking_pixel(label: &GrayImage, rng: &mut SplitMix64) -> Option<(u32, u32)> {
+    let (width, height) = label.dimensions();
+    (0..2000).find_map(|_| {
+        let (x, y) = (rng.below_or_equal(width - 1), rng.below_or_equal(height - 1));
+        (label.get_pixel(x, y)[0] != 0).then_some((x, y))
+    })
 }
 
 fn jitter_colours(image: &mut RgbImage, options: &AugmentOptions, rng: &mut SplitMix64) {
@@ -285,6 +305,20 @@ mod tests {
         let (_, small) = augment(&image, &label, Some(16), &zoom_out, &mut SplitMix64::new(3));
         let marked = |l: &GrayImage| l.pixels().filter(|p| p[0] == 2).count();
         assert!(marked(&small) < marked(&out_label) || marked(&out_label) == 0);
+    }
+
+    #[test]
+    fn focused_crops_contain_markings() {
+        let (image, mut label) = sample();
+        label.pixels_mut().for_each(|p| p[0] = 0);
+        for (x, y) in (32..35).flat_map(|x| (24..27).map(move |y| (x, y))) {
+            label.put_pixel(x, y, Luma([4]));
+        }
+        let focused = AugmentOptions { focus_on_markings: 1.0, ..AugmentOptions::none() };
+        for seed in 0..10 {
+            let (_, crop) = augment(&image, &label, Some(8), &focused, &mut SplitMix64::new(seed));
+            assert_eq!(crop.pixels().filter(|p| p[0] == 4).count(), 9, "seed {seed}");
+        }
     }
 
     #[test]

@@ -62,6 +62,9 @@ pub struct TrainOptions {
     pub out_dir: PathBuf,
     /// Continue from `out_dir/resume/` instead of starting afresh.
     pub resume: bool,
+    /// Start from these weights (a checkpoint of the same config) with a fresh optimizer:
+    /// how a shipped model is trained further in a later session.
+    pub init: Option<PathBuf>,
     pub augment: AugmentOptions,
     /// Stored verbatim in every checkpoint (JSON).
     pub class_table_json: String,
@@ -84,6 +87,7 @@ impl Default for TrainOptions {
             backend: Backend::Flex,
             out_dir: PathBuf::from("runs/vh-hfcn"),
             resume: false,
+            init: None,
             augment: AugmentOptions::default(),
             class_table_json: "null".into(),
             max_steps_per_epoch: None,
@@ -154,6 +158,11 @@ pub fn train(
     base_device.seed(options.seed);
     let device = base_device.clone().autodiff();
     let mut model = SegmentationNet::new(config, &device);
+    if let Some(path) = &options.init {
+        let (initial, info) = super::weights::load_checkpoint(path, &device)?;
+        ensure!(info.config == *config, "{}: its model config differs from the one being trained", path.display());
+        model = initial;
+    }
     let mut optimizer = AdamConfig::new().init();
     let mut summary = TrainSummary {
         epochs_completed: 0,
