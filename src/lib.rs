@@ -15,7 +15,9 @@ pub mod formats;
 pub mod geometry;
 pub mod metrics;
 pub mod model;
+pub mod prelabel;
 pub mod report;
+pub mod review;
 pub mod synth;
 
 pub use classes::{ClassTable, NUM_CLASSES};

@@ -82,15 +82,15 @@ mod tests {
         assert_eq!(labels.review.comment, None);
         let square = vec![[0.0, 0.0], [4.0, 0.0], [4.0, 4.0]];
         for _ in 0..3 {
-            let id = labels.push_region("parking_slot", square.clone());
+            labels.push_region("parking_slot", square.clone());
             labels.regions.last_mut().unwrap().source = Some(model_source("m"));
-            assert!(id > 0);
         }
         let before = labels.regions.clone();
         labels.regions[0].points[0] = [1.0, 0.0];
         adopt_edited_regions(&before, &mut labels);
         assert_eq!(labels.regions.iter().filter(|r| is_machine_made(r)).count(), 2);
-        assert_eq!(accept_machine_regions(&mut labels, Some(labels.regions[1].id)), 1);
+        let second = labels.regions[1].id;
+        assert_eq!(accept_machine_regions(&mut labels, Some(second)), 1);
         assert_eq!(accept_machine_regions(&mut labels, None), 1);
         assert!(labels.regions.iter().all(|r| !is_machine_made(r)));
     }

@@ -44,14 +44,17 @@ impl PsvApp {
         self.zoom_and_pan(ui, &response);
         self.pointer_input(ui, &response, now);
 
+        let image_rect = Rect::from_min_size(self.view.origin, image_size * self.view.zoom);
         if let Some(texture) = self.current_texture(ui.ctx()) {
-            let image_rect = Rect::from_min_size(self.view.origin, image_size * self.view.zoom);
             let uv = Rect::from_min_max(pos2(0.0, 0.0), pos2(1.0, 1.0));
             painter.image(texture, image_rect, uv, Color32::WHITE);
         }
+        let error_view = self.paint_prediction(ui.ctx(), &painter, image_rect);
         let Some(session) = self.session.as_ref() else { return };
         let Some(labels) = session.labels() else { return };
-        self.painter.paint_regions(&painter, &self.view, labels, &session.classes, &self.style);
+        if !error_view {
+            self.painter.paint_regions(&painter, &self.view, labels, &session.classes, &self.style);
+        }
         if let Some(selection) = self.editor.selection
             && let Some(region) = labels.regions.get(selection.region)
         {
@@ -62,8 +65,14 @@ impl PsvApp {
         self.painter.paint_draft(&painter, &self.view, &self.editor, cursor, color);
     }
 
-    fn zoom_and_pan(&mut self, ui: &Ui, response: &egui::Response) {
-        if let Some(pointer) = response.hover_pos() {
+    /// Wheel or pinch zooms at the pointer (`anchor_offset` maps the pointer into
+    /// the view's own canvas, for the compare view's right pane); drags pan.
+    pub(super) fn zoom_and_pan(&mut self, ui: &Ui, response: &egui::Response) {
+        self.zoom_and_pan_at(ui, response, Vec2::ZERO);
+    }
+
+    pub(super) fn zoom_and_pan_at(&mut self, ui: &Ui, response: &egui::Response, anchor_offset: Vec2) {
+        if let Some(pointer) = response.hover_pos().map(|p| p - anchor_offset) {
             let (scroll, pinch) = ui.input(|i| (i.smooth_scroll_delta.y, i.zoom_delta()));
             let factor = pinch * (scroll / WHEEL_POINTS_PER_E).exp();
             if factor != 1.0 {

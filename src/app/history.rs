@@ -2,12 +2,13 @@
 //! file. Labels are small (a few hundred regions), so snapshots stay cheap and
 //! every edit, however complex, undoes exactly.
 
-use crate::formats::label_file::Region;
+use crate::formats::label_file::{Region, Review};
 
 #[derive(Debug, Clone, PartialEq)]
 pub struct Snapshot {
     pub regions: Vec<Region>,
     pub done: bool,
+    pub review: Review,
 }
 
 #[derive(Debug, Default)]
@@ -50,7 +51,7 @@ mod tests {
     use super::*;
 
     fn state(done: bool) -> Snapshot {
-        Snapshot { regions: Vec::new(), done }
+        Snapshot { regions: Vec::new(), done, review: Review::default() }
     }
 
     #[test]

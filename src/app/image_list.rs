@@ -63,7 +63,7 @@ impl PsvApp {
             for &index in &shown[rows] {
                 let entry = &session.entries[index];
                 let text = RichText::new(format!("{}  ({})", entry.stem, entry.regions)).color(status_color(entry.status));
-                let row = ui.selectable_label(index == session.current, text).on_hover_text(entry.status.name());
+                let row = ui.selectable_label(index == session.current, text).on_hover_text(entry.status_text());
                 if row.clicked() {
                     clicked = Some(index);
                 }

@@ -15,6 +15,17 @@ pub mod editor;
 mod help;
 pub mod history;
 pub mod image_cache;
+mod image_table;
+pub mod jobs;
+pub mod models;
+mod model_panel;
+mod numbers;
+mod dataset_panel;
+mod compare_view;
+mod prediction_layer;
+pub mod review_actions;
+mod review_panel;
+pub mod reviewer;
 mod image_list;
 mod region_list;
 pub mod region_painter;
@@ -29,7 +40,8 @@ pub use psv_app::{ImageFilter, PsvApp};
 use std::path::Path;
 
 /// Opens the app window on `folder` and runs until it is closed.
-pub fn run(folder: Option<&Path>) -> Result<(), String> {
+/// `models` are checkpoints to add to the model list (`--model`).
+pub fn run(folder: Option<&Path>, models: &[std::path::PathBuf]) -> Result<(), String> {
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("psvmark")
@@ -38,6 +50,6 @@ pub fn run(folder: Option<&Path>) -> Result<(), String> {
             .with_drag_and_drop(true),
         ..Default::default()
     };
-    let app = PsvApp::new(folder, settings::Settings::default_path());
+    let app = PsvApp::new(folder, settings::Settings::default_path()).with_models(models);
     eframe::run_native("psvmark", options, Box::new(|_| Ok(Box::new(app)))).map_err(|e| e.to_string())
 }

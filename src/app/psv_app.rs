@@ -4,6 +4,8 @@
 
 use super::actions::{self, Action};
 use super::editor::{Editor, Tool};
+use super::models::ModelList;
+use super::reviewer::{CompareMode, NumbersTab, Reviewer, SideTab};
 use super::region_painter::{OverlayStyle, RegionPainter};
 use super::session::{Session, Status};
 use super::settings::Settings;
@@ -30,6 +32,8 @@ pub struct PsvApp {
     pub style: OverlayStyle,
     pub filter: ImageFilter,
     pub help_open: bool,
+    /// Models, predictions, numbers and verdicts: the reviewer's side of the app.
+    pub reviewer: Reviewer,
     /// The last error or notice, shown in the status bar.
     pub message: Option<String>,
     pub(super) settings: Settings,
@@ -48,6 +52,7 @@ impl PsvApp {
     /// `settings_path` when given.
     pub fn new(folder: Option<&Path>, settings_path: Option<PathBuf>) -> Self {
         let settings = settings_path.as_deref().map(Settings::load).unwrap_or_default();
+        let models = ModelList::new(&settings.models);
         let mut app = Self {
             session: None,
             editor: Editor { band_widths: settings.band_widths_cm, ..Editor::default() },
@@ -59,6 +64,7 @@ impl PsvApp {
             },
             filter: ImageFilter::default(),
             help_open: false,
+            reviewer: Reviewer::new(models),
             message: None,
             settings,
             settings_path,
@@ -74,9 +80,20 @@ impl PsvApp {
         app
     }
 
+    /// Adds checkpoints named on the command line to the model list; the last one is selected.
+    pub fn with_models(mut self, paths: &[PathBuf]) -> Self {
+        for path in paths {
+            if let Err(error) = &self.reviewer.models.add(path).info {
+                self.message = Some(error.clone());
+            }
+        }
+        self
+    }
+
     /// Opens a dataset folder, saving the current one's pending edits first.
     pub fn open_folder(&mut self, folder: &Path) {
         self.close_session();
+        self.reviewer.forget_dataset();
         match Session::open(folder) {
             Ok(session) => {
                 self.session = Some(session);
@@ -105,7 +122,7 @@ impl PsvApp {
         self.save_settings();
     }
 
-    fn save_settings(&mut self) {
+    pub(super) fn save_settings(&mut self) {
         self.settings.band_widths_cm = self.editor.band_widths;
         self.settings.fill_opacity = self.style.fill_opacity;
         self.settings.outline_only = self.style.outline_only;
@@ -281,10 +298,8 @@ impl PsvApp {
         // An image inside a dataset's images/ opens the dataset.
         let root = if folder.file_name().is_some_and(|n| n == "images") { folder.parent().unwrap_or(folder) } else { folder };
         self.open_folder(root);
-        let stem = first.file_stem().map(|s| s.to_string_lossy().to_string());
-        let index = self.session.as_ref().and_then(|s| s.entries.iter().position(|e| Some(&e.stem) == stem.as_ref()));
-        if let Some(index) = index {
-            self.go_to_image(index);
+        if let Some(stem) = first.file_stem() {
+            self.open_stem(&stem.to_string_lossy());
         }
     }
 
@@ -324,13 +339,33 @@ impl PsvApp {
                 ctx.copy_text(serde_json::to_string_pretty(&self.clipboard).unwrap_or_default());
             }
         }
+        self.poll_job(&ctx, now);
         egui::Panel::top("toolbar").show(ui, |ui| self.toolbar_ui(ui, now));
         egui::Panel::bottom("status_bar").show(ui, |ui| self.status_bar_ui(ui));
+        if self.reviewer.numbers_tab != NumbersTab::Hidden {
+            egui::Panel::bottom("numbers").default_size(280.0).resizable(true).show(ui, |ui| self.numbers_ui(ui));
+        }
         egui::Panel::left("image_list").default_size(230.0).resizable(true).show(ui, |ui| self.image_list_ui(ui, now));
-        egui::Panel::right("region_list").default_size(300.0).resizable(true).show(ui, |ui| self.region_list_ui(ui, now));
+        egui::Panel::right("side_panel").default_size(320.0).resizable(true).show(ui, |ui| {
+            ui.horizontal(|ui| {
+                for (tab, name) in [(SideTab::Regions, "Regions"), (SideTab::Models, "Models"), (SideTab::Review, "Review")] {
+                    ui.selectable_value(&mut self.reviewer.side_tab, tab, name);
+                }
+            });
+            ui.separator();
+            match self.reviewer.side_tab {
+                SideTab::Regions => self.region_list_ui(ui, now),
+                SideTab::Models => self.model_panel_ui(ui),
+                SideTab::Review => self.review_panel_ui(ui, now),
+            }
+        });
         egui::CentralPanel::default().frame(egui::Frame::NONE).show(ui, |ui| {
             self.banner_ui(ui, now);
-            self.canvas_ui(ui, now);
+            if self.reviewer.compare.mode == CompareMode::Off {
+                self.canvas_ui(ui, now);
+            } else {
+                self.compare_ui(ui);
+            }
         });
         self.help_ui(&ctx);
         self.autosave(&ctx, now);

@@ -28,6 +28,7 @@ impl PsvApp {
         ui.label(format!("{} regions (last drawn on top)", labels.regions.len()));
         let mut select = None;
         let mut toggle: Option<(usize, bool)> = None;
+        let mut accept = None;
         let row_height = ui.spacing().interact_size.y + 2.0;
         egui::ScrollArea::vertical().auto_shrink(false).show_rows(ui, row_height, labels.regions.len(), |ui, rows| {
             for index in rows {
@@ -50,9 +51,17 @@ impl PsvApp {
                     if ui.small_button(lock).on_hover_text("Lock / unlock this region against edits (K)").clicked() {
                         toggle = Some((index, true));
                     }
+                    if let Some(source) = &region.source
+                        && ui.small_button("accept").on_hover_text(format!("Made by {source}: accept it as yours (undoable)")).clicked()
+                    {
+                        accept = Some(region.id);
+                    }
                 });
             }
         });
+        if let Some(id) = accept {
+            self.accept_machine_regions(Some(id), now);
+        }
         if let Some(index) = select {
             self.editor.select(Some(index));
         }

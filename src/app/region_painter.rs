@@ -75,7 +75,13 @@ impl RegionPainter {
                 painter.add(Shape::mesh(mesh));
             }
             let stroke = Stroke::new(if region.locked { 1.0 } else { 1.5 }, color);
-            painter.add(Shape::closed_line(screen.clone(), stroke));
+            if region.source.is_some() {
+                // Machine-made regions are dashed until a labeler edits or accepts them.
+                screen.push(screen[0]);
+                painter.extend(Shape::dashed_line(&screen, Stroke::new(2.0, color), 6.0, 4.0));
+            } else {
+                painter.add(Shape::closed_line(screen.clone(), stroke));
+            }
         }
     }
 

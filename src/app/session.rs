@@ -57,6 +57,31 @@ pub struct ImageEntry {
     pub image_path: PathBuf,
     pub status: Status,
     pub regions: usize,
+    /// Who reviewed the labels, when, and their comment.
+    pub review_note: Option<String>,
+}
+
+impl ImageEntry {
+    /// The status with the review note, for the image list's tooltip.
+    pub fn status_text(&self) -> String {
+        match &self.review_note {
+            Some(note) => format!("{}: {note}", self.status.name()),
+            None => self.status.name().to_string(),
+        }
+    }
+}
+
+/// "by <reviewer> at <time>: <comment>" for a reviewed label.
+fn review_note(labels: &LabelFile) -> Option<String> {
+    let review = &labels.review;
+    if review.status == ReviewStatus::Unreviewed {
+        return None;
+    }
+    let mut note = format!("by {} at {}", review.reviewer.as_deref().unwrap_or("someone"), review.time.as_deref().unwrap_or("?"));
+    if let Some(comment) = &review.comment {
+        note.push_str(&format!(": {comment}"));
+    }
+    Some(note)
 }
 
 pub struct Session {
@@ -85,12 +110,12 @@ impl Session {
             .iter()
             .map(|(stem, image_path)| {
                 let label_path = dataset.label_path(stem);
-                let (status, regions) = match LabelFile::load(&label_path, &classes) {
-                    Ok(labels) => (Status::of(&labels), labels.regions.len()),
-                    Err(_) if !label_path.exists() => (Status::NoLabel, 0),
-                    Err(_) => (Status::Broken, 0),
+                let (status, regions, review_note) = match LabelFile::load(&label_path, &classes) {
+                    Ok(labels) => (Status::of(&labels), labels.regions.len(), review_note(&labels)),
+                    Err(_) if !label_path.exists() => (Status::NoLabel, 0, None),
+                    Err(_) => (Status::Broken, 0, None),
                 };
-                ImageEntry { stem: stem.clone(), image_path: image_path.clone(), status, regions }
+                ImageEntry { stem: stem.clone(), image_path: image_path.clone(), status, regions, review_note }
             })
             .collect();
         let mut session = Self {
@@ -155,6 +180,7 @@ impl Session {
         let entry = &mut self.entries[self.current];
         let Some(doc) = &self.doc else { return };
         entry.regions = doc.labels.regions.len();
+        entry.review_note = review_note(&doc.labels);
         entry.status = match &doc.problem {
             Some(super::document::Problem::Broken(_)) => Status::Broken,
             _ if !doc.has_file() && !doc.has_unsaved_changes() => Status::NoLabel,
@@ -168,7 +194,7 @@ impl Session {
 
     pub fn snapshot(&self) -> Option<Snapshot> {
         let labels = self.labels()?;
-        Some(Snapshot { regions: labels.regions.clone(), done: labels.done })
+        Some(Snapshot { regions: labels.regions.clone(), done: labels.done, review: labels.review.clone() })
     }
 
     fn editable_doc(&mut self) -> Option<&mut Document> {
@@ -186,10 +212,19 @@ impl Session {
     /// Changes the labels during a drag: saved as usual, but undone as one step by
     /// [`Self::commit`] when the drag ends.
     pub fn edit_live<R>(&mut self, now: f64, change: impl FnOnce(&mut LabelFile) -> R) -> Option<R> {
+        self.change_live(now, true, change)
+    }
+
+    /// Applies `change`; with `adopt`, machine-made regions it reshaped become the
+    /// labeler's (undo and redo restore states as they were, so they do not adopt).
+    fn change_live<R>(&mut self, now: f64, adopt: bool, change: impl FnOnce(&mut LabelFile) -> R) -> Option<R> {
         let doc = self.editable_doc()?;
-        let before = (doc.labels.regions.clone(), doc.labels.done);
+        let before = (doc.labels.regions.clone(), doc.labels.done, doc.labels.review.clone());
         let result = change(&mut doc.labels);
-        if (&doc.labels.regions, doc.labels.done) != (&before.0, before.1) {
+        if adopt {
+            crate::review::adopt_edited_regions(&before.0, &mut doc.labels);
+        }
+        if (&doc.labels.regions, doc.labels.done, &doc.labels.review) != (&before.0, before.1, &before.2) {
             doc.mark_changed(now);
         }
         self.refresh_entry();
@@ -218,9 +253,10 @@ impl Session {
         };
         let stem = self.entry().stem.clone();
         let Some(target) = step(self.histories.entry(stem).or_default(), current) else { return false };
-        self.edit_live(now, |labels| {
+        self.change_live(now, false, |labels| {
             labels.regions = target.regions;
             labels.done = target.done;
+            labels.review = target.review;
         });
         true
     }

@@ -15,6 +15,10 @@ pub struct Settings {
     pub band_widths_cm: [f64; NUM_CLASSES],
     pub fill_opacity: f32,
     pub outline_only: bool,
+    /// The name stored with every accept / reject.
+    pub reviewer: String,
+    /// Checkpoints added to the model list, in the order added.
+    pub models: Vec<PathBuf>,
 }
 
 impl Default for Settings {
@@ -24,6 +28,8 @@ impl Default for Settings {
             band_widths_cm: [super::editor::DEFAULT_BAND_WIDTH_CM; NUM_CLASSES],
             fill_opacity: 0.35,
             outline_only: false,
+            reviewer: std::env::var("USER").unwrap_or_default(),
+            models: Vec::new(),
         }
     }
 }
@@ -45,6 +51,13 @@ impl Settings {
         }
         let text = serde_json::to_string_pretty(self).expect("settings always serialize");
         write_atomic(path, text.as_bytes())
+    }
+
+    /// Remembers a checkpoint added to the model list (once).
+    pub fn remember_model(&mut self, path: &Path) {
+        if !self.models.iter().any(|m| m == path) {
+            self.models.push(path.to_path_buf());
+        }
     }
 
     /// Puts `folder` first in the recent list.

@@ -6,6 +6,9 @@ use std::process::ExitCode;
 pub struct AppArgs {
     /// Dataset folder (images/, labels/, masks/) or a folder of images; default: the bundled samples
     dir: Option<PathBuf>,
+    /// A model checkpoint (.safetensors) to add to the reviewer's model list; repeatable
+    #[arg(long = "model")]
+    models: Vec<PathBuf>,
 }
 
 /// The bundled sample dataset: `assets/samples` beside the working directory, else in the source tree.
@@ -21,6 +24,6 @@ pub fn has_display() -> bool {
 
 pub fn run(args: AppArgs) -> anyhow::Result<ExitCode> {
     let dir = args.dir.unwrap_or_else(samples_dir);
-    psvmark::app::run(Some(&dir)).map_err(|e| anyhow::anyhow!("cannot open the app window: {e}"))?;
+    psvmark::app::run(Some(&dir), &args.models).map_err(|e| anyhow::anyhow!("cannot open the app window: {e}"))?;
     Ok(ExitCode::SUCCESS)
 }

@@ -2,6 +2,7 @@
 
 pub mod augment;
 pub mod backend;
+pub mod cache;
 pub mod config;
 pub mod data;
 pub mod infer;

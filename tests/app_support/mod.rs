@@ -99,3 +99,37 @@ pub fn assert_points(actual: &[[f64; 2]], expected: &[[f64; 2]]) {
         assert_near(*a, *e);
     }
 }
+
+/// A copy of the bundled sample dataset (10 synthetic 1000 x 1000 images with
+/// labels and masks), so tests may change it.
+pub fn sample_dataset() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    let samples = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/samples");
+    for sub in ["images", "labels", "masks", "splits"] {
+        std::fs::create_dir(dir.path().join(sub)).unwrap();
+        for entry in std::fs::read_dir(samples.join(sub)).unwrap() {
+            let path = entry.unwrap().path();
+            std::fs::copy(&path, dir.path().join(sub).join(path.file_name().unwrap())).unwrap();
+        }
+    }
+    dir
+}
+
+/// The app on `folder` in a window large enough for the review panels.
+pub fn review_harness(folder: &Path) -> Harness<'static, PsvApp> {
+    let folder = folder.to_path_buf();
+    let mut h = Harness::builder().with_size(Vec2::new(1600.0, 1000.0)).build_eframe(move |_| PsvApp::new(Some(&folder), None));
+    h.run();
+    h
+}
+
+/// Runs frames until the background job is done (inference runs on a worker thread).
+pub fn wait_for_job(h: &mut Harness<'_, PsvApp>) {
+    let start = std::time::Instant::now();
+    while h.state().reviewer.is_busy() || h.state().reviewer.job.as_ref().is_some_and(|j| !j.finished) {
+        assert!(start.elapsed().as_secs() < 300, "the model job did not finish");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        h.step();
+    }
+    h.run();
+}

@@ -1,0 +1,70 @@
+#!/usr/bin/env bash
+# Screenshots of the reviewer's views under Xvfb, after real clicks: the model's
+# overlay, the error view, the compare view (side by side) and the dataset panel.
+#
+#   scripts/screenshot_review.sh [DATASET_DIR] [OUT_DIR]
+#
+# Needs: apt-get install -y xvfb imagemagick xdotool mesa-vulkan-drivers libvulkan1
+# The dataset is copied to a temporary folder first, so the run never changes it.
+# Coordinates are for a 1400 x 900 window at 1 pixel per point.
+set -euo pipefail
+
+repo="$(cd "$(dirname "$0")/.." && pwd)"
+dataset="${1:-$repo/assets/samples}"
+out="${2:-$repo/target/screenshots}"
+binary="$repo/target/release/psvmark"
+[ -x "$binary" ] || (cd "$repo" && cargo build --release)
+
+work="$(mktemp -d)"
+cp -r "$dataset" "$work/dataset"
+export XDG_CONFIG_HOME="$work/config"  # keep the user's settings out of it
+display=":$((90 + RANDOM % 100))"
+Xvfb "$display" -screen 0 1400x900x24 -nolisten tcp &
+xvfb_pid=$!
+app_pid=""
+cleanup() {
+    [ -n "$app_pid" ] && kill "$app_pid" 2>/dev/null || true
+    kill "$xvfb_pid" 2>/dev/null || true
+    rm -rf "$work"
+}
+trap cleanup EXIT
+export DISPLAY="$display"
+sleep 1
+
+"$binary" app "$work/dataset" > "$work/app.log" 2>&1 &
+app_pid=$!
+window="$(xdotool search --sync --name '^psvmark$' | head -n 1)"
+xdotool windowmove "$window" 0 0 windowsize "$window" 1400 900
+sleep 2
+xdotool windowfocus --sync "$window"
+sleep 0.5
+
+mkdir -p "$out"
+shot() { sleep 1; import -window root "$out/$1.png"; echo "wrote $out/$1.png"; }
+# Move first, then click: a press in the same frame as the first move after an
+# idle spell is not seen as a click.
+click() { xdotool mousemove "$1" "$2"; sleep 0.3; xdotool click 1; sleep 0.5; }
+wheel_up() { xdotool mousemove "$1" "$2"; sleep 0.3; for _ in $(seq "$3"); do xdotool click 4; sleep 0.05; done; sleep 0.5; }
+
+# Models tab, run the default model on all 10 images in the background.
+click 1127 60
+click 1212 386
+sleep 8
+# The prediction as an overlay.
+click 1036 436
+shot overlay
+# The error view instead: correct green, missed red, spurious blue.
+click 1036 436
+click 1036 528
+shot error_view
+# Labels vs the model side by side, zoomed in (both panes follow one zoom).
+click 1036 528
+click 1112 578
+click 1143 623
+click 1084 674
+wheel_up 306 464 2
+shot compare
+# Compare off, the dataset panel: Table III, IoU bars, confusion matrix.
+click 1046 578
+click 1200 679
+shot dataset

@@ -1,0 +1,66 @@
+//! The per-image table of the chosen model: mIoU, pixel accuracy and per-class
+//! IoU of every scored image, sortable (worst first by default); clicking an
+//! image's name opens it.
+
+use super::psv_app::PsvApp;
+use super::reviewer::Column;
+use crate::classes::NUM_CLASSES;
+use crate::report::percent;
+use egui::Ui;
+
+impl PsvApp {
+    pub(super) fn image_table_ui(&mut self, ui: &mut Ui) {
+        let Some(model) = self.reviewer.models.selected().map(|m| m.name.clone()) else { return };
+        let Some(report) = self.reviewer.reports.get(&model) else {
+            ui.label(format!("No scores for {model} yet: run it on the images (Models tab), then Refresh numbers."));
+            return;
+        };
+        let classes = self.session.as_ref().map(|s| s.classes.clone()).unwrap_or_default();
+        let current = self.session.as_ref().map(|s| s.entry().stem.clone());
+        let sort = self.reviewer.sort;
+        let mut columns = vec![(Column::Stem, "image".to_string()), (Column::MeanIou, "mIoU".into()), (Column::PixelAccuracy, "pacc".into())];
+        columns.extend((0..NUM_CLASSES).map(|c| (Column::ClassIou(c), classes.name(c as u8).to_string())));
+        let mut clicked_column = None;
+        let mut open = None;
+        egui::ScrollArea::both().auto_shrink(false).show(ui, |ui| {
+            egui::Grid::new("per_image_table").striped(true).min_col_width(60.0).show(ui, |ui| {
+                for (column, name) in &columns {
+                    let arrow = match (sort.column == *column, sort.ascending) {
+                        (false, _) => "",
+                        (true, true) => " ^",
+                        (true, false) => " v",
+                    };
+                    if ui.button(format!("{name}{arrow}")).on_hover_text("Sort by this column (again: reverse)").clicked() {
+                        clicked_column = Some(*column);
+                    }
+                }
+                ui.end_row();
+                for row in sort.apply(&report.images) {
+                    if ui.selectable_label(current.as_deref() == Some(row.stem.as_str()), &row.stem).on_hover_text("Open this image").clicked() {
+                        open = Some(row.stem.clone());
+                    }
+                    ui.label(percent(row.miou));
+                    ui.label(percent(row.pixel_accuracy));
+                    for iou in row.iou {
+                        ui.label(percent(iou));
+                    }
+                    ui.end_row();
+                }
+            });
+        });
+        if let Some(column) = clicked_column {
+            self.reviewer.sort.click(column);
+        }
+        if let Some(stem) = open {
+            self.open_stem(&stem);
+        }
+    }
+
+    /// Goes to the image named `stem`, if the open dataset has it.
+    pub fn open_stem(&mut self, stem: &str) {
+        let index = self.session.as_ref().and_then(|s| s.entries.iter().position(|e| e.stem == stem));
+        if let Some(index) = index {
+            self.go_to_image(index);
+        }
+    }
+}

@@ -1,0 +1,149 @@
+//! Work that would stall the UI runs on a worker thread: running a model over
+//! images (into the prediction cache) and scoring the cached predictions. The UI
+//! polls [`Job::poll`] once a frame and can cancel between images.
+
+use crate::classes::ClassTable;
+use crate::dataset::MaskFolder;
+use crate::formats::label_file::ReviewStatus;
+use crate::model::backend::Backend;
+use crate::model::cache::PredictionCache;
+use crate::model::infer::Predictor;
+use crate::report::{self, Report, ReportOptions};
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, Sender, channel};
+
+#[derive(Debug, Clone)]
+pub struct ModelRef {
+    pub name: String,
+    pub path: PathBuf,
+}
+
+/// Which images enter the numbers.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ScoreFilter {
+    /// Only these stems (a split); all when `None`.
+    pub stems: Option<BTreeSet<String>>,
+    pub status: Option<ReviewStatus>,
+}
+
+#[derive(Debug, Clone)]
+pub struct JobRequest {
+    pub root: PathBuf,
+    pub classes: ClassTable,
+    /// Run this model on these images (stem, image path) first, reusing fresh predictions.
+    pub predict: Option<(ModelRef, Vec<(String, PathBuf)>)>,
+    /// Then score the fresh predictions of these models.
+    pub score: Vec<ModelRef>,
+    pub filter: ScoreFilter,
+}
+
+#[derive(Debug)]
+pub enum JobEvent {
+    /// `done` of `total` images predicted or reused.
+    Progress { done: usize, total: usize },
+    /// A new prediction of `stem` is in the cache.
+    Predicted { model: String, stem: String },
+    Scored { model: String, report: Result<Report, String> },
+    /// The job ended: a summary, or what went wrong.
+    Finished(Result<String, String>),
+}
+
+pub struct Job {
+    pub title: String,
+    pub done: usize,
+    pub total: usize,
+    pub finished: bool,
+    cancel: Arc<AtomicBool>,
+    events: Receiver<JobEvent>,
+}
+
+impl Job {
+    pub fn start(title: String, request: JobRequest) -> Self {
+        let (sender, events) = channel();
+        let cancel = Arc::new(AtomicBool::new(false));
+        let total = request.predict.as_ref().map_or(0, |(_, images)| images.len());
+        let stop = cancel.clone();
+        let spawned = std::thread::Builder::new().name("psvmark-model-job".into()).spawn(move || {
+            let result = run(&request, &stop, &sender);
+            let _ = sender.send(JobEvent::Finished(result));
+        });
+        let job = Self { title, done: 0, total, finished: false, cancel, events };
+        if let Err(error) = spawned {
+            job.cancel.store(true, Ordering::Relaxed);
+            return Self { finished: true, title: format!("cannot start a worker thread: {error}"), ..job };
+        }
+        job
+    }
+
+    /// Asks the worker to stop after the image it is on.
+    pub fn cancel(&self) {
+        self.cancel.store(true, Ordering::Relaxed);
+    }
+
+    pub fn is_cancelled(&self) -> bool {
+        self.cancel.load(Ordering::Relaxed)
+    }
+
+    /// The events since the last poll.
+    pub fn poll(&mut self) -> Vec<JobEvent> {
+        let events: Vec<JobEvent> = self.events.try_iter().collect();
+        for event in &events {
+            match event {
+                JobEvent::Progress { done, total } => (self.done, self.total) = (*done, *total),
+                JobEvent::Finished(_) => self.finished = true,
+                _ => {}
+            }
+        }
+        events
+    }
+}
+
+fn run(request: &JobRequest, cancel: &AtomicBool, events: &Sender<JobEvent>) -> Result<String, String> {
+    let mut summary = String::new();
+    if let Some((model, images)) = &request.predict {
+        // The predictor holds burn tensors, so it is built here, on the worker thread.
+        let (predictor, _) = Predictor::from_checkpoint(&model.path, Backend::Flex.device()).map_err(|e| format!("{e:#}"))?;
+        let mut cache = PredictionCache::open(&request.root, &model.name, &model.path).map_err(|e| e.to_string())?;
+        let total = images.len();
+        let mut done = 0;
+        let predicted = cache
+            .predict_missing(&predictor, images, &mut |stem, reused| {
+                done += 1;
+                if !reused {
+                    let _ = events.send(JobEvent::Predicted { model: model.name.clone(), stem: stem.to_string() });
+                }
+                let _ = events.send(JobEvent::Progress { done, total });
+                !cancel.load(Ordering::Relaxed)
+            })
+            .map_err(|e| format!("{e:#}"))?;
+        summary = format!("{}: {predicted} predicted, {} reused", model.name, done - predicted);
+        if done < total {
+            summary.push_str(&format!(", cancelled after {done} of {total}"));
+        }
+    }
+    for model in &request.score {
+        let report = score(&request.root, model, &request.classes, &request.filter);
+        let _ = events.send(JobEvent::Scored { model: model.name.clone(), report });
+    }
+    Ok(summary)
+}
+
+/// The labels of a dataset as `psvmark report --labels <root>` reads them, when it has any.
+pub fn dataset_labels(root: &Path) -> Option<MaskFolder> {
+    let has_labels = ["labels", "masks"].iter().any(|sub| root.join(sub).is_dir());
+    has_labels.then(|| MaskFolder::open(root).ok()).flatten()
+}
+
+/// Scores the fresh predictions of `model` that have a label and pass `filter`.
+fn score(root: &Path, model: &ModelRef, classes: &ClassTable, filter: &ScoreFilter) -> Result<Report, String> {
+    let mut labels = dataset_labels(root).ok_or("this folder has no labels/ or masks/ to score against")?;
+    let predictions = PredictionCache::open(root, &model.name, &model.path).map_err(|e| e.to_string())?.fresh_masks();
+    labels.files.retain(|stem, _| predictions.files.contains_key(stem) && filter.stems.as_ref().is_none_or(|s| s.contains(stem)));
+    let mut predictions = predictions;
+    predictions.files.retain(|stem, _| labels.files.contains_key(stem));
+    let options = ReportOptions { allow_missing: true, status: filter.status };
+    report::evaluate(&labels, &predictions, classes, &options, &|| {}).map_err(|e| e.to_string())
+}

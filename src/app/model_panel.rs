@@ -1,0 +1,147 @@
+//! The Models tab: the model list with each checkpoint's config and training
+//! metrics, running the chosen model in the background, how its prediction is
+//! shown, and the compare view's sources.
+
+use super::psv_app::PsvApp;
+use super::region_painter::class_color;
+use super::reviewer::{CompareMode, NumbersTab, Source};
+use egui::{RichText, Ui};
+
+impl PsvApp {
+    pub(super) fn model_panel_ui(&mut self, ui: &mut Ui) {
+        egui::ScrollArea::vertical().auto_shrink(false).show(ui, |ui| {
+            self.model_list_ui(ui);
+            ui.separator();
+            self.model_run_ui(ui);
+            ui.separator();
+            self.prediction_style_ui(ui);
+            ui.separator();
+            self.compare_choice_ui(ui);
+            ui.separator();
+            ui.horizontal(|ui| {
+                for (tab, name, hint) in [
+                    (NumbersTab::PerImage, "Per-image table", "mIoU, pixel accuracy and IoU per image for the chosen model"),
+                    (NumbersTab::Dataset, "Dataset numbers", "Table III for every model, IoU bars, confusion matrix, export"),
+                ] {
+                    let open = self.reviewer.numbers_tab == tab;
+                    if ui.selectable_label(open, name).on_hover_text(hint).clicked() {
+                        self.reviewer.numbers_tab = if open { NumbersTab::Hidden } else { tab };
+                    }
+                }
+            });
+        });
+    }
+
+    fn model_list_ui(&mut self, ui: &mut Ui) {
+        ui.label(RichText::new("Model list").strong());
+        let mut chosen = None;
+        for (index, entry) in self.reviewer.models.entries.iter().enumerate() {
+            let text = if entry.info.is_ok() { RichText::new(&entry.name) } else { RichText::new(&entry.name).color(ui.visuals().error_fg_color) };
+            let hover = entry.path.display().to_string();
+            if ui.selectable_label(index == self.reviewer.models.selected, text).on_hover_text(hover).clicked() {
+                chosen = Some(index);
+            }
+        }
+        if let Some(index) = chosen {
+            self.reviewer.models.selected = index;
+        }
+        if ui.button("Add model…").on_hover_text("Add a checkpoint (.safetensors) to the list").clicked()
+            && let Some(path) = rfd::FileDialog::new().add_filter("checkpoint", &["safetensors"]).pick_file()
+        {
+            self.add_model(&path);
+        }
+        let Some(entry) = self.reviewer.models.selected() else {
+            ui.label("No model: add a checkpoint");
+            return;
+        };
+        egui::CollapsingHeader::new("Config and training metrics").default_open(true).show(ui, |ui| {
+            for (key, value) in entry.details() {
+                ui.add(egui::Label::new(format!("{key}: {value}")).wrap());
+            }
+        });
+    }
+
+    fn model_run_ui(&mut self, ui: &mut Ui) {
+        let busy = self.reviewer.is_busy();
+        let usable = self.reviewer.models.selected().is_some_and(|m| m.info.is_ok()) && self.session.is_some();
+        ui.horizontal(|ui| {
+            if ui.add_enabled(usable && !busy, egui::Button::new("Run on this image")).on_hover_text("Predict the current image (cached)").clicked() {
+                self.run_model(false);
+            }
+            if ui.add_enabled(usable && !busy, egui::Button::new("Run on all images")).on_hover_text("Predict every image; fresh cached predictions are reused").clicked() {
+                self.run_model(true);
+            }
+        });
+        let Some(job) = &self.reviewer.job else { return };
+        if job.finished {
+            return;
+        }
+        let fraction = if job.total == 0 { 0.0 } else { job.done as f32 / job.total as f32 };
+        let text = if job.total == 0 { job.title.clone() } else { format!("{}: {} / {}", job.title, job.done, job.total) };
+        ui.add(egui::ProgressBar::new(fraction).text(text).animate(true));
+        let cancelling = job.is_cancelled();
+        if ui.add_enabled(!cancelling, egui::Button::new(if cancelling { "Cancelling…" } else { "Cancel" })).clicked() {
+            self.cancel_job();
+        }
+    }
+
+    fn prediction_style_ui(&mut self, ui: &mut Ui) {
+        let classes = self.session.as_ref().map(|s| s.classes.clone()).unwrap_or_default();
+        let style = &mut self.reviewer.style;
+        ui.label(RichText::new("Prediction on the image").strong());
+        ui.horizontal(|ui| {
+            ui.checkbox(&mut style.show_overlay, "Overlay").on_hover_text("The chosen model's prediction over the image");
+            ui.checkbox(&mut style.outline, "Outline only");
+        });
+        ui.add(egui::Slider::new(&mut style.opacity, 0.0..=1.0).text("opacity"));
+        ui.horizontal_wrapped(|ui| {
+            for class in classes.markings() {
+                let mut shown = !style.hidden_classes[class.index as usize];
+                let text = RichText::new(&class.name).color(class_color(&classes, class.index));
+                if ui.checkbox(&mut shown, text).on_hover_text("Show this class of the prediction").changed() {
+                    style.hidden_classes[class.index as usize] = !shown;
+                }
+            }
+        });
+        ui.horizontal(|ui| {
+            ui.checkbox(&mut style.error_view, "Error view").on_hover_text("Green: correct, red: missed (false negative), blue: spurious (false positive)");
+            egui::ComboBox::new("error_class", "class")
+                .selected_text(style.error_class.map_or("all classes".to_string(), |c| classes.name(c).to_string()))
+                .show_ui(ui, |ui| {
+                    ui.selectable_value(&mut style.error_class, None, "all classes");
+                    for class in classes.markings() {
+                        ui.selectable_value(&mut style.error_class, Some(class.index), &class.name);
+                    }
+                });
+        });
+    }
+
+    fn compare_choice_ui(&mut self, ui: &mut Ui) {
+        ui.label(RichText::new("Compare").strong());
+        let mut sources = vec![Source::Labels];
+        sources.extend(self.reviewer.models.entries.iter().map(|m| Source::Model(m.name.clone())));
+        if self.reviewer.compare.second_labels.is_some() {
+            sources.push(Source::SecondLabels);
+        }
+        let names: Vec<String> = sources.iter().map(|s| self.source_name(s)).collect();
+        let compare = &mut self.reviewer.compare;
+        ui.horizontal(|ui| {
+            for (mode, name) in [(CompareMode::Off, "Off"), (CompareMode::SideBySide, "Side by side"), (CompareMode::Swipe, "Swipe")] {
+                ui.selectable_value(&mut compare.mode, mode, name);
+            }
+        });
+        for (salt, side) in [("compare_left", &mut compare.left), ("compare_right", &mut compare.right)] {
+            let current = sources.iter().position(|s| s == side).map_or("", |i| names[i].as_str()).to_string();
+            egui::ComboBox::new(salt, if salt == "compare_left" { "left" } else { "right" }).selected_text(current).width(240.0).show_ui(ui, |ui| {
+                for (source, name) in sources.iter().zip(&names) {
+                    ui.selectable_value(side, source.clone(), name);
+                }
+            });
+        }
+        if ui.button("Open second label folder…").on_hover_text("Another labeler's labels/ folder, to compare with these").clicked()
+            && let Some(folder) = rfd::FileDialog::new().pick_folder()
+        {
+            self.open_second_labels(&folder);
+        }
+    }
+}

@@ -1,0 +1,243 @@
+//! The reviewer's state: models and the job running one, how predictions are
+//! shown, the compare view, the numbers and their filters, and the review being
+//! written. Plain data plus caches; the review panels draw it.
+
+use super::jobs::{Job, ScoreFilter};
+use super::models::ModelList;
+use crate::classes::NUM_CLASSES;
+use crate::dataset::MaskFolder;
+use crate::formats::label_file::Region;
+use crate::model::cache::PredictionCache;
+use crate::report::{ImageRow, Report};
+use egui::TextureHandle;
+use image::GrayImage;
+use std::collections::{BTreeMap, HashMap};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+/// How a prediction is drawn over the image.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LayerStyle {
+    pub show_overlay: bool,
+    pub opacity: f32,
+    pub outline: bool,
+    pub hidden_classes: [bool; NUM_CLASSES],
+    /// Correct / missed / spurious pixels against the labels instead of the overlay.
+    pub error_view: bool,
+    /// The class of the error view; all marking classes when `None`.
+    pub error_class: Option<u8>,
+}
+
+impl Default for LayerStyle {
+    fn default() -> Self {
+        Self { show_overlay: false, opacity: 0.6, outline: false, hidden_classes: [false; NUM_CLASSES], error_view: false, error_class: None }
+    }
+}
+
+/// Something with an index mask per image, to look at or to compare.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum Source {
+    /// The labels being edited.
+    Labels,
+    /// A model's cached prediction, by model name.
+    Model(String),
+    /// The label folder of a second labeler.
+    SecondLabels,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CompareMode {
+    Off,
+    SideBySide,
+    Swipe,
+}
+
+pub struct Compare {
+    pub mode: CompareMode,
+    pub left: Source,
+    pub right: Source,
+    /// Swipe divider as a fraction of the canvas width.
+    pub divider: f32,
+    pub second_labels: Option<MaskFolder>,
+}
+
+impl Default for Compare {
+    fn default() -> Self {
+        Self { mode: CompareMode::Off, left: Source::Labels, right: Source::Labels, divider: 0.5, second_labels: None }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Column {
+    Stem,
+    MeanIou,
+    PixelAccuracy,
+    ClassIou(usize),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sort {
+    pub column: Column,
+    pub ascending: bool,
+}
+
+impl Default for Sort {
+    /// Worst images first.
+    fn default() -> Self {
+        Self { column: Column::MeanIou, ascending: true }
+    }
+}
+
+impl Sort {
+    /// `rows` in this order; rows without a value go last either way.
+    pub fn apply<'a>(&self, rows: &'a [ImageRow]) -> Vec<&'a ImageRow> {
+        let mut sorted: Vec<&ImageRow> = rows.iter().collect();
+        let value = |row: &ImageRow| match self.column {
+            Column::Stem => None,
+            Column::MeanIou => row.miou,
+            Column::PixelAccuracy => row.pixel_accuracy,
+            Column::ClassIou(c) => row.iou[c],
+        };
+        sorted.sort_by(|a, b| {
+            let order = match self.column {
+                Column::Stem => a.stem.cmp(&b.stem),
+                _ => match (value(a), value(b)) {
+                    (Some(x), Some(y)) => x.total_cmp(&y),
+                    (Some(_), None) => return std::cmp::Ordering::Less,
+                    (None, Some(_)) => return std::cmp::Ordering::Greater,
+                    (None, None) => std::cmp::Ordering::Equal,
+                },
+            };
+            let order = if self.ascending { order } else { order.reverse() };
+            order.then_with(|| a.stem.cmp(&b.stem))
+        });
+        sorted
+    }
+
+    /// Clicking a column header: sort by it, or flip the order when it is already the column.
+    pub fn click(&mut self, column: Column) {
+        if self.column == column {
+            self.ascending ^= true;
+        } else {
+            *self = Sort { column, ascending: true };
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SideTab {
+    Regions,
+    Models,
+    Review,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum NumbersTab {
+    Hidden,
+    PerImage,
+    Dataset,
+}
+
+/// The labels' index mask, rasterised again only when the regions change.
+#[derive(Default)]
+pub struct LabelMask {
+    pub stem: String,
+    pub regions: Vec<Region>,
+    pub mask: Option<Arc<GrayImage>>,
+    /// Bumped on every new mask, so textures made from it know they are stale.
+    pub generation: u64,
+}
+
+pub struct Reviewer {
+    pub models: ModelList,
+    pub job: Option<Job>,
+    /// Stem the current job pre-labels when its prediction arrives.
+    pub prelabel_when_done: Option<String>,
+    pub style: LayerStyle,
+    pub compare: Compare,
+    pub side_tab: SideTab,
+    pub numbers_tab: NumbersTab,
+    /// Scores of each model's fresh predictions, by model name.
+    pub reports: BTreeMap<String, Report>,
+    pub sort: Sort,
+    /// Split shown in the numbers ("train", "val", "test"); all images when `None`.
+    pub split: Option<&'static str>,
+    pub filter: ScoreFilter,
+    pub comment: String,
+    pub export_dir: Option<PathBuf>,
+    pub(super) caches: HashMap<String, PredictionCache>,
+    /// Loaded predictions by (model, stem); `None` = no fresh prediction.
+    pub(super) predictions: HashMap<(String, String), Option<Arc<GrayImage>>>,
+    pub(super) label_mask: LabelMask,
+    /// Bumped whenever loaded predictions are dropped, so textures made from them are remade.
+    pub(super) mask_generation: u64,
+    /// Textures by purpose, with the key of the inputs they were made from.
+    pub(super) textures: HashMap<&'static str, (u64, TextureHandle)>,
+}
+
+impl Reviewer {
+    pub fn new(models: ModelList) -> Self {
+        Self {
+            models,
+            job: None,
+            prelabel_when_done: None,
+            style: LayerStyle::default(),
+            compare: Compare::default(),
+            side_tab: SideTab::Regions,
+            numbers_tab: NumbersTab::Hidden,
+            reports: BTreeMap::new(),
+            sort: Sort::default(),
+            split: None,
+            filter: ScoreFilter::default(),
+            comment: String::new(),
+            export_dir: None,
+            caches: HashMap::new(),
+            predictions: HashMap::new(),
+            label_mask: LabelMask::default(),
+            mask_generation: 0,
+            textures: HashMap::new(),
+        }
+    }
+
+    pub fn is_busy(&self) -> bool {
+        self.job.as_ref().is_some_and(|j| !j.finished)
+    }
+
+    /// Whether a layer texture (`prediction-overlay`, `error-view`, `compare-left`,
+    /// `compare-right`) has been made, i.e. drawn at least once.
+    pub fn has_layer(&self, purpose: &str) -> bool {
+        self.textures.contains_key(purpose)
+    }
+
+    /// Forgets everything read from a dataset (another folder was opened).
+    pub fn forget_dataset(&mut self) {
+        self.reports.clear();
+        self.caches.clear();
+        self.predictions.clear();
+        self.mask_generation += 1;
+        self.label_mask = LabelMask::default();
+        self.compare.second_labels = None;
+        self.textures.clear();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(stem: &str, miou: Option<f64>) -> ImageRow {
+        ImageRow { stem: stem.into(), pixel_accuracy: miou, miou, iou: [miou; NUM_CLASSES] }
+    }
+
+    #[test]
+    fn sorting_is_worst_first_by_default_flips_on_a_second_click_and_puts_missing_values_last() {
+        let rows = [row("b", Some(0.5)), row("a", None), row("c", Some(0.2))];
+        let mut sort = Sort::default();
+        let stems = |sort: &Sort| sort.apply(&rows).iter().map(|r| r.stem.clone()).collect::<Vec<_>>();
+        assert_eq!(stems(&sort), ["c", "b", "a"]);
+        sort.click(Column::MeanIou);
+        assert_eq!(stems(&sort), ["b", "c", "a"]);
+        sort.click(Column::Stem);
+        assert_eq!(stems(&sort), ["a", "b", "c"]);
+    }
+}

@@ -1,0 +1,199 @@
+//! The reviewer's features driven through the real app (egui_kittest): running
+//! the default model, overlay and error view, the per-image table, accepting
+//! labels, pre-labeling, compare view and report export, checked on disk.
+
+mod app_support;
+
+use app_support::*;
+use egui::{Key, Modifiers};
+use egui_kittest::kittest::Queryable;
+use psvmark::ClassTable;
+use psvmark::formats::label_file::ReviewStatus;
+use psvmark::formats::mask_png::read_mask;
+use psvmark::model::cache::PredictionCache;
+use psvmark::model::predict_folder::default_model_path;
+use psvmark::review::is_machine_made;
+
+fn click_label(h: &mut egui_kittest::Harness<'_, psvmark::app::PsvApp>, label: &str) {
+    h.get_by_label(label).click();
+    // A few frames, not `run`: while a model job runs the app keeps repainting.
+    h.run_steps(3);
+}
+
+/// Puts the ground-truth mask of `stem` into the default model's cache, as if the
+/// model had predicted it perfectly (the tests must not depend on its accuracy).
+fn fake_prediction(root: &std::path::Path, stem: &str) {
+    let model = default_model_path();
+    let mut cache = PredictionCache::open(root, "default", &model).unwrap();
+    cache.store(stem, &read_mask(&root.join(format!("masks/{stem}.png"))).unwrap()).unwrap();
+}
+
+#[test]
+fn run_the_default_model_overlay_error_view_table_review_and_export() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    let mut h = review_harness(root);
+    click_label(&mut h, "Models");
+    assert_eq!(h.state().reviewer.models.selected().unwrap().name, "default");
+
+    // Run the default model on the first image, in the background.
+    click_label(&mut h, "Run on this image");
+    assert!(h.state().reviewer.job.is_some());
+    wait_for_job(&mut h);
+    let cached = root.join("predictions/default/synth_000000.png");
+    let mask = read_mask(&cached).unwrap();
+    assert_eq!(mask.dimensions(), (1000, 1000));
+    assert!(PredictionCache::open(root, "default", &default_model_path()).unwrap().is_fresh("synth_000000"));
+    let modified = std::fs::metadata(&cached).unwrap().modified().unwrap();
+    // Running again reuses the cached prediction.
+    click_label(&mut h, "Run on this image");
+    wait_for_job(&mut h);
+    assert_eq!(std::fs::metadata(&cached).unwrap().modified().unwrap(), modified);
+    assert!(h.state().message.as_deref().unwrap().contains("0 predicted, 1 reused"), "{:?}", h.state().message);
+
+    // Overlay, then the error view against the labels.
+    click_label(&mut h, "Overlay");
+    assert!(h.state().reviewer.style.show_overlay);
+    assert!(h.state().reviewer.has_layer("prediction-overlay"));
+    click_label(&mut h, "Error view");
+    assert!(h.state().reviewer.has_layer("error-view"));
+
+    // Two more images "predicted" perfectly, then the per-image table, worst first.
+    for stem in ["synth_000003", "synth_000005"] {
+        fake_prediction(root, stem);
+    }
+    click_label(&mut h, "Per-image table");
+    click_label(&mut h, "Refresh numbers");
+    wait_for_job(&mut h);
+    let report = &h.state().reviewer.reports["default"];
+    assert_eq!(report.images.len(), 3);
+    let order = |h: &egui_kittest::Harness<'_, psvmark::app::PsvApp>| {
+        let state = h.state();
+        state.reviewer.sort.apply(&state.reviewer.reports["default"].images).iter().map(|r| r.stem.clone()).collect::<Vec<_>>()
+    };
+    assert_eq!(order(&h)[0], "synth_000000", "the real prediction is the worst");
+    click_label(&mut h, "mIoU ^");
+    assert!(!h.state().reviewer.sort.ascending);
+    assert_eq!(order(&h)[2], "synth_000000");
+    // Clicking a row opens its image.
+    click_label(&mut h, "synth_000005");
+    assert_eq!(h.state().session.as_ref().unwrap().entry().stem, "synth_000005");
+
+    // Accept the image's labels with a comment.
+    click_label(&mut h, "Review");
+    h.state_mut().set_reviewer_name("ana");
+    h.state_mut().reviewer.comment = "lanes look right".into();
+    click_label(&mut h, "Accept labels");
+    settle(&mut h);
+    let labels = saved(root, "synth_000005");
+    assert_eq!(labels.review.status, ReviewStatus::Accepted);
+    assert_eq!(labels.review.reviewer.as_deref(), Some("ana"));
+    assert_eq!(labels.review.comment.as_deref(), Some("lanes look right"));
+    assert!(labels.review.time.as_deref().unwrap().ends_with('Z'));
+    let entry = &h.state().session.as_ref().unwrap().entries[5];
+    assert_eq!(entry.status, psvmark::app::session::Status::Accepted);
+    assert!(entry.status_text().contains("by ana"));
+
+    // Export the report restricted to accepted images, and compare with `psvmark report`.
+    let out = tempfile::tempdir().unwrap();
+    h.state_mut().reviewer.export_dir = Some(out.path().join("app"));
+    h.state_mut().set_score_filter(None, Some(ReviewStatus::Accepted));
+    wait_for_job(&mut h);
+    assert_eq!(h.state().reviewer.reports["default"].images.len(), 1, "only the accepted image is scored");
+    click_label(&mut h, "Dataset");
+    click_label(&mut h, "Export report");
+    let cli = out.path().join("cli");
+    std::fs::create_dir(&cli).unwrap();
+    let status = std::process::Command::new(env!("CARGO_BIN_EXE_psvmark"))
+        .args(["report", "--labels"])
+        .arg(root)
+        .arg("--pred")
+        .arg(root.join("predictions/default"))
+        .args(["--allow-missing", "--status", "accepted", "--out"])
+        .arg(cli.join("report.json"))
+        .arg("--csv")
+        .arg(cli.join("report.csv"))
+        .arg("--md")
+        .arg(cli.join("report.md"))
+        .arg("--html")
+        .arg(cli.join("report.html"))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    for name in psvmark::app::review_actions::REPORT_FILES {
+        let app = std::fs::read(out.path().join("app").join(name)).unwrap();
+        assert!(!app.is_empty());
+        assert!(app == std::fs::read(cli.join(name)).unwrap(), "{name} differs from psvmark report's");
+    }
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(out.path().join("app/report.json")).unwrap()).unwrap();
+    assert_eq!(json["summary"]["images"], 1);
+}
+
+#[test]
+fn prelabel_an_image_then_accept_one_region_and_all_with_undo() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    // synth_000001 has dashed lanes; it loses its labels so it can be pre-labeled.
+    let reference = saved(root, "synth_000001");
+    std::fs::remove_file(label_path(root, "synth_000001")).unwrap();
+    fake_prediction(root, "synth_000001");
+    let mut h = review_harness(root);
+    h.state_mut().go_to_image(1);
+    h.run();
+    click_label(&mut h, "Review");
+    click_label(&mut h, "Pre-label with default");
+    settle(&mut h);
+    let labels = saved(root, "synth_000001");
+    assert!(!labels.regions.is_empty());
+    assert!(labels.regions.iter().all(|r| r.source.as_deref() == Some("model:default")));
+    let dashed = |l: &psvmark::formats::label_file::LabelFile| l.regions.iter().filter(|r| r.class.contains("dashed")).count();
+    assert_eq!(dashed(&labels), dashed(&reference), "each dashed lane is one region, not one per dash");
+    let mask = labels.to_mask(&ClassTable::default());
+    let truth = read_mask(&root.join("masks/synth_000001.png")).unwrap();
+    let marked = truth.pixels().filter(|p| p[0] != 0).count();
+    let agree = truth.pixels().zip(mask.pixels()).filter(|(t, m)| t[0] != 0 && t[0] == m[0]).count();
+    assert!(agree as f64 > 0.95 * marked as f64, "the regions cover the prediction: {agree} of {marked}");
+
+    // Accept one region from the region list, undo it, then accept all at once.
+    click_label(&mut h, "Regions");
+    h.get_all_by_label("accept").next().unwrap().click();
+    h.run();
+    settle(&mut h);
+    let machine = |h: &egui_kittest::Harness<'_, psvmark::app::PsvApp>| {
+        h.state().session.as_ref().unwrap().labels().unwrap().regions.iter().filter(|r| is_machine_made(r)).count()
+    };
+    assert_eq!(machine(&h), labels.regions.len() - 1);
+    assert_eq!(saved(root, "synth_000001").regions.iter().filter(|r| is_machine_made(r)).count(), labels.regions.len() - 1);
+    key_with(&mut h, Modifiers::COMMAND, Key::Z);
+    assert_eq!(machine(&h), labels.regions.len());
+    click_label(&mut h, "Review");
+    click_label(&mut h, "Accept all machine regions");
+    settle(&mut h);
+    assert_eq!(machine(&h), 0);
+    assert!(saved(root, "synth_000001").regions.iter().all(|r| !is_machine_made(r)));
+    key_with(&mut h, Modifiers::COMMAND, Key::Z);
+    assert_eq!(machine(&h), labels.regions.len(), "accepting all is one undo step");
+}
+
+#[test]
+fn compare_labels_with_a_model_side_by_side_and_with_a_swipe() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    fake_prediction(root, "synth_000000");
+    let mut h = review_harness(root);
+    click_label(&mut h, "Models");
+    h.state_mut().reviewer.compare.right = psvmark::app::reviewer::Source::Model("default".into());
+    click_label(&mut h, "Side by side");
+    assert!(h.state().reviewer.has_layer("compare-left"));
+    assert!(h.state().reviewer.has_layer("compare-right"));
+    let zoom = h.state().view.zoom;
+    // Zooming over the right pane zooms both panes (one view).
+    let right_pane = h.state().view.canvas.center() + egui::vec2(h.state().view.canvas.width(), 0.0);
+    h.hover_at(right_pane);
+    h.event(egui::Event::Zoom(1.5));
+    h.run();
+    assert!(h.state().view.zoom > zoom);
+    click_label(&mut h, "Swipe");
+    assert_eq!(h.state().reviewer.compare.mode, psvmark::app::reviewer::CompareMode::Swipe);
+    assert!(h.state().reviewer.has_layer("compare-right"));
+}
