@@ -4,40 +4,15 @@
 #
 #   scripts/screenshot_review.sh [DATASET_DIR] [OUT_DIR]
 #
-# Needs: apt-get install -y xvfb imagemagick xdotool mesa-vulkan-drivers libvulkan1
+# Needs: apt-get install -y xvfb imagemagick xdotool mesa-vulkan-drivers libvulkan1 (see xvfb_app.sh)
 # The dataset is copied to a temporary folder first, so the run never changes it.
 # Coordinates are for a 1400 x 900 window at 1 pixel per point.
 set -euo pipefail
 
-repo="$(cd "$(dirname "$0")/.." && pwd)"
+source "$(dirname "$0")/xvfb_app.sh"
 dataset="${1:-$repo/assets/samples}"
 out="${2:-$repo/target/screenshots}"
-binary="$repo/target/release/psvmark"
-[ -x "$binary" ] || (cd "$repo" && cargo build --release)
-
-work="$(mktemp -d)"
-cp -r "$dataset" "$work/dataset"
-export XDG_CONFIG_HOME="$work/config"  # keep the user's settings out of it
-display=":$((90 + RANDOM % 100))"
-Xvfb "$display" -screen 0 1400x900x24 -nolisten tcp &
-xvfb_pid=$!
-app_pid=""
-cleanup() {
-    [ -n "$app_pid" ] && kill "$app_pid" 2>/dev/null || true
-    kill "$xvfb_pid" 2>/dev/null || true
-    rm -rf "$work"
-}
-trap cleanup EXIT
-export DISPLAY="$display"
-sleep 1
-
-"$binary" app "$work/dataset" > "$work/app.log" 2>&1 &
-app_pid=$!
-window="$(xdotool search --sync --name '^psvmark$' | head -n 1)"
-xdotool windowmove "$window" 0 0 windowsize "$window" 1400 900
-sleep 2
-xdotool windowfocus --sync "$window"
-sleep 0.5
+start_app "$dataset"
 
 mkdir -p "$out"
 shot() { sleep 1; import -window root "$out/$1.png"; echo "wrote $out/$1.png"; }
