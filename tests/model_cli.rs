@@ -57,6 +57,12 @@ fn train_infer_eval_resume_end_to_end() {
     assert!(pred.join("overlays/synth_000003.png").is_file());
     let mask = psvmark::formats::mask_png::read_mask(&pred.join("synth_000003.png")).unwrap();
     assert_eq!(mask.dimensions(), (96, 96));
+    // Another input scale still gives masks at the image's own size; a bad one is refused.
+    let rescaled = dir.path().join("rescaled");
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&rescaled), "--input-scale", "0.5"]).assert().success();
+    assert_eq!(psvmark::formats::mask_png::read_mask(&rescaled.join("synth_000003.png")).unwrap().dimensions(), (96, 96));
+    let err = stderr_of(psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&rescaled), "--input-scale", "0"]));
+    assert!(err.contains("input_scale") || err.contains("input scale"), "{err}");
 
     let report = dir.path().join("eval.json");
     let out = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--out", arg(&report)]).output().unwrap();

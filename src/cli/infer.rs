@@ -26,11 +26,17 @@ pub struct InferArgs {
     /// flex (default, fast) or ndarray
     #[arg(long, default_value = "flex")]
     backend: Backend,
+    /// Override the model's input scale (images at another cm per pixel than 1)
+    #[arg(long)]
+    input_scale: Option<f64>,
 }
 
 pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.unwrap_or_else(default_model_path);
-    let (predictor, _) = Predictor::from_checkpoint(&model, args.backend.device()).with_context(|| format!("loading model {}", model.display()))?;
+    let (mut predictor, _) = Predictor::from_checkpoint(&model, args.backend.device()).with_context(|| format!("loading model {}", model.display()))?;
+    if let Some(scale) = args.input_scale {
+        predictor = predictor.with_input_scale(scale)?;
+    }
     let dataset = Dataset::open(&args.images)?;
     anyhow::ensure!(!dataset.images.is_empty(), "{}: no images (jpg or png) found", args.images.display());
     let images: Vec<(String, PathBuf)> = dataset.images.into_iter().collect();

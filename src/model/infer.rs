@@ -109,6 +109,15 @@ impl Predictor {
         &self.config
     }
 
+    /// Runs the network at another input scale: for images of another resolution than the
+    /// training data (e.g. 0.83 for 600 x 600 views at ~1.7 cm per pixel, against 0.5 at 1 cm).
+    pub fn with_input_scale(mut self, input_scale: f64) -> anyhow::Result<Self> {
+        let config = ModelConfig { input_scale, ..self.config.clone() };
+        config.validate()?;
+        self.config = config;
+        Ok(self)
+    }
+
     /// Logits `[1, classes, H, W]` at the image's own size.
     pub fn predict_logits(&self, image: &RgbImage) -> anyhow::Result<Tensor<4>> {
         let (width, height) = image.dimensions();
