@@ -60,8 +60,14 @@ pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
         let runs = if backend == Backend::Flex { args.runs } else { 2 };
         let inference = median_ms(runs, || predictor.predict(&image).map(drop))?;
         println!("{backend:?}: inference {}x{} incl. resize and upsample: {inference:.0} ms", image.width(), image.height());
-        let step = train_step_ms(&info.config, backend, &image, &mask, args.batch, args.crop, if backend == Backend::Flex { 3 } else { 1 })?;
-        println!("{backend:?}: training step, batch {} of {}x{} crops: {step:.0} ms", args.batch, args.crop, args.crop);
+        // ndarray's transposed convolutions are ~200x slower: a full-size step would take minutes.
+        let (batch, crop, runs) = if backend == Backend::Flex { (args.batch, args.crop, 3) } else { (1, 128, 1) };
+        let step = train_step_ms(&info.config, backend, &image, &mask, batch, crop, runs)?;
+        println!("{backend:?}: training step, batch {batch} of {crop}x{crop} crops: {step:.0} ms");
+        if backend == Backend::Flex {
+            let small = train_step_ms(&info.config, backend, &image, &mask, 1, 128, 3)?;
+            println!("{backend:?}: training step, batch 1 of 128x128 crops: {small:.0} ms");
+        }
     }
     Ok(ExitCode::SUCCESS)
 }
