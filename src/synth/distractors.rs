@@ -157,13 +157,7 @@ fn arrow(scene: &mut Scene, rng: &mut Rng, style: &PaintStyle) {
         shapes.push(arrow_polygon(branch, turn, shaft, shaft * 4.0, length * 0.25));
     }
     let Some(parts) = scene.place(&shapes) else { return };
-    let yellow = rng.chance(0.2);
-    let paint = style.paint(rng, yellow);
-    let wear = Field::noise(scene.canvas.width, scene.canvas.height, 8.0, 40.0, 2, rng.next_u64());
-    let seed = rng.next_u64();
-    for part in &parts {
-        paint_polygon(scene.canvas, part, &paint, &wear, seed);
-    }
+    paint_worn(scene, rng, style, &parts, 0.2, 40.0);
 }
 
 fn arrow_polygon(from: P, to: P, shaft: f64, head_width: f64, head_length: f64) -> Vec<P> {
@@ -218,11 +212,17 @@ fn painted_text(scene: &mut Scene, rng: &mut Rng, style: &PaintStyle, text: &str
         .flat_map(|(i, c)| glyph_strokes(c).iter().map(move |stroke| band_polygon(&stroke.iter().map(|&g| to_road(i, g)).collect::<Vec<_>>(), width)))
         .collect();
     let Some(parts) = scene.place(&shapes) else { return };
-    let yellow = rng.chance(0.4);
+    paint_worn(scene, rng, style, &parts, 0.4, 30.0);
+}
+
+/// Paints unlabelled shapes with one paint (yellow with `yellow_chance`) and a shared
+/// wear pattern whose blotches are about `wear_scale` pixels.
+fn paint_worn(scene: &mut Scene, rng: &mut Rng, style: &PaintStyle, parts: &[Vec<P>], yellow_chance: f64, wear_scale: f64) {
+    let yellow = rng.chance(yellow_chance);
     let paint = style.paint(rng, yellow);
-    let wear = Field::noise(scene.canvas.width, scene.canvas.height, 8.0, 30.0, 2, rng.next_u64());
+    let wear = Field::noise(scene.canvas.width, scene.canvas.height, 8.0, wear_scale, 2, rng.next_u64());
     let seed = rng.next_u64();
-    for part in &parts {
+    for part in parts {
         paint_polygon(scene.canvas, part, &paint, &wear, seed);
     }
 }
