@@ -154,18 +154,18 @@ impl MaskFolder {
 
     /// The index mask of `stem`, rasterised at the label's own size for polygon files.
     pub fn load(&self, stem: &str, classes: &ClassTable) -> Result<GrayImage> {
-        let path = &self.files[stem];
-        match self.kind {
-            MaskKind::Polygons => Ok(LabelFile::load(path, classes)?.to_mask(classes)),
-            MaskKind::IndexMasks => read_mask(path),
-        }
+        Ok(self.load_with_status(stem, classes)?.0)
     }
 
-    /// The review status of `stem` (polygon labels only).
-    pub fn status(&self, stem: &str, classes: &ClassTable) -> Result<Option<ReviewStatus>> {
+    /// The mask of `stem` and its review status (polygon labels only), from one read of the file.
+    pub fn load_with_status(&self, stem: &str, classes: &ClassTable) -> Result<(GrayImage, Option<ReviewStatus>)> {
+        let path = &self.files[stem];
         match self.kind {
-            MaskKind::Polygons => Ok(Some(LabelFile::load(&self.files[stem], classes)?.review.status)),
-            MaskKind::IndexMasks => Ok(None),
+            MaskKind::Polygons => {
+                let label = LabelFile::load(path, classes)?;
+                Ok((label.to_mask(classes), Some(label.review.status)))
+            }
+            MaskKind::IndexMasks => Ok((read_mask(path)?, None)),
         }
     }
 

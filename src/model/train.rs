@@ -288,6 +288,18 @@ pub fn train_step(
     (optimizer.step(learning_rate, model, gradients), loss_value)
 }
 
+/// Sample `index` of `source`, checked to have its label at the image's size.
+fn load_sample(source: &dyn SampleSource, index: usize, role: &str) -> anyhow::Result<(RgbImage, GrayImage)> {
+    let (image, label) = source.load(index).with_context(|| format!("cannot load {role} sample {index}"))?;
+    ensure!(
+        image.dimensions() == label.dimensions(),
+        "{role} sample {index}: image is {:?} but label is {:?}",
+        image.dimensions(),
+        label.dimensions()
+    );
+    Ok((image, label))
+}
+
 /// Confusion matrix of `predictor` over every sample, at each image's own resolution.
 pub fn evaluate(
     predictor: &Predictor,
@@ -295,15 +307,7 @@ pub fn evaluate(
 ) -> anyhow::Result<ConfusionMatrix> {
     let mut matrix = ConfusionMatrix::new();
     for index in 0..samples.len() {
-        let (image, label) = samples
-            .load(index)
-            .with_context(|| format!("cannot load validation sample {index}"))?;
-        ensure!(
-            image.dimensions() == label.dimensions(),
-            "validation sample {index}: image is {:?} but label is {:?}",
-            image.dimensions(),
-            label.dimensions()
-        );
+        let (image, label) = load_sample(samples, index, "validation")?;
         let prediction = predictor.predict(&image)?;
         matrix
             .add_masks(label.as_raw(), prediction.as_raw())
@@ -325,15 +329,7 @@ fn load_batch(
     let samples: Vec<(RgbImage, GrayImage)> = indices
         .par_iter()
         .map(|&index| {
-            let (image, label) = source
-                .load(index)
-                .with_context(|| format!("cannot load training sample {index}"))?;
-            ensure!(
-                image.dimensions() == label.dimensions(),
-                "training sample {index}: image is {:?} but label is {:?}",
-                image.dimensions(),
-                label.dimensions()
-            );
+            let (image, label) = load_sample(source, index, "training")?;
             let mut rng = SplitMix64::for_item(options.seed, epoch as u64, index as u64);
             let (image, label) = augment(
                 &image,

@@ -153,12 +153,10 @@ fn score_image(
     classes: &ClassTable,
     options: &ReportOptions,
 ) -> Result<Option<(ImageRow, ConfusionMatrix)>, String> {
-    if let Some(wanted) = options.status {
-        if labels.status(stem, classes).map_err(|e| e.to_string())? != Some(wanted) {
-            return Ok(None);
-        }
+    let (label, status) = labels.load_with_status(stem, classes).map_err(|e| e.to_string())?;
+    if options.status.is_some_and(|wanted| status != Some(wanted)) {
+        return Ok(None);
     }
-    let label = labels.load(stem, classes).map_err(|e| e.to_string())?;
     let pred = predictions.load(stem, classes).map_err(|e| e.to_string())?;
     if label.dimensions() != pred.dimensions() {
         return Err(format!(
