@@ -72,10 +72,8 @@ pub fn to_label_file(labelme: &LabelMeFile, image: String, path: &Path, classes:
                 return Err(Error::InvalidRegion { path: path.to_path_buf(), region: index, problem: format!("shape_type `{other}` cannot become a region (polygon and rectangle can)") });
             }
         };
-        let id = file.push_region(shape.label.clone(), points);
-        let region = file.regions.last_mut().expect("just pushed");
-        region.id = id;
-        region.note = shape.description.clone().filter(|d| !d.is_empty());
+        file.push_region(shape.label.clone(), points);
+        file.regions.last_mut().expect("just pushed").note = shape.description.clone().filter(|d| !d.is_empty());
     }
     file.validate(path, classes)?;
     Ok(file)
