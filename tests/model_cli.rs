@@ -71,6 +71,21 @@ fn train_infer_eval_resume_end_to_end() {
     assert!(table.contains("| model | background | parking_slot |") && table.contains("| pacc | mIoU |"), "{table}");
     let json: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(json["summary"]["images"], 6, "the test split of 20 is 6 images");
+
+    // calibrate on the val split: a sweep table, the chosen offset folded in and recorded
+    let calibrated = dir.path().join("calibrated.safetensors");
+    let out = psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(&calibrated)]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(table.contains("| +0.00 |") && table.contains("<- chosen") && table.contains("val mIoU"), "{table}");
+    let info = psvmark::model::weights::read_checkpoint_info(&calibrated).unwrap();
+    let metrics: Value = serde_json::from_str(&info.metrics_json).unwrap();
+    let sweep = &metrics["calibration"]["last_sweep"];
+    assert_eq!(sweep["images"], 2, "the val split of 20 is 2 images");
+    assert!(sweep["miou_after"].as_f64().unwrap() >= sweep["miou_before"].as_f64().unwrap());
+    psvmark().args(["eval", "--model", arg(&calibrated), "--data", arg(&data), "--out", arg(&report)]).assert().success();
+    let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&dir.path().join("nowhere")), "--out", arg(&calibrated)]));
+    assert!(err.contains("nowhere"), "{err}");
 }
 
 #[test]

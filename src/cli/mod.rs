@@ -5,6 +5,7 @@ mod ablate;
 mod app;
 mod bench;
 mod bench_model;
+mod calibrate;
 mod convert;
 mod eval;
 mod infer;
@@ -40,6 +41,8 @@ enum Command {
     Infer(infer::InferArgs),
     /// Run a model on a labelled dataset and report mIoU in the paper's Table III layout
     Eval(eval::EvalArgs),
+    /// Fit the background-logit offset that corrects the class-weighted cost's bias (by mIoU on a labelled split) into a checkpoint
+    Calibrate(calibrate::CalibrateArgs),
     /// Train the paper's comparison family with one short budget and print Table I-III style results
     Ablate(ablate::AblateArgs),
     /// Benchmark the report pipeline and the rasterizer on synthetic data
@@ -66,6 +69,7 @@ pub fn run() -> ExitCode {
         Command::Train(args) => train::run(args),
         Command::Infer(args) => infer::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Calibrate(args) => calibrate::run(args),
         Command::Ablate(args) => ablate::run(args),
         Command::Bench(args) => bench::run(args),
         Command::BenchModel(args) => bench_model::run(args),

@@ -5,7 +5,7 @@ use psvmark::model::backend::Backend;
 use psvmark::model::config::ModelConfig;
 use psvmark::model::data::DatasetSamples;
 use psvmark::model::loss::{Cost, LossKind};
-use psvmark::model::train::{SampleSource, TrainEvent, TrainOptions, train};
+use psvmark::model::train::{LrSchedule, SampleSource, TrainEvent, TrainOptions, train};
 use psvmark::report::percent;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -30,6 +30,12 @@ pub struct TrainArgs {
     /// Adam learning rate (paper: 1e-4)
     #[arg(long, default_value_t = TrainOptions::default().learning_rate)]
     lr: f64,
+    /// Learning-rate schedule: constant (paper) or cosine (from --lr down to --lr-final)
+    #[arg(long, default_value = "constant")]
+    lr_schedule: String,
+    /// Final learning rate of the cosine schedule
+    #[arg(long, default_value_t = 1e-5)]
+    lr_final: f64,
     /// flex (default, fast) or ndarray
     #[arg(long, default_value = "flex")]
     backend: Backend,
@@ -65,12 +71,18 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         "ce" => LossKind::CrossEntropy,
         other => anyhow::bail!("unknown loss `{other}` (expected paper or ce)"),
     };
+    let schedule = match args.lr_schedule.as_str() {
+        "constant" => LrSchedule::Constant,
+        "cosine" => LrSchedule::Cosine { final_rate: args.lr_final },
+        other => anyhow::bail!("unknown --lr-schedule `{other}` (expected constant or cosine)"),
+    };
     anyhow::ensure!((0.0..=1.0).contains(&args.class_weight_power), "--class-weight-power must be in 0..=1");
     let loss = Cost { kind, class_weight_power: args.class_weight_power };
     let options = TrainOptions {
         epochs: args.epochs,
         batch_size: args.batch,
         learning_rate: args.lr,
+        schedule,
         crop_size: (args.crop > 0).then_some(args.crop),
         loss,
         seed: args.seed,
@@ -82,7 +94,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         max_steps_per_epoch: args.max_steps,
         ..TrainOptions::default()
     };
-    println!("training {} images, validating on {} ({:?}, {} epochs, batch {}, lr {})", train_set.len(), val_set.len(), args.backend, args.epochs, args.batch, args.lr);
+    println!("training {} images, validating on {} ({:?}, {} epochs, batch {}, lr {} {})", train_set.len(), val_set.len(), args.backend, args.epochs, args.batch, args.lr, args.lr_schedule);
     let bar = progress::bar(0, "epoch");
     let summary = train(&config, &options, &train_set, &val_set, &mut |event| match event {
         TrainEvent::Step { epoch, step, steps_per_epoch, loss, images_per_sec } => {

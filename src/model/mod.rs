@@ -1,6 +1,7 @@
 //! The VH-HFCN model family: configuration, network, loss, checkpoints, inference, training.
 
 pub mod augment;
+pub mod calibrate;
 pub mod backend;
 pub mod cache;
 pub mod config;

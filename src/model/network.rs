@@ -234,6 +234,25 @@ impl SegmentationNet {
         net
     }
 
+    /// Adds `offset` to the final logit of `class` everywhere, through the bias of the last
+    /// layer: the fuse convolution (HFCN, VH-HFCN) or the bottleneck score head (FCN, FCCN),
+    /// whose bilinear up-sampling and sums carry a constant through unchanged.
+    pub fn shift_class_logit(mut self, class: usize, offset: f32) -> Self {
+        let head = match &mut self.fuse {
+            Some(fuse) => fuse,
+            None => &mut self.score[0],
+        };
+        let bias = head.bias.take().expect("output layers are built with a bias");
+        head.bias = Some(bias.map(|bias| {
+            let classes = bias.dims()[0];
+            let mut shift = vec![0f32; classes];
+            shift[class] = offset;
+            let device = bias.device();
+            bias + Tensor::<1>::from_data(TensorData::new(shift, [classes]), &device)
+        }));
+        self
+    }
+
     /// Runs the network on `[batch, 3, h, w]` normalised images of any size: the input is
     /// zero-padded (bottom and right) to a multiple of 32 and the outputs cropped back.
     pub fn forward(&self, images: Tensor<4>) -> NetOutput {

@@ -52,7 +52,9 @@ pub trait SampleSource: Sync {
 pub struct TrainOptions {
     pub epochs: usize,
     pub batch_size: usize,
+    /// Adam's learning rate at the first step; `schedule` says how it changes after.
     pub learning_rate: f64,
+    pub schedule: LrSchedule,
     /// Side of the random square crop taken at full resolution, before `input_scale`;
     /// `None` trains on whole images (they must then share one size).
     pub crop_size: Option<u32>,
@@ -81,6 +83,7 @@ impl Default for TrainOptions {
             epochs: 50,
             batch_size: 10,
             learning_rate: 1e-4,
+            schedule: LrSchedule::Constant,
             crop_size: Some(512),
             loss: Cost::default(),
             seed: 42,
@@ -92,6 +95,29 @@ impl Default for TrainOptions {
             class_table_json: "null".into(),
             max_steps_per_epoch: None,
             cancel: None,
+        }
+    }
+}
+
+/// How the learning rate moves over the run (the paper keeps it constant).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum LrSchedule {
+    Constant,
+    /// Half a cosine from the initial rate down to `final_rate` at the last step of the last
+    /// epoch: long runs settle without hand-stepping the rate down.
+    Cosine { final_rate: f64 },
+}
+
+impl LrSchedule {
+    /// Rate for step `step` (0-based) of `total` steps, starting from `initial`.
+    pub fn rate(self, initial: f64, step: usize, total: usize) -> f64 {
+        match self {
+            LrSchedule::Constant => initial,
+            LrSchedule::Cosine { final_rate } => {
+                let progress = step as f64 / total.saturating_sub(1).max(1) as f64;
+                final_rate
+                    + 0.5 * (initial - final_rate) * (1.0 + (std::f64::consts::PI * progress.min(1.0)).cos())
+            }
         }
     }
 }
@@ -204,13 +230,18 @@ pub fn train(
             }
             let started = Instant::now();
             let (images, targets) = load_batch(train, indices, config, options, epoch, &device)?;
+            let learning_rate = options.schedule.rate(
+                options.learning_rate,
+                (epoch - 1) * steps_per_epoch + step,
+                options.epochs * steps_per_epoch,
+            );
             let loss;
             (model, loss) = train_step(
                 model,
                 &mut optimizer,
                 images,
                 targets,
-                options.learning_rate,
+                learning_rate,
                 options.loss,
             );
             loss_sum += loss;
@@ -289,7 +320,7 @@ pub fn train_step(
 }
 
 /// Sample `index` of `source`, checked to have its label at the image's size.
-fn load_sample(source: &dyn SampleSource, index: usize, role: &str) -> anyhow::Result<(RgbImage, GrayImage)> {
+pub(super) fn load_sample(source: &dyn SampleSource, index: usize, role: &str) -> anyhow::Result<(RgbImage, GrayImage)> {
     let (image, label) = source.load(index).with_context(|| format!("cannot load {role} sample {index}"))?;
     ensure!(
         image.dimensions() == label.dimensions(),
@@ -520,6 +551,20 @@ mod tests {
             resumed_mious[0] > mious[0] + 0.2,
             "resumed run restarted from scratch: {resumed_mious:?}"
         );
+    }
+
+    #[test]
+    fn cosine_schedule_falls_from_initial_to_final_rate() {
+        let cosine = LrSchedule::Cosine { final_rate: 1e-5 };
+        let rates: Vec<f64> = (0..101).map(|step| cosine.rate(1e-3, step, 101)).collect();
+        assert!((rates[0] - 1e-3).abs() < 1e-12 && (rates[100] - 1e-5).abs() < 1e-12);
+        // half way down the cosine: the mean of the two rates
+        assert!((rates[50] - (1e-3 + 1e-5) / 2.0).abs() < 1e-12);
+        assert!(rates.windows(2).all(|pair| pair[1] < pair[0]));
+        assert_eq!(LrSchedule::Constant.rate(3e-4, 77, 100), 3e-4);
+        // a one-step run and steps past the end stay finite and at the final rate
+        assert_eq!(cosine.rate(1e-3, 0, 1), 1e-3);
+        assert!((cosine.rate(1e-3, 500, 101) - 1e-5).abs() < 1e-12);
     }
 
     #[test]
