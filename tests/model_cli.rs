@@ -72,6 +72,17 @@ fn train_infer_eval_resume_end_to_end() {
     let json: Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(json["summary"]["images"], 6, "the test split of 20 is 6 images");
 
+    // widening doubles the channels and keeps the scores
+    let wide = dir.path().join("wide.safetensors");
+    let out = psvmark().args(["widen", "--model", arg(&model), "--out", arg(&wide)]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("[\n    4,\n    4,\n    8,"), "{}", String::from_utf8_lossy(&out.stdout));
+    let wide_report = dir.path().join("wide.json");
+    psvmark().args(["eval", "--model", arg(&wide), "--data", arg(&data), "--out", arg(&wide_report)]).assert().success();
+    let wide_json: Value = serde_json::from_str(&std::fs::read_to_string(&wide_report).unwrap()).unwrap();
+    let miou = |json: &Value| json["summary"]["miou"].as_f64().unwrap();
+    assert!((miou(&wide_json) - miou(&json)).abs() < 0.01, "{} vs {}", miou(&wide_json), miou(&json));
+
     // calibrate on the val split: a sweep table, the chosen offset folded in and recorded
     let calibrated = dir.path().join("calibrated.safetensors");
     let out = psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(&calibrated)]).output().unwrap();

@@ -13,6 +13,7 @@ mod progress;
 mod report;
 mod synth;
 mod train;
+mod widen;
 
 use clap::{CommandFactory, Parser, Subcommand};
 use std::process::ExitCode;
@@ -43,6 +44,8 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Fit the background-logit offset that corrects the class-weighted cost's bias (by mIoU on a labelled split) into a checkpoint
     Calibrate(calibrate::CalibrateArgs),
+    /// Double a checkpoint's channels without changing its outputs, to train a bigger model from a smaller one (use with train --init)
+    Widen(widen::WidenArgs),
     /// Train the paper's comparison family with one short budget and print Table I-III style results
     Ablate(ablate::AblateArgs),
     /// Benchmark the report pipeline and the rasterizer on synthetic data
@@ -70,6 +73,7 @@ pub fn run() -> ExitCode {
         Command::Infer(args) => infer::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Calibrate(args) => calibrate::run(args),
+        Command::Widen(args) => widen::run(args),
         Command::Ablate(args) => ablate::run(args),
         Command::Bench(args) => bench::run(args),
         Command::BenchModel(args) => bench_model::run(args),

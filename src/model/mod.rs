@@ -12,3 +12,4 @@ pub mod network;
 pub mod predict_folder;
 pub mod train;
 pub mod weights;
+pub mod widen;

@@ -28,7 +28,7 @@ use super::{config::ModelConfig, network::SegmentationNet};
 /// Identifies a psvmark checkpoint and its layout version.
 pub const FORMAT: &str = "psvmark-segmentation/1";
 const KEY_FORMAT: &str = "psvmark.format";
-const KEY_CONFIG: &str = "psvmark.model_config";
+pub(super) const KEY_CONFIG: &str = "psvmark.model_config";
 const KEY_CLASSES: &str = "psvmark.class_table";
 const KEY_METRICS: &str = "psvmark.metrics";
 
