@@ -99,7 +99,7 @@ pub enum ConfigError {
 
 impl Default for ModelConfig {
     /// The compact VH-HFCN recommended for a 2-core CPU: VGG-16 widths / 8 = [8, 16, 32, 64, 64]
-    /// on a half-resolution input (`examples/bench_model.rs`: about 180 ms per 1000x1000 image).
+    /// on a half-resolution input (`psvmark bench-model`: about 190 ms per 1000x1000 image).
     fn default() -> Self {
         Self {
             arch: Architecture::VhHfcn,

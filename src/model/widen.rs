@@ -17,6 +17,7 @@ use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use super::{augment::SplitMix64, config::{ModelConfig, VhCombine}, weights::{KEY_CONFIG, read_checkpoint_info}};
 
 /// A row-major f32 tensor.
+#[derive(Clone)]
 struct Array {
     shape: Vec<usize>,
     values: Vec<f32>,
@@ -54,16 +55,14 @@ fn widen_tensor(name: &str, array: &Array, rng: &mut SplitMix64) -> Array {
     let is_weight = name.ends_with(".weight");
     match head {
         // reads the class scores of the five pre-outputs: unchanged
-        "fuse" => Array { shape: array.shape.clone(), values: array.values.clone() },
+        "fuse" => array.clone(),
         // class-score heads read widened features; their outputs are classes
         "pre" | "score" if is_weight => array.doubled(1, Some(rng)),
-        "pre" | "score" => Array { shape: array.shape.clone(), values: array.values.clone() },
+        "pre" | "score" => array.clone(),
         // transposed convolutions are stored [in, out, kh, kw]
         "up" if is_weight => array.doubled(0, Some(rng)).doubled(1, None),
         // convolutions [out, in, kh, kw]; the first one reads the 3 image channels
-        _ if array.shape.len() == 4 && array.shape[1] == 3 && name.starts_with("enc.0.conv1") => {
-            array.doubled(0, None)
-        }
+        _ if name == "enc.0.conv1.conv.weight" => array.doubled(0, None),
         _ if array.shape.len() == 4 => array.doubled(1, Some(rng)).doubled(0, None),
         // batch norm and transposed-convolution biases: one value per channel
         _ => array.doubled(0, None),
