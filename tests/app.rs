@@ -5,6 +5,7 @@ mod app_support;
 
 use app_support::*;
 use egui::{Key, Modifiers};
+use egui_kittest::kittest::Queryable;
 use psvmark::app::editor::Tool;
 use psvmark::ClassTable;
 
@@ -287,3 +288,31 @@ fn help_lists_every_shortcut() {
     key(&mut h, Key::F1);
     assert!(h.query_by_label("Remove the last vertex placed").is_none());
 }
+
+#[test]
+fn selected_region_note_is_typed_saved_on_leaving_the_field_and_undone_in_one_step() {
+    let dir = image_folder(1);
+    let mut h = harness(dir.path());
+    for p in [[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]] {
+        click(&mut h, p);
+    }
+    key(&mut h, Key::Enter);
+    let field = || egui::accesskit::Role::TextInput;
+    h.get_by_role_and_label(field(), "Note").focus();
+    h.run();
+    h.get_by_role_and_label(field(), "Note").type_text("worn 2x, check on site");
+    h.run();
+    settle(&mut h);
+    assert_eq!(saved(dir.path(), "img_0").regions[0].note, None, "not saved while typing");
+    key(&mut h, Key::Enter);
+    settle(&mut h);
+    assert_eq!(saved(dir.path(), "img_0").regions[0].note.as_deref(), Some("worn 2x, check on site"));
+    // hotkeys did not fire while typing: still one region, class unchanged
+    let typed = saved(dir.path(), "img_0");
+    assert_eq!((typed.regions.len(), typed.regions[0].class.as_str()), (1, "parking_slot"));
+    key_with(&mut h, CTRL, Key::Z);
+    settle(&mut h);
+    let after_undo = saved(dir.path(), "img_0");
+    assert_eq!((after_undo.regions.len(), after_undo.regions[0].note.as_deref()), (1, None), "one undo removes the whole note");
+}
+

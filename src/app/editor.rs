@@ -51,6 +51,9 @@ pub struct Editor {
     pub class: u8,
     /// Lane-band width in cm per class index, remembered across images.
     pub band_widths: [f64; NUM_CLASSES],
+    /// The note being typed for a region (its id), saved when the field loses focus, so
+    /// one note is one undo step rather than one per keystroke.
+    pub note_draft: Option<(u64, String)>,
 }
 
 impl Default for Editor {
@@ -62,6 +65,7 @@ impl Default for Editor {
             drag: None,
             class: 1,
             band_widths: [DEFAULT_BAND_WIDTH_CM; NUM_CLASSES],
+            note_draft: None,
         }
     }
 }

@@ -1,5 +1,5 @@
-//! The right panel: class visibility, and every region of the image with its
-//! class, vertex count and area; clicking a row selects the region.
+//! The right panel: class visibility, the selected region's note, and every region of
+//! the image with its class, vertex count and area; clicking a row selects the region.
 
 use super::psv_app::PsvApp;
 use super::region_painter::class_color;
@@ -25,6 +25,14 @@ impl PsvApp {
         });
         ui.separator();
         let Some(labels) = session.labels() else { return };
+        let selected_note = self
+            .editor
+            .selected_region()
+            .and_then(|index| labels.regions.get(index).map(|region| (index, region.id, region.note.clone().unwrap_or_default())));
+        if let Some((index, id, note)) = selected_note {
+            self.note_ui(ui, index, id, note, now);
+        }
+        let Some(labels) = self.session.as_ref().and_then(|session| session.labels()) else { return };
         ui.label(format!("{} regions (last drawn on top)", labels.regions.len()));
         let mut select = None;
         let mut toggle: Option<(usize, bool)> = None;
@@ -40,7 +48,8 @@ impl PsvApp {
                     let px = area(&region.points);
                     let text = format!("{} · {} pts · {px:.0} px · {:.2} m²", region.class, region.points.len(), px / PX_PER_M2);
                     let selected = self.editor.selected_region() == Some(index);
-                    if ui.selectable_label(selected, text).on_hover_text("Select this region").clicked() {
+                    let hover = region.note.as_ref().map_or_else(|| "Select this region".to_string(), |note| format!("Select this region\nnote: {note}"));
+                    if ui.selectable_label(selected, text).on_hover_text(hover).clicked() {
                         select = Some(index);
                     }
                     let eye = if region.hidden { "show" } else { "hide" };
@@ -71,5 +80,27 @@ impl PsvApp {
                 if lock { region.locked ^= true } else { region.hidden ^= true }
             });
         }
+    }
+
+    /// The note field of the selected region: typing edits a draft, leaving the field
+    /// (Enter, Tab or a click elsewhere) stores it as one undoable edit.
+    fn note_ui(&mut self, ui: &mut Ui, index: usize, id: u64, saved: String, now: f64) {
+        if self.editor.note_draft.as_ref().is_none_or(|(draft_id, _)| *draft_id != id) {
+            self.editor.note_draft = Some((id, saved.clone()));
+        }
+        let Some((_, draft)) = self.editor.note_draft.as_mut() else { return };
+        let response = ui
+            .horizontal(|ui| {
+                let label = ui.label("Note");
+                ui.add(egui::TextEdit::singleline(draft).hint_text("on the selected region").desired_width(f32::INFINITY))
+                    .labelled_by(label.id)
+                    .on_hover_text("Saved with the region when you leave the field")
+            })
+            .inner;
+        if response.lost_focus() && draft.trim() != saved {
+            let note = Some(draft.trim().to_string()).filter(|note| !note.is_empty());
+            self.edit(now, |labels| labels.regions[index].note = note);
+        }
+        ui.separator();
     }
 }
