@@ -11,7 +11,9 @@
 mod app_support;
 
 use app_support::*;
+use psvmark::app::reviewer::NumbersTab;
 use psvmark::formats::label_file::LabelFile;
+use psvmark::report::{ImageRow, Report, Summary};
 use std::time::Instant;
 
 const FRAMES: usize = 300;
@@ -84,3 +86,37 @@ fn frame_time_with_500_regions() {
     report("tessellation", tessellate);
     report("CPU per frame", total);
 }
+
+/// A report of `rows` scored images, as the reviewer's per-image table shows it.
+fn report_with_rows(rows: usize) -> Report {
+    let images = (0..rows)
+        .map(|i| ImageRow {
+            stem: format!("img_{i:05}"),
+            pixel_accuracy: Some(0.9 + (i % 97) as f64 / 1000.0),
+            miou: Some((i % 89) as f64 / 89.0),
+            iou: [Some(0.9), Some(0.5), None, Some(0.3), Some((i % 7) as f64 / 7.0), None],
+        })
+        .collect();
+    let summary = Summary { pixel_accuracy: None, mean_pixel_accuracy: None, miou: None, miou_classes: 0, images: rows, pixels: 0 };
+    Report { summary, classes: Vec::new(), confusion: Default::default(), images, skipped: Vec::new() }
+}
+
+#[test]
+#[ignore = "a measurement; run with --ignored --nocapture"]
+fn frame_time_of_the_per_image_table_with_5000_rows() {
+    let dir = image_folder(1);
+    let mut h = review_harness(dir.path());
+    let model = h.state().reviewer.models.selected().unwrap().name.clone();
+    h.state_mut().reviewer.reports.insert(model, report_with_rows(5000));
+    h.state_mut().reviewer.numbers_tab = NumbersTab::PerImage;
+    h.run();
+    let mut pass = Vec::new();
+    for _ in 0..100 {
+        let start = Instant::now();
+        h.step();
+        pass.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    println!("100 frames, per-image table of 5000 rows:");
+    report("egui pass (app + layout)", pass);
+}
+

@@ -1,12 +1,15 @@
 //! The per-image table of the chosen model: mIoU, pixel accuracy and per-class
 //! IoU of every scored image, sortable (worst first by default); clicking an
-//! image's name opens it.
+//! image's name opens it. Only the rows in view are laid out.
 
 use super::psv_app::PsvApp;
 use super::reviewer::Column;
 use crate::classes::NUM_CLASSES;
 use crate::report::percent;
 use egui::Ui;
+
+/// Width of every column (class names included), so header and rows align.
+const COLUMN_WIDTH: f32 = 112.0;
 
 impl PsvApp {
     pub(super) fn image_table_ui(&mut self, ui: &mut Ui) {
@@ -22,8 +25,12 @@ impl PsvApp {
         columns.extend((0..NUM_CLASSES).map(|c| (Column::ClassIou(c), classes.name(c as u8).to_string())));
         let mut clicked_column = None;
         let mut open = None;
-        egui::ScrollArea::both().auto_shrink(false).show(ui, |ui| {
-            egui::Grid::new("per_image_table").striped(true).min_col_width(60.0).show(ui, |ui| {
+        // Header and rows are separate grids with one fixed column width, so they line up
+        // while only the rows in view are laid out (thousands of images stay cheap).
+        let grid = |id: &str| egui::Grid::new(id).striped(true).min_col_width(COLUMN_WIDTH).max_col_width(COLUMN_WIDTH);
+        let rows = sort.apply(&report.images);
+        egui::ScrollArea::horizontal().auto_shrink(false).show(ui, |ui| {
+            grid("per_image_header").show(ui, |ui| {
                 for (column, name) in &columns {
                     let arrow = match (sort.column == *column, sort.ascending) {
                         (false, _) => "",
@@ -35,17 +42,22 @@ impl PsvApp {
                     }
                 }
                 ui.end_row();
-                for row in sort.apply(&report.images) {
-                    if ui.selectable_label(current.as_deref() == Some(row.stem.as_str()), &row.stem).on_hover_text("Open this image").clicked() {
-                        open = Some(row.stem.clone());
+            });
+            let row_height = ui.spacing().interact_size.y;
+            egui::ScrollArea::vertical().auto_shrink(false).show_rows(ui, row_height, rows.len(), |ui, visible| {
+                grid("per_image_rows").show(ui, |ui| {
+                    for row in &rows[visible] {
+                        if ui.selectable_label(current.as_deref() == Some(row.stem.as_str()), &row.stem).on_hover_text("Open this image").clicked() {
+                            open = Some(row.stem.clone());
+                        }
+                        ui.label(percent(row.miou));
+                        ui.label(percent(row.pixel_accuracy));
+                        for iou in row.iou {
+                            ui.label(percent(iou));
+                        }
+                        ui.end_row();
                     }
-                    ui.label(percent(row.miou));
-                    ui.label(percent(row.pixel_accuracy));
-                    for iou in row.iou {
-                        ui.label(percent(iou));
-                    }
-                    ui.end_row();
-                }
+                });
             });
         });
         if let Some(column) = clicked_column {
