@@ -316,3 +316,26 @@ fn selected_region_note_is_typed_saved_on_leaving_the_field_and_undone_in_one_st
     assert_eq!((after_undo.regions.len(), after_undo.regions[0].note.as_deref()), (1, None), "one undo removes the whole note");
 }
 
+#[test]
+fn copy_all_regions_into_the_next_frame() {
+    let dir = image_folder(2);
+    let mut h = harness(dir.path());
+    for corner in [[10.0, 10.0], [100.0, 100.0]] {
+        for p in [corner, [corner[0] + 40.0, corner[1]], [corner[0] + 40.0, corner[1] + 30.0]] {
+            click(&mut h, p);
+        }
+        key(&mut h, Key::Enter);
+    }
+    key(&mut h, Key::Escape);
+    key_with(&mut h, CTRL_SHIFT, Key::C);
+    key(&mut h, Key::D);
+    key_with(&mut h, CTRL, Key::V);
+    settle(&mut h);
+    let (first, second) = (saved(dir.path(), "img_0"), saved(dir.path(), "img_1"));
+    assert_eq!(second.regions.len(), 2, "both regions pasted, not only a selected one");
+    for (a, b) in first.regions.iter().zip(&second.regions) {
+        assert_points(&b.points, &a.points);
+        assert_eq!(a.class, b.class);
+    }
+}
+

@@ -230,9 +230,14 @@ impl PsvApp {
                     }
                 }
             }
-            Action::Copy => {
-                if let Some(region) = self.selected_region() {
-                    self.clipboard = vec![region];
+            Action::Copy | Action::CopyAll => {
+                let regions = if action == Action::CopyAll {
+                    self.session.as_ref().and_then(|s| s.labels()).map(|labels| labels.regions.clone()).unwrap_or_default()
+                } else {
+                    self.selected_region().into_iter().collect()
+                };
+                if !regions.is_empty() {
+                    self.clipboard = regions;
                     self.clipboard_stem = self.session.as_ref().map(|s| s.entry().stem.clone()).unwrap_or_default();
                 }
             }
@@ -333,7 +338,7 @@ impl PsvApp {
         }
         for action in actions::pressed(&ctx) {
             self.apply(action, now);
-            if action == Action::Copy && !self.clipboard.is_empty() {
+            if matches!(action, Action::Copy | Action::CopyAll) && !self.clipboard.is_empty() {
                 // The platform only sends paste events while its clipboard holds
                 // text, so the copied regions go there too (as label-file JSON).
                 ctx.copy_text(serde_json::to_string_pretty(&self.clipboard).unwrap_or_default());
