@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Screenshots of the reviewer's views under Xvfb, after real clicks: the model's
-# overlay, the error view, the compare view (side by side) and the dataset panel.
+# overlay, the error view, the compare view (side by side), the dataset panel and
+# the per-image table.
 #
 #   scripts/screenshot_review.sh [DATASET_DIR] [OUT_DIR]
 #
@@ -43,3 +44,6 @@ shot compare
 click 1046 578
 click 1200 679
 shot dataset
+# The per-image table, worst image first.
+click 45 577
+shot per_image
