@@ -7,7 +7,8 @@
 #
 # Needs: apt-get install -y xvfb imagemagick xdotool mesa-vulkan-drivers libvulkan1 (see xvfb_app.sh)
 # The dataset is copied to a temporary folder first, so the run never changes it.
-# Coordinates are for a 1400 x 900 window at 1 pixel per point.
+# Coordinates are for a 1400 x 900 window at 1 pixel per point, with the default
+# model's metrics (two lines of calibration record) shown in the Models tab.
 set -euo pipefail
 
 source "$(dirname "$0")/xvfb_app.sh"
@@ -24,25 +25,25 @@ wheel_up() { xdotool mousemove "$1" "$2"; sleep 0.3; for _ in $(seq "$3"); do xd
 
 # Models tab, run the default model on all 10 images in the background.
 click 1127 60
-click 1212 386
+click 1212 418
 sleep 8
 # The prediction as an overlay.
-click 1036 436
+click 1036 468
 shot overlay
 # The error view instead: correct green, missed red, spurious blue.
-click 1036 436
-click 1036 528
+click 1036 468
+click 1036 560
 shot error_view
 # Labels vs the model side by side, zoomed in (both panes follow one zoom).
-click 1036 528
-click 1112 578
-click 1143 623
-click 1084 674
+click 1036 560
+click 1112 610
+click 1143 655
+click 1084 706
 wheel_up 306 464 2
 shot compare
 # Compare off, the dataset panel: Table III, IoU bars, confusion matrix.
-click 1046 578
-click 1200 679
+click 1046 610
+click 1200 711
 shot dataset
 # The per-image table, worst image first.
 click 45 577

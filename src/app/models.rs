@@ -37,6 +37,12 @@ fn compact(value: &serde_json::Value) -> String {
         serde_json::Value::String(s) => s.clone(),
         serde_json::Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), |f| format!("{f:.3}").trim_end_matches('0').trim_end_matches('.').to_string()),
         serde_json::Value::Array(items) => items.iter().map(compact).collect::<Vec<_>>().join(", "),
+        // e.g. the calibration record: `background_offset 0.75 · last_sweep (offset 0.75 · …)`
+        serde_json::Value::Object(map) => map
+            .iter()
+            .map(|(key, value)| if value.is_object() { format!("{key} ({})", compact(value)) } else { format!("{key} {}", compact(value)) })
+            .collect::<Vec<_>>()
+            .join(" · "),
         other => other.to_string(),
     }
 }
@@ -111,6 +117,9 @@ mod tests {
         assert_eq!(names, ["default", "other-default", "broken"]);
         assert_eq!(list.selected, 0);
         assert!(list.entries[0].details().iter().any(|(k, v)| k == "arch" && v == "vh-hfcn"));
+        // nested metrics (the calibration record) read as words, not raw JSON
+        let nested = serde_json::json!({"background_offset": 0.75, "last_sweep": {"offset": 0.75, "images": 100}});
+        assert_eq!(compact(&nested), "background_offset 0.75 · last_sweep (offset 0.75 · images 100)");
         assert_eq!(list.entries[2].details()[0].0, "error");
         list.add(&copy);
         assert_eq!((list.entries.len(), list.selected), (3, 1));
