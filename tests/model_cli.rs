@@ -120,6 +120,11 @@ fn bad_model_inputs_get_clear_errors() {
     let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&bad_config), "--out", arg(&dir.path().join("r"))]));
     assert!(err.contains("bad.json") && err.contains("unet"), "{err}");
 
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]).args(["--lr-schedule", "cosine", "--lr-final", "NaN"]));
+    assert!(err.contains("--lr-final"), "{err}");
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]).args(["--lr-schedule", "step"]));
+    assert!(err.contains("step") && err.contains("cosine"), "{err}");
+
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();
     let err = stderr_of(psvmark().args(["train", "--data", arg(&empty), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]));

@@ -71,6 +71,8 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         "ce" => LossKind::CrossEntropy,
         other => anyhow::bail!("unknown loss `{other}` (expected paper or ce)"),
     };
+    anyhow::ensure!(args.lr.is_finite() && args.lr > 0.0, "--lr must be a positive number, not {}", args.lr);
+    anyhow::ensure!(args.lr_final.is_finite() && args.lr_final >= 0.0, "--lr-final must be a number >= 0, not {}", args.lr_final);
     let schedule = match args.lr_schedule.as_str() {
         "constant" => LrSchedule::Constant,
         "cosine" => LrSchedule::Cosine { final_rate: args.lr_final },
