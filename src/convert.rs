@@ -10,11 +10,11 @@ use crate::formats::coco::{self, CocoImage};
 use crate::formats::label_file::LabelFile;
 use crate::formats::overlay::{colorize, overlay};
 use crate::formats::{labelme, mask_png};
+use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
+use std::path::{Path, PathBuf};
 
 /// Opacity of the class colours in overlay exports: markings stay readable underneath.
 const OVERLAY_OPACITY: f32 = 0.6;
-use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
-use std::path::{Path, PathBuf};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum SourceFormat {

@@ -131,18 +131,17 @@ fn run(request: &JobRequest, cancel: &AtomicBool, events: &Sender<JobEvent>) -> 
     Ok(summary)
 }
 
-/// The labels of a dataset as `psvmark report --labels <root>` reads them, when it has any.
-pub fn dataset_labels(root: &Path) -> Option<MaskFolder> {
+/// The labels of a dataset as `psvmark report --labels <root>` reads them, or why there are none.
+pub fn dataset_labels(root: &Path) -> Result<MaskFolder, String> {
     let has_labels = ["labels", "masks"].iter().any(|sub| root.join(sub).is_dir());
-    has_labels.then(|| MaskFolder::open(root).ok()).flatten()
+    has_labels.then(|| MaskFolder::open(root).ok()).flatten().ok_or_else(|| "this folder has no labels/ or masks/ to score against".to_string())
 }
 
 /// Scores the fresh predictions of `model` that have a label and pass `filter`.
 fn score(root: &Path, model: &ModelRef, classes: &ClassTable, filter: &ScoreFilter) -> Result<Report, String> {
-    let mut labels = dataset_labels(root).ok_or("this folder has no labels/ or masks/ to score against")?;
-    let predictions = PredictionCache::open(root, &model.name, &model.path).map_err(|e| e.to_string())?.fresh_masks();
+    let mut labels = dataset_labels(root)?;
+    let mut predictions = PredictionCache::open(root, &model.name, &model.path).map_err(|e| e.to_string())?.fresh_masks();
     labels.files.retain(|stem, _| predictions.files.contains_key(stem) && filter.stems.as_ref().is_none_or(|s| s.contains(stem)));
-    let mut predictions = predictions;
     predictions.files.retain(|stem, _| labels.files.contains_key(stem));
     let options = ReportOptions { allow_missing: true, status: filter.status };
     report::evaluate(&labels, &predictions, classes, &options, &|| {}).map_err(|e| e.to_string())

@@ -194,6 +194,14 @@ impl PsvApp {
         self.session.as_ref()?.labels()?.regions.get(index).cloned()
     }
 
+    /// Puts `regions` on the clipboard (nothing copied keeps the previous clipboard).
+    fn copy(&mut self, regions: Vec<Region>) {
+        if !regions.is_empty() {
+            self.clipboard = regions;
+            self.clipboard_stem = self.session.as_ref().map(|s| s.entry().stem.clone()).unwrap_or_default();
+        }
+    }
+
     fn paste(&mut self, regions: Vec<Region>, now: f64) {
         let same_image = self.session.as_ref().is_some_and(|s| s.entry().stem == self.clipboard_stem);
         let offset = if same_image { COPY_OFFSET_PX } else { 0.0 };
@@ -230,17 +238,8 @@ impl PsvApp {
                     }
                 }
             }
-            Action::Copy | Action::CopyAll => {
-                let regions = if action == Action::CopyAll {
-                    self.session.as_ref().and_then(|s| s.labels()).map(|labels| labels.regions.clone()).unwrap_or_default()
-                } else {
-                    self.selected_region().into_iter().collect()
-                };
-                if !regions.is_empty() {
-                    self.clipboard = regions;
-                    self.clipboard_stem = self.session.as_ref().map(|s| s.entry().stem.clone()).unwrap_or_default();
-                }
-            }
+            Action::Copy => self.copy(self.selected_region().into_iter().collect()),
+            Action::CopyAll => self.copy(self.session.as_ref().and_then(|s| s.labels()).map(|labels| labels.regions.clone()).unwrap_or_default()),
             Action::Paste => self.paste(self.clipboard.clone(), now),
             Action::Duplicate => {
                 if let Some(region) = self.selected_region()

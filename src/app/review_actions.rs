@@ -3,6 +3,7 @@
 //! record verdicts and export reports. All maths is the library's.
 
 use super::jobs::{Job, JobEvent, JobRequest, ModelRef, dataset_labels};
+use super::models::ModelEntry;
 use super::psv_app::PsvApp;
 use super::reviewer::Source;
 use crate::dataset::MaskFolder;
@@ -16,11 +17,16 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::SystemTime;
 
-/// The report files an export writes, the names `psvmark report` users pick.
 /// The second label folder's key among the loaded masks (a model name, a file stem, has no `/`).
 const SECOND_LABELS_KEY: &str = "/second-labels";
 
+/// The report files an export writes, the names `psvmark report` users pick.
 pub const REPORT_FILES: [&str; 4] = ["report.json", "report.csv", "report.md", "report.html"];
+
+/// What the worker needs of a model entry whose checkpoint could be read.
+fn usable_model_ref(entry: &ModelEntry) -> Option<ModelRef> {
+    entry.info.is_ok().then(|| ModelRef { name: entry.name.clone(), path: entry.path.clone() })
+}
 
 impl PsvApp {
     /// Adds a checkpoint to the model list and selects it.
@@ -34,13 +40,11 @@ impl PsvApp {
     }
 
     fn model_refs(&self) -> Vec<ModelRef> {
-        let usable = self.reviewer.models.entries.iter().filter(|e| e.info.is_ok());
-        usable.map(|e| ModelRef { name: e.name.clone(), path: e.path.clone() }).collect()
+        self.reviewer.models.entries.iter().filter_map(usable_model_ref).collect()
     }
 
     fn selected_model_ref(&self) -> Option<ModelRef> {
-        let entry = self.reviewer.models.selected().filter(|e| e.info.is_ok())?;
-        Some(ModelRef { name: entry.name.clone(), path: entry.path.clone() })
+        self.reviewer.models.selected().and_then(usable_model_ref)
     }
 
     /// Runs the selected model on the current image or on every image, in the
@@ -257,7 +261,7 @@ impl PsvApp {
         let model = self.selected_model_ref().ok_or("choose a model first")?;
         let session = self.session.as_mut().ok_or("open a dataset first")?;
         session.save_now();
-        let labels = dataset_labels(session.root()).ok_or("this folder has no labels/ or masks/ to score against")?;
+        let labels = dataset_labels(session.root())?;
         let predictions = MaskFolder::open(&session.root().join(crate::model::cache::PREDICTIONS_DIR).join(&model.name))
             .map_err(|_| format!("{} has no predictions yet: run it on the dataset first", model.name))?;
         let options = ReportOptions { allow_missing: true, status: self.reviewer.filter.status };
