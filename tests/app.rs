@@ -134,10 +134,7 @@ fn polygon_closes_with_enter_and_backspace_and_escape_edit_the_draft() {
 fn new_vertices_snap_to_neighbouring_regions_unless_alt_is_held() {
     let dir = image_folder(1);
     let mut h = harness(dir.path());
-    for p in [[100.0, 100.0], [200.0, 100.0], [200.0, 200.0]] {
-        click(&mut h, p);
-    }
-    key(&mut h, Key::Enter);
+    draw_polygon(&mut h, &[[100.0, 100.0], [200.0, 100.0], [200.0, 200.0]]);
     // Near a vertex: snapped onto it. Near an edge: onto the edge.
     click(&mut h, [201.5, 98.5]);
     click(&mut h, [150.0, 98.0]);
@@ -151,10 +148,7 @@ fn clicks_cycle_through_overlapping_regions_topmost_first() {
     let dir = image_folder(1);
     let mut h = harness(dir.path());
     for square in [[[50.0, 50.0], [150.0, 50.0], [150.0, 150.0], [50.0, 150.0]], [[100.0, 100.0], [200.0, 100.0], [200.0, 200.0], [100.0, 200.0]]] {
-        for p in square {
-            click(&mut h, p);
-        }
-        key(&mut h, Key::Enter);
+        draw_polygon(&mut h, &square);
     }
     key(&mut h, Key::V);
     key(&mut h, Key::Escape);
@@ -178,10 +172,7 @@ fn clicks_cycle_through_overlapping_regions_topmost_first() {
 fn copy_paste_between_images_and_duplicate() {
     let dir = image_folder(2);
     let mut h = harness(dir.path());
-    for p in [[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]] {
-        click(&mut h, p);
-    }
-    key(&mut h, Key::Enter);
+    draw_polygon(&mut h, &[[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]]);
     key_with(&mut h, CTRL, Key::C);
     key_with(&mut h, CTRL, Key::D);
     key(&mut h, Key::D);
@@ -203,10 +194,7 @@ fn broken_label_file_is_shown_and_never_overwritten() {
     std::fs::write(&path, "{ \"format\": \"psvmark.labels\", oops").unwrap();
     let mut h = harness(dir.path());
     assert!(!h.state().session.as_ref().unwrap().doc.as_ref().unwrap().is_editable());
-    for p in [[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]] {
-        click(&mut h, p);
-    }
-    key(&mut h, Key::Enter);
+    draw_polygon(&mut h, &[[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]]);
     settle(&mut h);
     key(&mut h, Key::D);
     h.state_mut().save_all();
@@ -219,10 +207,7 @@ fn broken_label_file_is_shown_and_never_overwritten() {
 fn label_file_changed_by_another_program_is_reloaded_not_overwritten() {
     let dir = image_folder(1);
     let mut h = harness(dir.path());
-    for p in [[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]] {
-        click(&mut h, p);
-    }
-    key(&mut h, Key::Enter);
+    draw_polygon(&mut h, &[[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]]);
     settle(&mut h);
     // Another program rewrites the file while the app is idle.
     let mut theirs = saved(dir.path(), "img_0");
@@ -293,10 +278,7 @@ fn help_lists_every_shortcut() {
 fn selected_region_note_is_typed_saved_on_leaving_the_field_and_undone_in_one_step() {
     let dir = image_folder(1);
     let mut h = harness(dir.path());
-    for p in [[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]] {
-        click(&mut h, p);
-    }
-    key(&mut h, Key::Enter);
+    draw_polygon(&mut h, &[[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]]);
     let field = || egui::accesskit::Role::TextInput;
     h.get_by_role_and_label(field(), "Note").focus();
     h.run();
@@ -321,10 +303,7 @@ fn copy_all_regions_into_the_next_frame() {
     let dir = image_folder(2);
     let mut h = harness(dir.path());
     for corner in [[10.0, 10.0], [100.0, 100.0]] {
-        for p in [corner, [corner[0] + 40.0, corner[1]], [corner[0] + 40.0, corner[1] + 30.0]] {
-            click(&mut h, p);
-        }
-        key(&mut h, Key::Enter);
+        draw_polygon(&mut h, &[corner, [corner[0] + 40.0, corner[1]], [corner[0] + 40.0, corner[1] + 30.0]]);
     }
     key(&mut h, Key::Escape);
     key_with(&mut h, CTRL_SHIFT, Key::C);

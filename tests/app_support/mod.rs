@@ -71,6 +71,14 @@ pub fn drag(h: &mut Harness<'_, PsvApp>, from: [f64; 2], to: [f64; 2]) {
     h.run();
 }
 
+/// Draws a polygon with the polygon tool: a click on each vertex, then Enter.
+pub fn draw_polygon(h: &mut Harness<'_, PsvApp>, points: &[[f64; 2]]) {
+    for &p in points {
+        click(h, p);
+    }
+    key(h, Key::Enter);
+}
+
 pub fn key(h: &mut Harness<'_, PsvApp>, key: Key) {
     h.key_press(key);
     h.run();
