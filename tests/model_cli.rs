@@ -64,6 +64,19 @@ fn train_infer_eval_resume_end_to_end() {
     let err = stderr_of(psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&rescaled), "--input-scale", "0"]));
     assert!(err.contains("input_scale") || err.contains("input scale"), "{err}");
 
+    // Mirror averaging (on by default) makes the masks of an image and of its mirror image
+    // mirror each other exactly; --no-mirror runs each image once.
+    let pair = dir.path().join("pair");
+    std::fs::create_dir_all(&pair).unwrap();
+    let image = image::open(data.join("images/synth_000003.jpg")).unwrap().to_rgb8();
+    image.save(pair.join("a.png")).unwrap();
+    image::imageops::flip_horizontal(&image).save(pair.join("b.png")).unwrap();
+    let pair_pred = dir.path().join("pair_pred");
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred)]).assert().success();
+    let read = |stem: &str| psvmark::formats::mask_png::read_mask(&pair_pred.join(format!("{stem}.png"))).unwrap();
+    assert_eq!(image::imageops::flip_horizontal(&read("a")), read("b"));
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--no-mirror"]).assert().success();
+
     let report = dir.path().join("eval.json");
     let out = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--out", arg(&report)]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
@@ -124,6 +137,8 @@ fn bad_model_inputs_get_clear_errors() {
     assert!(err.contains("--lr-final"), "{err}");
     let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]).args(["--lr-schedule", "step"]));
     assert!(err.contains("step") && err.contains("cosine"), "{err}");
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]).args(["--pre-output-weight=-1"]));
+    assert!(err.contains("--pre-output-weight"), "{err}");
 
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();

@@ -106,6 +106,8 @@ fn run(request: &JobRequest, cancel: &AtomicBool, events: &Sender<JobEvent>) -> 
     if let Some((model, images)) = &request.predict {
         // The predictor holds burn tensors, so it is built here, on the worker thread.
         let (predictor, _) = Predictor::from_checkpoint(&model.path, Backend::Flex.device()).map_err(|e| format!("{e:#}"))?;
+        // The same inference as `psvmark infer` and `eval` run by default.
+        let predictor = predictor.with_mirror_averaging(true);
         let mut cache = PredictionCache::open(&request.root, &model.name, &model.path).map_err(|e| e.to_string())?;
         let total = images.len();
         let mut done = 0;

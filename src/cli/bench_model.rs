@@ -1,6 +1,6 @@
 //! `psvmark bench-model`: speed of a model on this machine, per backend: inference on
 //! one 1000x1000 image (resize to the input scale, forward, logits upsampled back,
-//! argmax) and one training step (forward + backward + Adam). Figures only.
+//! argmax), once and with mirror averaging, and one training step (forward + backward + Adam). Figures only.
 
 use anyhow::Context;
 use burn::optim::AdamConfig;
@@ -60,6 +60,9 @@ pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
         let runs = if backend == Backend::Flex { args.runs } else { 2 };
         let inference = median_ms(runs, || predictor.predict(&image).map(drop))?;
         println!("{backend:?}: inference {}x{} incl. resize and upsample: {inference:.0} ms", image.width(), image.height());
+        let predictor = predictor.with_mirror_averaging(true);
+        let mirrored = median_ms(runs, || predictor.predict(&image).map(drop))?;
+        println!("{backend:?}: the same with mirror averaging (the default of infer and eval): {mirrored:.0} ms");
         // ndarray's transposed convolutions are ~200x slower: a full-size step would take minutes.
         let (batch, crop, runs) = if backend == Backend::Flex { (args.batch, args.crop, 3) } else { (1, 128, 1) };
         let step = train_step_ms(&info.config, backend, &image, &mask, batch, crop, runs)?;

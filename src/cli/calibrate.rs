@@ -2,7 +2,6 @@ use super::progress;
 use anyhow::Context;
 use clap::Args;
 use psvmark::ClassTable;
-use psvmark::model::backend::Backend;
 use psvmark::model::calibrate::{calibrate, default_offsets};
 use psvmark::model::data::DatasetSamples;
 use psvmark::model::predict_folder::default_model_path;
@@ -26,20 +25,19 @@ pub struct CalibrateArgs {
     /// Calibrated checkpoint to write (may be --model itself; written atomically)
     #[arg(long)]
     out: PathBuf,
-    /// flex (default, fast) or ndarray
-    #[arg(long, default_value = "flex")]
-    backend: Backend,
+    #[command(flatten)]
+    inference: super::inference::InferenceArgs,
 }
 
 pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let model_path = args.model.clone().unwrap_or_else(default_model_path);
-    let device = args.backend.device();
+    let device = args.inference.backend.device();
     let (model, info) = load_checkpoint(&model_path, &device)?;
     let classes = ClassTable::for_dataset(&args.data)?;
     let samples = DatasetSamples::split(&args.data, &args.split, &classes)?;
     anyhow::ensure!(!samples.is_empty(), "{}: the {} split has no labelled images", args.data.display(), args.split);
     let bar = progress::bar(samples.len(), "calibrating");
-    let (calibrated, info, calibration) = calibrate(model, &info, &samples, &default_offsets(), &device, &mut || bar.inc(1))
+    let (calibrated, info, calibration) = calibrate(model, &info, &samples, &default_offsets(), args.inference.mirror_averaging(), &device, &mut || bar.inc(1))
         .with_context(|| format!("calibrating {} on {}", model_path.display(), args.data.display()))?;
     bar.finish_and_clear();
 

@@ -1,10 +1,7 @@
 use super::progress;
-use anyhow::Context;
 use clap::Args;
 use psvmark::ClassTable;
 use psvmark::dataset::{Dataset, MaskFolder};
-use psvmark::model::backend::Backend;
-use psvmark::model::infer::Predictor;
 use psvmark::model::predict_folder::{default_model_path, predict_images};
 use psvmark::report::{self, ReportOptions, table_iii};
 use std::path::PathBuf;
@@ -26,14 +23,13 @@ pub struct EvalArgs {
     /// Keep the predicted masks here (default: a temp folder)
     #[arg(long)]
     pred_out: Option<PathBuf>,
-    /// flex (default, fast) or ndarray
-    #[arg(long, default_value = "flex")]
-    backend: Backend,
+    #[command(flatten)]
+    inference: super::inference::InferenceArgs,
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.clone().unwrap_or_else(default_model_path);
-    let (predictor, _) = Predictor::from_checkpoint(&model, args.backend.device()).with_context(|| format!("loading model {}", model.display()))?;
+    let (predictor, _) = args.inference.load(&model)?;
     let classes = ClassTable::for_dataset(&args.data)?;
     let dataset = Dataset::open(&args.data)?;
     let stems = if args.split == "all" { dataset.images.keys().cloned().collect() } else { dataset.split_or_default(&args.split)? };

@@ -1,10 +1,7 @@
 use super::progress;
-use anyhow::Context;
 use clap::Args;
 use psvmark::ClassTable;
 use psvmark::dataset::Dataset;
-use psvmark::model::backend::Backend;
-use psvmark::model::infer::Predictor;
 use psvmark::model::predict_folder::{default_model_path, predict_images};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -23,9 +20,8 @@ pub struct InferArgs {
     /// Also write colour overlays to <out>/overlays/
     #[arg(long)]
     overlay: bool,
-    /// flex (default, fast) or ndarray
-    #[arg(long, default_value = "flex")]
-    backend: Backend,
+    #[command(flatten)]
+    inference: super::inference::InferenceArgs,
     /// Override the model's input scale (images at another cm per pixel than 1)
     #[arg(long)]
     input_scale: Option<f64>,
@@ -33,7 +29,7 @@ pub struct InferArgs {
 
 pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.unwrap_or_else(default_model_path);
-    let (mut predictor, _) = Predictor::from_checkpoint(&model, args.backend.device()).with_context(|| format!("loading model {}", model.display()))?;
+    let (mut predictor, _) = args.inference.load(&model)?;
     if let Some(scale) = args.input_scale {
         predictor = predictor.with_input_scale(scale)?;
     }

@@ -9,6 +9,7 @@ mod calibrate;
 mod convert;
 mod eval;
 mod infer;
+mod inference;
 mod progress;
 mod report;
 mod synth;

@@ -54,6 +54,9 @@ pub struct TrainArgs {
     /// Class weight = proportion^-power (paper: 1.0; 0.5 = inverse square root; 0 = unweighted)
     #[arg(long, default_value_t = Cost::default().class_weight_power)]
     class_weight_power: f32,
+    /// Weight λ of each of the five pre-output costs in Eq. 1 (paper: 1.0)
+    #[arg(long, default_value_t = Cost::default().pre_output_weight)]
+    pre_output_weight: f32,
     #[arg(long, default_value_t = TrainOptions::default().seed)]
     seed: u64,
     /// Cap on steps per epoch (quick experiments)
@@ -79,7 +82,12 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         other => anyhow::bail!("unknown --lr-schedule `{other}` (expected constant or cosine)"),
     };
     anyhow::ensure!((0.0..=1.0).contains(&args.class_weight_power), "--class-weight-power must be in 0..=1");
-    let loss = Cost { kind, class_weight_power: args.class_weight_power };
+    anyhow::ensure!(
+        args.pre_output_weight.is_finite() && args.pre_output_weight >= 0.0,
+        "--pre-output-weight must be a number >= 0, not {}",
+        args.pre_output_weight
+    );
+    let loss = Cost { kind, class_weight_power: args.class_weight_power, pre_output_weight: args.pre_output_weight };
     let options = TrainOptions {
         epochs: args.epochs,
         batch_size: args.batch,

@@ -110,6 +110,7 @@ pub fn calibrate(
     info: &CheckpointInfo,
     samples: &dyn SampleSource,
     offsets: &[f32],
+    mirror_averaging: bool,
     device: &burn::prelude::Device,
     on_image: &mut dyn FnMut(),
 ) -> anyhow::Result<(SegmentationNet, CheckpointInfo, Calibration)> {
@@ -118,7 +119,7 @@ pub fn calibrate(
         .iter()
         .position(|&offset| offset == 0.0)
         .context("the calibration offsets must include 0 (the model as it is)")?;
-    let predictor = Predictor::new(model.clone(), info.config.clone(), device.clone());
+    let predictor = Predictor::new(model.clone(), info.config.clone(), device.clone()).with_mirror_averaging(mirror_averaging);
     let scores = sweep_background_offset(&predictor, samples, offsets, on_image)?;
     let miou = |score: &OffsetScore| score.matrix.miou().unwrap_or(0.0);
     let chosen = (0..scores.len())
@@ -217,7 +218,7 @@ mod tests {
     fn calibrate_picks_the_best_offset_and_records_it() {
         let (model, info, device) = tiny();
         let offsets = default_offsets();
-        let (calibrated, new_info, calibration) = calibrate(model, &info, &Bands, &offsets, &device, &mut || {}).unwrap();
+        let (calibrated, new_info, calibration) = calibrate(model, &info, &Bands, &offsets, false, &device, &mut || {}).unwrap();
         let best = calibration.chosen().matrix.miou().unwrap();
         assert!(calibration.scores.iter().all(|score| score.matrix.miou().unwrap() <= best));
         assert_eq!(calibration.uncalibrated().offset, 0.0);
@@ -228,6 +229,6 @@ mod tests {
         let metrics: serde_json::Value = serde_json::from_str(&new_info.metrics_json).unwrap();
         assert_eq!(metrics["epoch"], 3, "earlier metrics kept");
         assert_eq!(metrics["calibration"]["background_offset"].as_f64().unwrap(), calibration.chosen().offset as f64);
-        assert!(calibrate(SegmentationNet::new(&info.config, &Device::flex()), &info, &Bands, &[1.0], &Device::flex(), &mut || {}).is_err());
+        assert!(calibrate(SegmentationNet::new(&info.config, &Device::flex()), &info, &Bands, &[1.0], false, &Device::flex(), &mut || {}).is_err());
     }
 }

@@ -86,6 +86,8 @@ pub struct Predictor {
     model: SegmentationNet,
     config: ModelConfig,
     device: Device,
+    /// Also run the left-right mirrored image and average the two logit maps.
+    mirror_averaging: bool,
 }
 
 impl Predictor {
@@ -96,6 +98,7 @@ impl Predictor {
             model: model.valid(),
             config,
             device: device.without_autodiff(),
+            mirror_averaging: false,
         }
     }
 
@@ -118,6 +121,13 @@ impl Predictor {
         Ok(self)
     }
 
+    /// Test-time augmentation: average the logits of the image and of its mirror image
+    /// (twice the inference time).
+    pub fn with_mirror_averaging(mut self, enabled: bool) -> Self {
+        self.mirror_averaging = enabled;
+        self
+    }
+
     /// Logits `[1, classes, H, W]` at the image's own size.
     pub fn predict_logits(&self, image: &RgbImage) -> anyhow::Result<Tensor<4>> {
         let (width, height) = image.dimensions();
@@ -126,7 +136,11 @@ impl Predictor {
             "cannot segment an empty {width}x{height} image"
         );
         let input = images_to_tensor(&[resize_for_network(image, &self.config)], &self.device);
-        let logits = self.model.forward(input).logits;
+        let mut logits = self.model.forward(input.clone()).logits;
+        if self.mirror_averaging {
+            let mirrored = self.model.forward(input.flip([3])).logits.flip([3]);
+            logits = (logits + mirrored).mul_scalar(0.5);
+        }
         Ok(resize_bilinear(logits, [height as usize, width as usize]))
     }
 
@@ -157,6 +171,25 @@ mod tests {
         assert_eq!(mask.dimensions(), (75, 41));
         assert!(mask.pixels().all(|p| p[0] < 6));
         assert!(predictor.predict(&RgbImage::new(0, 5)).is_err());
+    }
+
+    /// With mirror averaging, mirroring the image mirrors the logits exactly; without it the
+    /// network (padding on one side, untrained weights) is not mirror-symmetric.
+    #[test]
+    fn mirror_averaging_makes_predictions_mirror_symmetric() {
+        let device = Device::flex();
+        let config = ModelConfig { width: None, channels: Some([2, 3, 4, 5, 6]), input_scale: 1.0, ..Default::default() };
+        let image = RgbImage::from_fn(45, 37, |x, y| image::Rgb([(x * 5) as u8, (y * 7) as u8, ((x * y) % 251) as u8]));
+        let mirror_image = image::imageops::flip_horizontal(&image);
+        let gap = |predictor: &Predictor| {
+            let logits = predictor.predict_logits(&image).unwrap().flip([3]);
+            let mirror_logits = predictor.predict_logits(&mirror_image).unwrap();
+            (logits - mirror_logits).abs().max().into_scalar::<f32>()
+        };
+        let single = Predictor::new(SegmentationNet::new(&config, &device), config, device);
+        assert!(gap(&single) > 1e-3);
+        let averaged = single.with_mirror_averaging(true);
+        assert!(gap(&averaged) < 1e-5);
     }
 
     #[test]

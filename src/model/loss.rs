@@ -29,7 +29,11 @@ use super::network::NetOutput;
 pub const MIN_CLASS_PROPORTION: f32 = 1e-4;
 
 /// λ_i of Eq. 1: "we achieve the best performance by setting all λ_i to 1.0".
-pub const PRE_OUTPUT_WEIGHT: f32 = 1.0;
+pub const PAPER_PRE_OUTPUT_WEIGHT: f32 = 1.0;
+
+fn paper_pre_output_weight() -> f32 {
+    PAPER_PRE_OUTPUT_WEIGHT
+}
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum LossKind {
@@ -100,12 +104,16 @@ pub struct Cost {
     /// 1.0 is the paper's inverse proportion, 0.5 the gentler inverse square root (fewer
     /// false positives on thin markings), 0.0 no class weighting.
     pub class_weight_power: f32,
+    /// λ_i of Eq. 1, the same for all five pre-outputs. The coarse pre-outputs cannot draw a
+    /// marking a few pixels wide, so a lower λ leaves more of the gradient to the final output.
+    #[serde(default = "paper_pre_output_weight")]
+    pub pre_output_weight: f32,
 }
 
 impl Default for Cost {
     /// The paper's cost: class-weighted squared error with inverse-proportion weights.
     fn default() -> Self {
-        Self { kind: LossKind::PaperWeightedL2, class_weight_power: 1.0 }
+        Self { kind: LossKind::PaperWeightedL2, class_weight_power: 1.0, pre_output_weight: PAPER_PRE_OUTPUT_WEIGHT }
     }
 }
 
@@ -144,7 +152,7 @@ pub fn total_loss(output: NetOutput, target: Tensor<4>, cost: Cost) -> Tensor<1>
     let final_loss = weighted_loss(output.logits, target.clone(), weights.clone(), kind);
     output.pre_outputs.into_iter().fold(final_loss, |sum, pre| {
         sum + weighted_loss(pre, target.clone(), weights.clone(), kind)
-            .mul_scalar(PRE_OUTPUT_WEIGHT)
+            .mul_scalar(cost.pre_output_weight)
     })
 }
 
@@ -270,5 +278,15 @@ mod tests {
         };
         let loss = total_loss(output, target, Cost::default());
         assert!((value(loss) - 6.0 * 0.19625).abs() < 1e-5);
+    }
+
+    #[test]
+    fn pre_output_weight_scales_only_the_pre_outputs() {
+        let device = Device::flex();
+        let (logits, target) = case(&device);
+        let output = NetOutput { logits: logits.clone(), pre_outputs: vec![logits.clone(); 5] };
+        let cost = Cost { pre_output_weight: 0.1, ..Cost::default() };
+        let loss = total_loss(output, target, cost);
+        assert!((value(loss) - (1.0 + 5.0 * 0.1) * 0.19625).abs() < 1e-5);
     }
 }
