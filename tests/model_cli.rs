@@ -96,12 +96,12 @@ fn train_infer_eval_resume_end_to_end() {
     let miou = |json: &Value| json["summary"]["miou"].as_f64().unwrap();
     assert!((miou(&wide_json) - miou(&json)).abs() < 0.01, "{} vs {}", miou(&wide_json), miou(&json));
 
-    // calibrate on the val split: a sweep table, the chosen offset folded in and recorded
+    // calibrate on the val split: a table per class, the chosen offsets folded in and recorded
     let calibrated = dir.path().join("calibrated.safetensors");
     let out = psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(&calibrated)]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let table = String::from_utf8_lossy(&out.stdout);
-    assert!(table.contains("| +0.00 |") && table.contains("<- chosen") && table.contains("val mIoU"), "{table}");
+    assert!(table.contains("| (none) |") && table.contains("| parking_slot |") && table.contains("| all together |") && table.contains("val mIoU"), "{table}");
     let info = psvmark::model::weights::read_checkpoint_info(&calibrated).unwrap();
     let metrics: Value = serde_json::from_str(&info.metrics_json).unwrap();
     let sweep = &metrics["calibration"]["last_sweep"];

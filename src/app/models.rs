@@ -37,7 +37,7 @@ fn compact(value: &serde_json::Value) -> String {
         serde_json::Value::String(s) => s.clone(),
         serde_json::Value::Number(n) => n.as_f64().map_or_else(|| n.to_string(), |f| format!("{f:.3}").trim_end_matches('0').trim_end_matches('.').to_string()),
         serde_json::Value::Array(items) => items.iter().map(compact).collect::<Vec<_>>().join(", "),
-        // e.g. the calibration record: `background_offset 0.75 · last_sweep (offset 0.75 · …)`
+        // e.g. the calibration record: `logit_offsets 0, -0.75, … · last_sweep (offsets … · images 100 · …)`
         serde_json::Value::Object(map) => map
             .iter()
             .map(|(key, value)| if value.is_object() { format!("{key} ({})", compact(value)) } else { format!("{key} {}", compact(value)) })

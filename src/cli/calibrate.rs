@@ -36,25 +36,29 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let classes = ClassTable::for_dataset(&args.data)?;
     let samples = DatasetSamples::split(&args.data, &args.split, &classes)?;
     anyhow::ensure!(!samples.is_empty(), "{}: the {} split has no labelled images", args.data.display(), args.split);
-    let bar = progress::bar(samples.len(), "calibrating");
+    // two passes over the split: the per-class sweep, then the bests together
+    let bar = progress::bar(2 * samples.len(), "calibrating");
     let (calibrated, info, calibration) = calibrate(model, &info, &samples, &default_offsets(), args.inference.mirror_averaging(), &device, &mut || bar.inc(1))
         .with_context(|| format!("calibrating {} on {}", model_path.display(), args.data.display()))?;
     bar.finish_and_clear();
 
-    println!("background-logit offset on {} {} images:\n", samples.len(), args.split);
-    println!("| offset | pacc | mIoU |\n|---:|---:|---:|");
-    for (index, score) in calibration.scores.iter().enumerate() {
-        let mark = if index == calibration.chosen { " <- chosen" } else { "" };
-        println!("| {:+.2} | {} | {} |{mark}", score.offset, percent(score.matrix.pixel_accuracy()), percent(score.matrix.miou()));
+    println!("logit offsets on {} {} images (the background stays at 0):\n", samples.len(), args.split);
+    println!("| class | best offset | {} mIoU with it alone |\n|---|---:|---:|", args.split);
+    println!("| (none) | | {} |", percent(calibration.uncalibrated().matrix.miou()));
+    for (class, &index) in calibration.best_per_class.iter().enumerate().skip(1) {
+        let score = &calibration.sweep[index];
+        println!("| {} | {:+.2} | {} |", classes.name(class as u8), score.offsets[class], percent(score.matrix.miou()));
     }
+    println!("| all together | | {} |", percent(calibration.combined.matrix.miou()));
     save_checkpoint(&args.out, &calibrated, &info)?;
+    let chosen: Vec<String> = calibration.chosen.offsets.iter().map(|offset| format!("{offset:+.2}")).collect();
     println!(
-        "\nwrote {} (background offset {:+.2}: {} mIoU {} % -> {} %)",
+        "\nwrote {} (offsets {}: {} mIoU {} % -> {} %)",
         args.out.display(),
-        calibration.chosen().offset,
+        chosen.join(" "),
         args.split,
         percent(calibration.uncalibrated().matrix.miou()),
-        percent(calibration.chosen().matrix.miou())
+        percent(calibration.chosen.matrix.miou())
     );
     Ok(ExitCode::SUCCESS)
 }

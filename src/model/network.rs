@@ -234,10 +234,10 @@ impl SegmentationNet {
         net
     }
 
-    /// Adds `offset` to the final logit of `class` everywhere, through the bias of the last
-    /// layer: the fuse convolution (HFCN, VH-HFCN) or the bottleneck score head (FCN, FCCN),
-    /// whose bilinear up-sampling and sums carry a constant through unchanged.
-    pub fn shift_class_logit(mut self, class: usize, offset: f32) -> Self {
+    /// Adds `offsets[c]` to the final logit of every class c everywhere, through the bias of
+    /// the last layer: the fuse convolution (HFCN, VH-HFCN) or the bottleneck score head (FCN,
+    /// FCCN), whose bilinear up-sampling and sums carry a constant through unchanged.
+    pub fn shift_logits(mut self, offsets: &[f32]) -> Self {
         let head = match &mut self.fuse {
             Some(fuse) => fuse,
             None => &mut self.score[0],
@@ -245,10 +245,9 @@ impl SegmentationNet {
         let bias = head.bias.take().expect("output layers are built with a bias");
         head.bias = Some(bias.map(|bias| {
             let classes = bias.dims()[0];
-            let mut shift = vec![0f32; classes];
-            shift[class] = offset;
+            assert_eq!(offsets.len(), classes, "one offset per class");
             let device = bias.device();
-            bias + Tensor::<1>::from_data(TensorData::new(shift, [classes]), &device)
+            bias + Tensor::<1>::from_data(TensorData::new(offsets.to_vec(), [classes]), &device)
         }));
         self
     }
