@@ -43,7 +43,7 @@ enum Command {
     Infer(infer::InferArgs),
     /// Run a model on a labelled dataset and report mIoU in the paper's Table III layout
     Eval(eval::EvalArgs),
-    /// Fit the background-logit offset that corrects the class-weighted cost's bias (by mIoU on a labelled split) into a checkpoint
+    /// Fit one logit offset per class that corrects the class-weighted cost's bias (by mIoU on a labelled split) into a checkpoint
     Calibrate(calibrate::CalibrateArgs),
     /// Double a checkpoint's channels without changing its outputs, to train a bigger model from a smaller one (use with train --init)
     Widen(widen::WidenArgs),
