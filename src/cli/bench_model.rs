@@ -1,6 +1,7 @@
 //! `psvmark bench-model`: speed of a model on this machine, per backend: inference on
 //! one 1000x1000 image (resize to the input scale, forward, logits upsampled back,
-//! argmax), once and with mirror averaging, and one training step (forward + backward + Adam). Figures only.
+//! argmax), once and with mirror averaging, and one training step (forward + backward +
+//! Adam). Figures only.
 
 use anyhow::Context;
 use burn::optim::AdamConfig;
