@@ -2,7 +2,7 @@ use super::progress;
 use anyhow::Context;
 use clap::Args;
 use psvmark::ClassTable;
-use psvmark::model::calibrate::{calibrate, default_offsets};
+use psvmark::model::calibrate::{CALIBRATION_PASSES, calibrate, default_offsets};
 use psvmark::model::data::DatasetSamples;
 use psvmark::model::predict_folder::default_model_path;
 use psvmark::model::train::SampleSource;
@@ -36,8 +36,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let classes = ClassTable::for_dataset(&args.data)?;
     let samples = DatasetSamples::split(&args.data, &args.split, &classes)?;
     anyhow::ensure!(!samples.is_empty(), "{}: the {} split has no labelled images", args.data.display(), args.split);
-    // two passes over the split: the per-class sweep, then the bests together
-    let bar = progress::bar(2 * samples.len(), "calibrating");
+    let bar = progress::bar(CALIBRATION_PASSES * samples.len(), "calibrating");
     let (calibrated, info, calibration) = calibrate(model, &info, &samples, &default_offsets(), args.inference.mirror_averaging(), &device, &mut || bar.inc(1))
         .with_context(|| format!("calibrating {} on {}", model_path.display(), args.data.display()))?;
     bar.finish_and_clear();
@@ -51,14 +50,14 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     }
     println!("| all together | | {} |", percent(calibration.combined.matrix.miou()));
     save_checkpoint(&args.out, &calibrated, &info)?;
-    let chosen: Vec<String> = calibration.chosen.offsets.iter().map(|offset| format!("{offset:+.2}")).collect();
+    let chosen: Vec<String> = calibration.chosen().offsets.iter().map(|offset| format!("{offset:+.2}")).collect();
     println!(
         "\nwrote {} (offsets {}: {} mIoU {} % -> {} %)",
         args.out.display(),
         chosen.join(" "),
         args.split,
         percent(calibration.uncalibrated().matrix.miou()),
-        percent(calibration.chosen.matrix.miou())
+        percent(calibration.chosen().matrix.miou())
     );
     Ok(ExitCode::SUCCESS)
 }

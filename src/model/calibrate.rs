@@ -28,6 +28,9 @@ use super::{
 };
 use crate::metrics::ConfusionMatrix;
 
+/// Passes over the split that [`calibrate`] makes: the per-class sweep, then the bests together.
+pub const CALIBRATION_PASSES: usize = 2;
+
 /// Offsets each marking class tries by default: -4 to +1 in steps of 0.25 (0 included, so
 /// the uncalibrated model is always a candidate). Negative = fewer pixels of that class.
 pub fn default_offsets() -> Vec<f32> {
@@ -56,13 +59,17 @@ pub struct Calibration {
     pub best_per_class: Vec<usize>,
     /// Second pass: every class at its best offset together.
     pub combined: CandidateScore,
-    /// What is folded in: `combined`, or the best candidate of the first pass if that scores higher.
-    pub chosen: CandidateScore,
 }
 
 impl Calibration {
     pub fn uncalibrated(&self) -> &CandidateScore {
         &self.sweep[0]
+    }
+
+    /// What is folded in: `combined`, or the best candidate of the first pass if that scores higher.
+    pub fn chosen(&self) -> &CandidateScore {
+        let best_single = &self.sweep[best(&self.sweep, 0..self.sweep.len())];
+        if self.combined.miou() >= best_single.miou() { &self.combined } else { best_single }
     }
 }
 
@@ -162,9 +169,8 @@ pub fn calibrate(
         .collect();
     let together: Vec<f32> = (0..classes).map(|class| sweep[best_per_class[class]].offsets[class]).collect();
     let combined = sweep_logit_offsets(&predictor, samples, &[together], on_image)?.remove(0);
-    let best_single = &sweep[best(&sweep, 0..sweep.len())];
-    let chosen = if combined.miou() >= best_single.miou() { combined.clone() } else { best_single.clone() };
-    let calibration = Calibration { sweep, best_per_class, combined, chosen };
+    let calibration = Calibration { sweep, best_per_class, combined };
+    let chosen = calibration.chosen();
 
     let mut metrics: serde_json::Value =
         serde_json::from_str(&info.metrics_json).context("the checkpoint's metrics are not JSON")?;
@@ -173,21 +179,21 @@ pub fn calibrate(
     }
     let total = cumulative_offsets(&metrics["calibration"], classes)
         .iter()
-        .zip(&calibration.chosen.offsets)
+        .zip(&chosen.offsets)
         .map(|(earlier, now)| earlier + *now as f64)
         .collect::<Vec<f64>>();
     metrics["calibration"] = json!({
         "logit_offsets": total,
         "last_sweep": {
-            "offsets": calibration.chosen.offsets,
+            "offsets": chosen.offsets,
             "images": samples.len(),
             "miou_before": calibration.uncalibrated().matrix.miou(),
-            "miou_after": calibration.chosen.matrix.miou(),
+            "miou_after": chosen.matrix.miou(),
         },
     });
     let info = CheckpointInfo { metrics_json: metrics.to_string(), ..info.clone() };
-    let offsets = calibration.chosen.offsets.clone();
-    Ok((model.shift_logits(&offsets), info, calibration))
+    let model = model.shift_logits(&chosen.offsets);
+    Ok((model, info, calibration))
 }
 
 /// Offsets folded in by earlier calibrations: `logit_offsets`, or the single
@@ -284,11 +290,11 @@ mod tests {
         let (model, info, device) = tiny();
         let offsets = default_offsets();
         let (calibrated, new_info, calibration) = calibrate(model, &info, &Bands, &offsets, false, &device, &mut || {}).unwrap();
-        let best = calibration.chosen.matrix.miou().unwrap();
+        let best = calibration.chosen().matrix.miou().unwrap();
         assert!(calibration.sweep.iter().all(|score| score.matrix.miou().unwrap() <= best));
         assert!(calibration.combined.matrix.miou().unwrap() <= best);
         assert!(calibration.uncalibrated().offsets.iter().all(|&o| o == 0.0));
-        assert_eq!(calibration.chosen.offsets[0], 0.0, "the background stays the reference");
+        assert_eq!(calibration.chosen().offsets[0], 0.0, "the background stays the reference");
         // the calibrated network scores exactly what the sweep measured for its offsets
         let predictor = Predictor::new(calibrated, info.config.clone(), device);
         // (up to float rounding at arg-max ties)
@@ -296,7 +302,7 @@ mod tests {
         let metrics: serde_json::Value = serde_json::from_str(&new_info.metrics_json).unwrap();
         assert_eq!(metrics["epoch"], 3, "earlier metrics kept");
         let recorded: Vec<f32> = serde_json::from_value(metrics["calibration"]["logit_offsets"].clone()).unwrap();
-        assert_eq!(recorded, calibration.chosen.offsets);
+        assert_eq!(recorded, calibration.chosen().offsets);
         assert!(calibrate(SegmentationNet::new(&info.config, &Device::flex()), &info, &Bands, &[1.0], false, &Device::flex(), &mut || {}).is_err());
     }
 

@@ -31,10 +31,6 @@ pub const MIN_CLASS_PROPORTION: f32 = 1e-4;
 /// λ_i of Eq. 1: "we achieve the best performance by setting all λ_i to 1.0".
 pub const PAPER_PRE_OUTPUT_WEIGHT: f32 = 1.0;
 
-fn paper_pre_output_weight() -> f32 {
-    PAPER_PRE_OUTPUT_WEIGHT
-}
-
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum LossKind {
     /// Eq. 2: class-weighted squared error between softmax output and the (one-hot) label.
@@ -106,7 +102,6 @@ pub struct Cost {
     pub class_weight_power: f32,
     /// λ_i of Eq. 1, the same for all five pre-outputs. The coarse pre-outputs cannot draw a
     /// marking a few pixels wide, so a lower λ leaves more of the gradient to the final output.
-    #[serde(default = "paper_pre_output_weight")]
     pub pre_output_weight: f32,
 }
 
