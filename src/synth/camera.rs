@@ -141,8 +141,11 @@ pub fn apply_camera_effects(canvas: &mut Canvas, rng: &mut Rng, car: &Rect) {
     grain(canvas, rng.range(1.0, 7.0) as f32, rng.next_u64());
 }
 
-/// Each output pixel averages the ground along the ray towards its camera, over a
-/// length growing with distance; then gets its camera's gain and streaks.
+/// Each output pixel averages the ground along the ray through it from its camera,
+/// over a length growing with distance; then gets its camera's gain and streaks.
+/// The window is centred on the pixel: a top view's stretch far from the camera
+/// blurs the ground about where it lies, so paint stays under its label (a
+/// one-sided window would shift it outward by half the smear, up to tens of pixels).
 fn smear_and_gain(canvas: &mut Canvas, rig: &Rig, seed: u64) {
     const MAX_SAMPLES: usize = 10;
     let source = canvas.px.clone();
@@ -164,7 +167,7 @@ fn smear_and_gain(canvas: &mut Canvas, rig: &Rig, seed: u64) {
                 let offset = jitter[(x * 31 + y * 17) % jitter.len()];
                 let mut sum = [0.0f32; 3];
                 for i in 0..samples {
-                    let s = at(add(p, mul(back, smear * (i as f64 + offset) / samples as f64)));
+                    let s = at(add(p, mul(back, smear * ((i as f64 + offset) / samples as f64 - 0.5))));
                     sum = [sum[0] + s[0], sum[1] + s[1], sum[2] + s[2]];
                 }
                 sum.map(|v| v / samples as f32)
@@ -213,4 +216,54 @@ fn grain(canvas: &mut Canvas, strength: f32, seed: u64) {
 
 pub fn paint_ego_car(canvas: &mut Canvas, car: &Rect) {
     canvas.shade_polygon(&car.corners(), |_, _, px| *px = [0.0; 3]);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A rig with neutral gains and no streaks, so only the smear acts.
+    fn smear_only_rig(car: Rect, smear: f64) -> Rig {
+        let c = car.centre();
+        let seam = |corner: P, dir: P| Seam { corner, dir };
+        Rig {
+            car,
+            seams: [
+                seam([car.x0, car.y0], [-1.0, -1.0]),
+                seam([car.x1, car.y0], [1.0, -1.0]),
+                seam([car.x0, car.y1], [-1.0, 1.0]),
+                seam([car.x1, car.y1], [1.0, 1.0]),
+            ],
+            origins: [[c[0], car.y0], [c[0], car.y1], [car.x0, c[1]], [car.x1, c[1]]],
+            gains: [[1.0; 3]; 4],
+            falloff: [0.0; 4],
+            smear,
+            smear_start: 0.0,
+            streak_strength: 0.0,
+            streaks: vec![0.0; 8],
+        }
+    }
+
+    #[test]
+    fn smear_blurs_paint_about_where_it_lies() {
+        // A 6-px horizontal line 150 px in front of the front camera: the smear there
+        // is 30 px, five times the line's width.
+        let size = 400;
+        let car = Rect { x0: 160.0, y0: 200.0, x1: 240.0, y1: 360.0 };
+        let line = 44..50;
+        let mut canvas = Canvas::new(size, size);
+        for y in line.clone() {
+            for x in 0..size {
+                canvas.px[y * size + x] = [200.0; 3];
+            }
+        }
+        smear_and_gain(&mut canvas, &smear_only_rig(car, 0.2), 7);
+        let column: Vec<f64> = (0..car.y0 as usize).map(|y| canvas.px[y * size + 200][0] as f64).collect();
+        let mass: f64 = column.iter().sum();
+        let centroid = column.iter().enumerate().map(|(y, v)| (y as f64 + 0.5) * v).sum::<f64>() / mass;
+        let truth = (line.start + line.end) as f64 / 2.0;
+        assert!((centroid - truth).abs() < 1.5, "paint centred at y {centroid:.2}, its label at {truth}");
+        assert!((mass - 200.0 * line.len() as f64).abs() < 0.05 * mass, "smear keeps the paint's mass: {mass}");
+        assert!(column[line.start - 8] > 10.0, "the line is smeared along the ray: {:?}", &column[30..64]);
+    }
 }
