@@ -68,7 +68,6 @@ struct Rig {
 
 impl Rig {
     fn random(rng: &mut Rng, car: &Rect, size: f64) -> Rig {
-        let c = car.centre();
         // A seam meets the top or bottom border between straight out from the car
         // (0) and a little past the image corner (1.1), as in real rigs.
         let seam = |rng: &mut Rng, corner: P, image_corner: P| {
@@ -94,7 +93,7 @@ impl Rig {
         Rig {
             car: *car,
             seams,
-            origins: [[c[0], car.y0], [c[0], car.y1], [car.x0, c[1]], [car.x1, c[1]]],
+            origins: camera_origins(car),
             gains,
             falloff: [0; 4].map(|_| rng.range(-0.4, 0.3) as f32),
             smear: rng.range(0.02, 0.2),
@@ -124,6 +123,12 @@ impl Rig {
         let t = position - position.floor();
         self.streaks[i % n] * (1.0 - t) + self.streaks[(i + 1) % n] * t
     }
+}
+
+/// Front, rear, left and right cameras: the middle of each side of the car.
+fn camera_origins(car: &Rect) -> [P; 4] {
+    let c = car.centre();
+    [[c[0], car.y0], [c[0], car.y1], [car.x0, c[1]], [car.x1, c[1]]]
 }
 
 /// A monotonic stand-in for atan2 in [0, 4): cheap and platform-independent.
@@ -224,17 +229,15 @@ mod tests {
 
     /// A rig with neutral gains and no streaks, so only the smear acts.
     fn smear_only_rig(car: Rect, smear: f64) -> Rig {
-        let c = car.centre();
-        let seam = |corner: P, dir: P| Seam { corner, dir };
         Rig {
             car,
             seams: [
-                seam([car.x0, car.y0], [-1.0, -1.0]),
-                seam([car.x1, car.y0], [1.0, -1.0]),
-                seam([car.x0, car.y1], [-1.0, 1.0]),
-                seam([car.x1, car.y1], [1.0, 1.0]),
+                Seam { corner: [car.x0, car.y0], dir: [-1.0, -1.0] },
+                Seam { corner: [car.x1, car.y0], dir: [1.0, -1.0] },
+                Seam { corner: [car.x0, car.y1], dir: [-1.0, 1.0] },
+                Seam { corner: [car.x1, car.y1], dir: [1.0, 1.0] },
             ],
-            origins: [[c[0], car.y0], [c[0], car.y1], [car.x0, c[1]], [car.x1, c[1]]],
+            origins: camera_origins(&car),
             gains: [[1.0; 3]; 4],
             falloff: [0.0; 4],
             smear,
