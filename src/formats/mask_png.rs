@@ -1,11 +1,11 @@
 //! Index-mask PNGs (the public PSV dataset's label format): 8-bit single channel,
 //! one class index 0..=5 per pixel.
 
-use crate::atomic::write_atomic_with;
+use crate::atomic::write_atomic;
 use crate::classes::NUM_CLASSES;
 use crate::error::{Error, Result};
 use image::{DynamicImage, GrayImage, ImageFormat};
-use std::io::BufWriter;
+use std::io::Cursor;
 use std::path::Path;
 
 /// Reads an index mask: an 8-bit greyscale PNG, or an 8-bit palette PNG whose
@@ -40,9 +40,18 @@ pub fn write_mask(path: &Path, mask: &GrayImage) -> Result<()> {
 
 /// Writes any image as PNG, atomically.
 pub fn write_png(path: &Path, image: &DynamicImage) -> Result<()> {
-    write_atomic_with(path, |file| {
-        image.write_to(&mut BufWriter::new(file), ImageFormat::Png).map_err(std::io::Error::other)
-    })
+    write_atomic(path, &encode(path, image, ImageFormat::Png)?)
+}
+
+/// Encodes `image` in memory. Streaming into the file would lose write errors: the
+/// PNG encoder writes its last chunk when dropped and a `BufWriter` flushes on drop,
+/// both ignoring failures, so a full disk could persist a truncated file.
+fn encode(path: &Path, image: &DynamicImage, format: ImageFormat) -> Result<Vec<u8>> {
+    let mut bytes = Vec::new();
+    image
+        .write_to(&mut Cursor::new(&mut bytes), format)
+        .map_err(|e| Error::invalid(path, format!("cannot encode image: {e}")))?;
+    Ok(bytes)
 }
 
 #[cfg(test)]

@@ -1,9 +1,11 @@
 //! Custom training loop: Adam, the paper's deep-supervised cost, per-epoch validation mIoU,
 //! `best.safetensors` / `last.safetensors` checkpoints and resumption.
 //!
-//! Resumption: besides `last.safetensors`, every epoch writes `resume/model.bpk` (burnpack,
-//! which keeps burn's parameter ids), `resume/optimizer.bpk` (Adam moments, keyed by those
-//! ids) and `resume/state.json` (progress), in that order. With `resume: true` training goes on
+//! Resumption: besides `last.safetensors`, every epoch writes `resume/model-E.bpk` (burnpack,
+//! which keeps burn's parameter ids), `resume/optimizer-E.bpk` (Adam moments, keyed by those
+//! ids) for epoch E, then `resume/state.json` (progress) atomically, and only then removes the
+//! previous epoch's pair: a crash at any point leaves a state file whose epoch names a complete
+//! pair of weights and moments from that same epoch. With `resume: true` training goes on
 //! after the last completed epoch with the Adam state restored. The data order and the
 //! augmentation of each epoch depend only on (seed, epoch), so a resumed run sees the same
 //! batches as an uninterrupted one (not checked bit for bit).
@@ -36,6 +38,7 @@ use super::{
     network::SegmentationNet,
     weights::{CheckpointInfo, save_checkpoint},
 };
+use crate::atomic::write_atomic;
 use crate::classes::NUM_CLASSES;
 use crate::metrics::ConfusionMatrix;
 
@@ -177,7 +180,7 @@ pub fn train(
     );
     ensure!(!train.is_empty(), "the training set is empty");
     ensure!(options.batch_size > 0, "batch_size must be at least 1");
-    std::fs::create_dir_all(options.out_dir.join("resume"))
+    std::fs::create_dir_all(resume_dir(&options.out_dir))
         .with_context(|| format!("cannot create output folder {}", options.out_dir.display()))?;
 
     let base_device = options.backend.device();
@@ -387,13 +390,14 @@ fn load_batch(
     Ok((images_to_tensor(&images, device), targets))
 }
 
-fn resume_paths(out_dir: &Path) -> [PathBuf; 3] {
-    let dir = out_dir.join("resume");
-    [
-        dir.join("model.bpk"),
-        dir.join("optimizer.bpk"),
-        dir.join("state.json"),
-    ]
+fn resume_dir(out_dir: &Path) -> PathBuf {
+    out_dir.join("resume")
+}
+
+/// The model and optimizer files of one epoch's resume state.
+fn resume_files(out_dir: &Path, epoch: usize) -> [PathBuf; 2] {
+    let dir = resume_dir(out_dir);
+    [dir.join(format!("model-{epoch}.bpk")), dir.join(format!("optimizer-{epoch}.bpk"))]
 }
 
 fn save_resume_state(
@@ -402,7 +406,7 @@ fn save_resume_state(
     optimizer: &ModuleOptimizer,
     state: &ResumeState,
 ) -> anyhow::Result<()> {
-    let [model_path, optimizer_path, state_path] = resume_paths(out_dir);
+    let [model_path, optimizer_path] = resume_files(out_dir, state.epochs_completed);
     model
         .valid()
         .save_into(&mut BurnpackStore::from_file(&model_path).overwrite(true))
@@ -410,10 +414,17 @@ fn save_resume_state(
     optimizer
         .save(&optimizer_path)
         .map_err(|error| anyhow::anyhow!("cannot save {}: {error}", optimizer_path.display()))?;
-    let temporary = state_path.with_extension("json.tmp");
-    std::fs::write(&temporary, serde_json::to_string_pretty(state)?)
-        .and_then(|()| std::fs::rename(&temporary, &state_path))
-        .with_context(|| format!("cannot save {}", state_path.display()))
+    let state_path = resume_dir(out_dir).join("state.json");
+    write_atomic(&state_path, serde_json::to_string_pretty(state)?.as_bytes())?;
+    // Only now is the previous epoch's pair no longer needed.
+    let current = [model_path, optimizer_path];
+    for entry in std::fs::read_dir(resume_dir(out_dir))?.flatten() {
+        let path = entry.path();
+        if path.extension().is_some_and(|e| e == "bpk") && !current.contains(&path) {
+            std::fs::remove_file(&path).with_context(|| format!("cannot remove {}", path.display()))?;
+        }
+    }
+    Ok(())
 }
 
 fn load_resume_state(
@@ -422,7 +433,7 @@ fn load_resume_state(
     mut model: SegmentationNet,
     optimizer: ModuleOptimizer,
 ) -> anyhow::Result<(SegmentationNet, ModuleOptimizer, ResumeState)> {
-    let [model_path, optimizer_path, state_path] = resume_paths(out_dir);
+    let state_path = resume_dir(out_dir).join("state.json");
     let text = std::fs::read_to_string(&state_path)
         .with_context(|| format!("nothing to resume: cannot read {}", state_path.display()))?;
     let state: ResumeState = serde_json::from_str(&text)
@@ -433,6 +444,7 @@ fn load_resume_state(
         state_path.display(),
         state.config.to_json()
     );
+    let [model_path, optimizer_path] = resume_files(out_dir, state.epochs_completed);
     model
         .load_from(&mut BurnpackStore::from_file(&model_path))
         .map_err(|error| anyhow::anyhow!("cannot load {}: {error}", model_path.display()))?;
@@ -532,6 +544,13 @@ mod tests {
             dir.path().join("best.safetensors").exists()
                 && dir.path().join("last.safetensors").exists()
         );
+        // only the last epoch's resume pair is kept, next to the state that names it
+        let mut resume_files: Vec<String> = std::fs::read_dir(dir.path().join("resume"))
+            .unwrap()
+            .map(|entry| entry.unwrap().file_name().into_string().unwrap())
+            .collect();
+        resume_files.sort();
+        assert_eq!(resume_files, ["model-12.bpk", "optimizer-12.bpk", "state.json"]);
 
         // resuming continues after epoch 12 from the saved weights and Adam state
         let mut resumed_mious = Vec::new();

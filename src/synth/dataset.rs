@@ -2,14 +2,14 @@
 //! `images/<stem>.jpg`, `labels/<stem>.json`, `masks/<stem>.png`, `splits/` 6:1:3.
 
 use super::render_scene;
-use crate::atomic::{create_dir, write_atomic_with};
+use super::rng::mix64;
+use crate::atomic::{create_dir, write_atomic};
 use crate::classes::ClassTable;
 use crate::dataset::{PAPER_SPLIT_RATIOS, split_by_ratio, write_splits};
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::formats::label_file::LabelFile;
 use crate::formats::mask_png::write_mask;
 use rayon::prelude::*;
-use std::io::BufWriter;
 use std::path::Path;
 
 /// JPEG like the cameras' own output; 92 keeps paint edges crisp.
@@ -17,10 +17,7 @@ const JPEG_QUALITY: u8 = 92;
 
 /// The seed of scene `index`, so scene i is the same whatever `count` is.
 pub fn scene_seed(seed: u64, index: usize) -> u64 {
-    let mut z = seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
+    mix64(seed ^ (index as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15))
 }
 
 pub fn stem(index: usize) -> String {
@@ -45,10 +42,12 @@ pub fn write_dataset(out: &Path, count: usize, seed: u64, size: u32, classes: &C
         let (image, labels) = render_labelled(seed, index, size, classes);
         let stem = stem(index);
         let image_path = out.join("images").join(format!("{stem}.jpg"));
-        write_atomic_with(&image_path, |file| {
-            let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(BufWriter::new(file), JPEG_QUALITY);
-            image.write_with_encoder(encoder).map_err(std::io::Error::other)
-        })?;
+        // Encoded in memory so that a failed write surfaces (see `mask_png::write_png`).
+        let mut jpeg = Vec::new();
+        image
+            .write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, JPEG_QUALITY))
+            .map_err(|e| Error::invalid(&image_path, format!("cannot encode JPEG: {e}")))?;
+        write_atomic(&image_path, &jpeg)?;
         write_mask(&out.join("masks").join(format!("{stem}.png")), &labels.to_mask(classes))?;
         labels.save(&out.join("labels").join(format!("{stem}.json")))?;
         on_image();
