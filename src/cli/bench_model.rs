@@ -8,6 +8,7 @@ use burn::optim::AdamConfig;
 use clap::Args;
 use image::{GrayImage, RgbImage};
 use psvmark::dataset::Dataset;
+use psvmark::formats::image_file::read_rgb;
 use psvmark::model::backend::Backend;
 use psvmark::model::infer::{Predictor, images_to_tensor, resize_for_network};
 use psvmark::model::loss::{Cost, label_targets};
@@ -27,12 +28,12 @@ pub struct BenchModelArgs {
     #[arg(long)]
     data: Option<PathBuf>,
     /// Timed runs per measurement (median reported, after one warm-up)
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     runs: usize,
     /// Training-step batch size and crop (full-resolution pixels)
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     batch: usize,
-    #[arg(long, default_value_t = 512)]
+    #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(32..))]
     crop: u32,
 }
 
@@ -53,7 +54,7 @@ pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
     let data = args.data.unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/samples"));
     let dataset = Dataset::open(&data)?;
     let (stem, path) = dataset.images.iter().next().with_context(|| format!("{}: no images", data.display()))?;
-    let image = image::open(path).with_context(|| format!("{}: cannot decode", path.display()))?.to_rgb8();
+    let image = read_rgb(path)?;
     let mask = psvmark::dataset::MaskFolder::open(&data)?.load(stem, &psvmark::ClassTable::for_dataset(&data)?)?;
     println!("model {} on {} ({}x{}), {} threads", model.display(), path.display(), image.width(), image.height(), rayon::current_num_threads());
     for backend in [Backend::Flex, Backend::NdArray] {

@@ -20,6 +20,9 @@ use std::path::{Path, PathBuf};
 
 pub const LABEL_FORMAT: &str = "psvmark.labels";
 pub const LABEL_VERSION: u32 = 1;
+/// Largest image a label may describe (16384 x 16384): its masks are allocated from the
+/// label's size, so a corrupt size must fail here rather than exhaust memory.
+pub const MAX_IMAGE_PIXELS: u64 = 1 << 28;
 
 pub type Point = [f64; 2];
 
@@ -142,6 +145,12 @@ impl LabelFile {
         if self.width == 0 || self.height == 0 {
             return Err(Error::invalid(path, format!("image size {}x{} is empty", self.width, self.height)));
         }
+        if u64::from(self.width) * u64::from(self.height) > MAX_IMAGE_PIXELS {
+            return Err(Error::invalid(
+                path,
+                format!("image size {}x{} is larger than psvmark handles ({MAX_IMAGE_PIXELS} pixels)", self.width, self.height),
+            ));
+        }
         let mut ids = HashSet::new();
         for (index, region) in self.regions.iter().enumerate() {
             let bad = |problem: String| Error::InvalidRegion { path: path.to_path_buf(), region: index, problem };
@@ -190,7 +199,16 @@ impl LabelFile {
 
     /// Smallest id not used by any region.
     pub fn next_region_id(&self) -> u64 {
-        self.regions.iter().map(|r| r.id).max().map_or(1, |m| m + 1)
+        match self.regions.iter().map(|r| r.id).max() {
+            None => 1,
+            Some(max) => max.checked_add(1).unwrap_or_else(|| self.lowest_unused_id()),
+        }
+    }
+
+    /// The lowest free id, for a file whose largest id is `u64::MAX`.
+    fn lowest_unused_id(&self) -> u64 {
+        let used: HashSet<u64> = self.regions.iter().map(|r| r.id).collect();
+        (1..).find(|id| !used.contains(id)).expect("fewer regions than ids")
     }
 
     /// Appends a region with a fresh id and returns that id.
@@ -302,12 +320,22 @@ mod tests {
             ("{\"format\":".to_string(), "invalid JSON"),
             (base("").replace("\"version\":1", "\"version\":9"), "version 9 is not supported"),
             (base("").replace("psvmark.labels", "labelme"), "`format` is `labelme`"),
+            (base("").replace("\"width\":4", "\"width\":4294967295"), "image size 4294967295x4 is larger than psvmark handles"),
         ];
         for (text, expected) in cases {
             let err = parse(&text).unwrap_err().to_string();
             assert!(err.starts_with("labels/a.json: "), "{err}");
             assert!(err.contains(expected), "`{err}` lacks `{expected}`");
         }
+    }
+
+    #[test]
+    fn next_region_id_survives_the_largest_id() {
+        let mut f = sample();
+        assert_eq!(f.next_region_id(), f.regions.iter().map(|r| r.id).max().unwrap() + 1);
+        f.regions[0].id = u64::MAX;
+        let fresh = f.next_region_id();
+        assert!(f.regions.iter().all(|r| r.id != fresh), "id {fresh} is taken");
     }
 
     #[test]

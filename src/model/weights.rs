@@ -24,6 +24,7 @@ use burn::{
 use safetensors::SafeTensors;
 
 use super::{config::ModelConfig, network::SegmentationNet};
+use crate::classes::NUM_CLASSES;
 
 /// Identifies a psvmark checkpoint and its layout version.
 pub const FORMAT: &str = "psvmark-segmentation/1";
@@ -127,6 +128,11 @@ fn parse_info(bytes: &[u8]) -> anyhow::Result<CheckpointInfo> {
     let config_json = get(KEY_CONFIG).context("metadata lacks the model config")?;
     let config =
         ModelConfig::from_json_str(&config_json).context("bad model config in metadata")?;
+    ensure!(
+        config.num_classes == NUM_CLASSES,
+        "the model predicts {} classes, psvmark's class table has {NUM_CLASSES}",
+        config.num_classes
+    );
     Ok(CheckpointInfo {
         config,
         class_table_json: get(KEY_CLASSES).unwrap_or_else(|| "null".into()),

@@ -14,7 +14,7 @@ use std::{collections::HashMap, path::Path};
 use anyhow::{Context, bail, ensure};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 
-use super::{augment::SplitMix64, config::{ModelConfig, VhCombine}, weights::{KEY_CONFIG, read_checkpoint_info}};
+use super::{augment::SplitMix64, config::{ModelConfig, VhCombine}, backend::Backend, weights::{KEY_CONFIG, load_checkpoint}};
 
 /// A row-major f32 tensor.
 #[derive(Clone)]
@@ -84,7 +84,9 @@ fn widened_config(config: &ModelConfig) -> ModelConfig {
 /// Writes the checkpoint `input` widened 2x to `output` (atomically) and returns its config.
 /// All other metadata (class table, training metrics) is carried over.
 pub fn widen_checkpoint(input: &Path, output: &Path, seed: u64) -> anyhow::Result<ModelConfig> {
-    let info = read_checkpoint_info(input)?;
+    // Loading checks every tensor's name and shape against the config, so the rules
+    // below can index shapes without checking them again.
+    let (_, info) = load_checkpoint(input, &Backend::Flex.device())?;
     ensure!(
         info.config.vh_combine != VhCombine::Concat || info.config.arch != super::config::Architecture::VhHfcn,
         "{}: widening supports the VH-stage combines sum and conv+, not concat",
