@@ -139,12 +139,24 @@ pub fn dataset_labels(root: &Path) -> Result<MaskFolder, String> {
     has_labels.then(|| MaskFolder::open(root).ok()).flatten().ok_or_else(|| "this folder has no labels/ or masks/ to score against".to_string())
 }
 
-/// Scores the fresh predictions of `model` that have a label and pass `filter`.
-fn score(root: &Path, model: &ModelRef, classes: &ClassTable, filter: &ScoreFilter) -> Result<Report, String> {
+/// What a model is scored on: the labelled images that pass `filter`, and the model's fresh
+/// predictions of them (not ones from an older version of the model). Labelled images
+/// without a fresh prediction are listed as skipped in the report.
+pub fn scored_masks(root: &Path, model: &ModelRef, filter: &ScoreFilter) -> Result<(MaskFolder, MaskFolder), String> {
     let mut labels = dataset_labels(root)?;
     let mut predictions = PredictionCache::open(root, &model.name, &model.path).map_err(|e| e.to_string())?.fresh_masks();
-    labels.files.retain(|stem, _| predictions.files.contains_key(stem) && filter.stems.as_ref().is_none_or(|s| s.contains(stem)));
+    labels.files.retain(|stem, _| filter.stems.as_ref().is_none_or(|s| s.contains(stem)));
     predictions.files.retain(|stem, _| labels.files.contains_key(stem));
+    Ok((labels, predictions))
+}
+
+/// The report of `scored_masks`: the numbers the app shows and exports.
+pub fn score_masks(labels: &MaskFolder, predictions: &MaskFolder, classes: &ClassTable, filter: &ScoreFilter) -> Result<Report, String> {
     let options = ReportOptions { allow_missing: true, status: filter.status };
-    report::evaluate(&labels, &predictions, classes, &options, &|| {}).map_err(|e| e.to_string())
+    report::evaluate(labels, predictions, classes, &options, &|| {}).map_err(|e| e.to_string())
+}
+
+fn score(root: &Path, model: &ModelRef, classes: &ClassTable, filter: &ScoreFilter) -> Result<Report, String> {
+    let (labels, predictions) = scored_masks(root, model, filter)?;
+    score_masks(&labels, &predictions, classes, filter)
 }

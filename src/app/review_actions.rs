@@ -2,7 +2,7 @@
 //! up to date, load the masks the views show, pre-label, accept machine regions,
 //! record verdicts and export reports. All maths is the library's.
 
-use super::jobs::{Job, JobEvent, JobRequest, ModelRef, dataset_labels};
+use super::jobs::{self, Job, JobEvent, JobRequest, ModelRef};
 use super::models::ModelEntry;
 use super::psv_app::PsvApp;
 use super::reviewer::Source;
@@ -10,7 +10,7 @@ use crate::dataset::MaskFolder;
 use crate::formats::label_file::ReviewStatus;
 use crate::model::cache::PredictionCache;
 use crate::prelabel::{PrelabelOptions, add_prelabels, ego_car_mask, prelabel_polygons};
-use crate::report::{self, ReportFiles, ReportOptions};
+use crate::report::{self, ReportFiles};
 use crate::review::{self, accept_machine_regions, model_source};
 use image::GrayImage;
 use std::path::{Path, PathBuf};
@@ -158,11 +158,6 @@ impl PsvApp {
         self.reviewer.predictions[&key].clone()
     }
 
-    pub fn selected_prediction(&mut self) -> Option<Arc<GrayImage>> {
-        let name = self.reviewer.models.selected()?.name.clone();
-        self.prediction(&name)
-    }
-
     /// The current labels as an index mask, rasterised again only after a change.
     pub(super) fn label_mask(&mut self) -> Option<(Arc<GrayImage>, u64)> {
         let session = self.session.as_ref()?;
@@ -253,19 +248,20 @@ impl PsvApp {
         self.edit(now, |labels| review::set_review(labels, status, &reviewer, &comment, review::rfc3339(SystemTime::now())));
     }
 
-    /// Writes the selected model's report files into `dir`: the same bytes as
-    /// `psvmark report --labels <dataset> --pred <dataset>/predictions/<model>
-    /// --allow-missing [--status <status>] --out report.json --csv report.csv --md
-    /// report.md --html report.html`. Returns the files written.
+    /// Writes the selected model's report files into `dir`, scored on what the dataset
+    /// panel scores (the model's fresh predictions, the chosen split and review status): the
+    /// same bytes as `psvmark report --allow-missing [--status <status>]` on those masks.
+    /// Returns the files written.
     pub fn export_report(&mut self, dir: &Path) -> Result<Vec<PathBuf>, String> {
         let model = self.selected_model_ref().ok_or("choose a model first")?;
         let session = self.session.as_mut().ok_or("open a dataset first")?;
         session.save_now();
-        let labels = dataset_labels(session.root())?;
-        let predictions = MaskFolder::open(&session.root().join(crate::model::cache::PREDICTIONS_DIR).join(&model.name))
-            .map_err(|_| format!("{} has no predictions yet: run it on the dataset first", model.name))?;
-        let options = ReportOptions { allow_missing: true, status: self.reviewer.filter.status };
-        let report = report::evaluate(&labels, &predictions, &session.classes, &options, &|| {}).map_err(|e| e.to_string())?;
+        let filter = &self.reviewer.filter;
+        let (labels, predictions) = jobs::scored_masks(session.root(), &model, filter)?;
+        if predictions.files.is_empty() {
+            return Err(format!("{} has no up-to-date predictions of labelled images here: run it on the dataset first", model.name));
+        }
+        let report = jobs::score_masks(&labels, &predictions, &session.classes, filter)?;
         crate::atomic::create_dir(dir).map_err(|e| e.to_string())?;
         let paths: Vec<PathBuf> = REPORT_FILES.iter().map(|name| dir.join(name)).collect();
         let files = ReportFiles { json: Some(&paths[0]), csv: Some(&paths[1]), markdown: Some(&paths[2]), html: Some(&paths[3]) };

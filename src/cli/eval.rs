@@ -1,7 +1,7 @@
 use super::progress;
 use clap::Args;
 use psvmark::ClassTable;
-use psvmark::dataset::{Dataset, MaskFolder};
+use psvmark::dataset::{Dataset, MaskFolder, MaskKind};
 use psvmark::model::predict_folder::{default_model_path, predict_images};
 use psvmark::report::{self, ReportOptions, table_iii};
 use std::path::PathBuf;
@@ -47,7 +47,9 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
 
     let mut labels = MaskFolder::open(&args.data)?;
     labels.files.retain(|stem, _| stems.contains(stem));
-    let predictions = MaskFolder::open(&pred_dir)?;
+    // Only the masks just written: a reused --pred-out may hold older ones.
+    let mut predictions = MaskFolder::open_as(&pred_dir, MaskKind::IndexMasks)?;
+    predictions.files.retain(|stem, _| stems.contains(stem));
     let report = report::evaluate(&labels, &predictions, &classes, &ReportOptions::default(), &|| {})?;
     report::write_files(&report, &args.outputs.files(), &labels, &predictions, &classes)?;
     let name = model.file_stem().unwrap_or_default().to_string_lossy().into_owned();

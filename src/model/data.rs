@@ -1,9 +1,12 @@
-//! Dataset folders as training and evaluation samples: the image and its index
-//! mask (`masks/<stem>.png` when present, else the rasterised polygon labels).
+//! Dataset folders as training and evaluation samples: the image and its index mask, the
+//! rasterised polygon labels (`labels/<stem>.json`) when present, else `masks/<stem>.png`:
+//! the same preference as the report's `MaskFolder`, so a labeler's corrections to
+//! imported masks are what training, calibration and evaluation all see.
 
 use super::train::SampleSource;
 use crate::classes::ClassTable;
 use crate::dataset::Dataset;
+use crate::formats::image_file::read_rgb;
 use crate::formats::label_file::LabelFile;
 use crate::formats::mask_png::read_mask;
 use anyhow::{Context, ensure};
@@ -17,8 +20,12 @@ pub struct DatasetSamples {
 
 struct Sample {
     image: PathBuf,
-    mask: Option<PathBuf>,
-    label: PathBuf,
+    truth: Truth,
+}
+
+enum Truth {
+    Polygons(PathBuf),
+    IndexMask(PathBuf),
 }
 
 impl DatasetSamples {
@@ -28,8 +35,14 @@ impl DatasetSamples {
         for stem in stems {
             let image = dataset.images.get(stem).with_context(|| format!("{}: split names `{stem}`, which has no image", dataset.root.display()))?;
             let (mask, label) = (dataset.mask_path(stem), dataset.label_path(stem));
-            ensure!(mask.is_file() || label.is_file(), "{}: no mask ({}) and no label file ({})", image.display(), mask.display(), label.display());
-            items.push(Sample { image: image.clone(), mask: Some(mask).filter(|m| m.is_file()), label });
+            let truth = if label.is_file() {
+                Truth::Polygons(label)
+            } else if mask.is_file() {
+                Truth::IndexMask(mask)
+            } else {
+                anyhow::bail!("{}: no label file ({}) and no mask ({})", image.display(), label.display(), mask.display());
+            };
+            items.push(Sample { image: image.clone(), truth });
         }
         Ok(Self { items, classes: classes.clone() })
     }
@@ -49,10 +62,10 @@ impl SampleSource for DatasetSamples {
 
     fn load(&self, index: usize) -> anyhow::Result<(RgbImage, GrayImage)> {
         let sample = &self.items[index];
-        let image = image::open(&sample.image).with_context(|| format!("{}: cannot decode image", sample.image.display()))?.to_rgb8();
-        let mask = match &sample.mask {
-            Some(path) => read_mask(path)?,
-            None => LabelFile::load(&sample.label, &self.classes)?.to_mask(&self.classes),
+        let image = read_rgb(&sample.image)?;
+        let mask = match &sample.truth {
+            Truth::Polygons(path) => LabelFile::load(path, &self.classes)?.to_mask(&self.classes),
+            Truth::IndexMask(path) => read_mask(path)?,
         };
         ensure!(
             image.dimensions() == mask.dimensions(),
@@ -64,5 +77,41 @@ impl SampleSource for DatasetSamples {
             mask.height()
         );
         Ok((image, mask))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::formats::mask_png::write_mask;
+
+    #[test]
+    fn polygon_labels_win_over_masks_and_a_missing_truth_is_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path();
+        for sub in ["images", "labels", "masks"] {
+            std::fs::create_dir(root.join(sub)).unwrap();
+        }
+        let classes = ClassTable::default();
+        for stem in ["corrected", "mask_only", "unlabelled"] {
+            RgbImage::new(8, 8).save(root.join("images").join(format!("{stem}.png"))).unwrap();
+        }
+        // the imported mask says white_dashed everywhere; the corrected label has one slot
+        write_mask(&root.join("masks/corrected.png"), &GrayImage::from_pixel(8, 8, image::Luma([3]))).unwrap();
+        let mut label = LabelFile::new("../images/corrected.png", 8, 8);
+        label.push_region("parking_slot", vec![[0.0, 0.0], [4.0, 0.0], [4.0, 8.0], [0.0, 8.0]]);
+        label.save(&root.join("labels/corrected.json")).unwrap();
+        write_mask(&root.join("masks/mask_only.png"), &GrayImage::from_pixel(8, 8, image::Luma([4]))).unwrap();
+
+        let dataset = Dataset::open(root).unwrap();
+        let stems = |names: &[&str]| names.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+        let samples = DatasetSamples::new(&dataset, &stems(&["corrected", "mask_only"]), &classes).unwrap();
+        let (_, corrected) = samples.load(0).unwrap();
+        assert_eq!((corrected.get_pixel(1, 1)[0], corrected.get_pixel(6, 1)[0]), (1, 0));
+        let (_, mask_only) = samples.load(1).unwrap();
+        assert!(mask_only.pixels().all(|p| p[0] == 4));
+
+        let err = DatasetSamples::new(&dataset, &stems(&["unlabelled"]), &classes).err().unwrap().to_string();
+        assert!(err.contains("unlabelled.png: no label file") && err.contains("unlabelled.json"), "{err}");
     }
 }
