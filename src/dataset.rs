@@ -24,10 +24,10 @@ pub fn files_by_stem(dir: &Path, extensions: &[&str]) -> Result<BTreeMap<String,
         if !path.is_file() || !ext.is_some_and(|e| extensions.contains(&e.as_str())) {
             continue;
         }
-        if let Some(stem) = path.file_stem().and_then(|s| s.to_str()) {
-            if !stem.starts_with('.') {
-                files.entry(stem.to_string()).or_insert(path);
-            }
+        if let Some(stem) = path.file_stem().and_then(|s| s.to_str())
+            && !stem.starts_with('.')
+        {
+            files.entry(stem.to_string()).or_insert(path);
         }
     }
     Ok(files)
@@ -173,10 +173,10 @@ impl MaskFolder {
     /// the `images/` folder beside this one.
     pub fn image_path(&self, stem: &str, classes: &ClassTable) -> Option<PathBuf> {
         let path = self.files.get(stem)?;
-        if self.kind == MaskKind::Polygons {
-            if let Ok(label) = LabelFile::load(path, classes) {
-                return Some(label.image_path(path)).filter(|p| p.is_file());
-            }
+        if self.kind == MaskKind::Polygons
+            && let Ok(label) = LabelFile::load(path, classes)
+        {
+            return Some(label.image_path(path)).filter(|p| p.is_file());
         }
         let images = self.dir.parent()?.join("images");
         files_by_stem(&images, &IMAGE_EXTENSIONS).ok()?.remove(stem)

@@ -5,6 +5,7 @@
 use crate::classes::ClassTable;
 use crate::formats::label_file::{LabelFile, Point, Region};
 use crate::geometry::lane_band::lane_band;
+use crate::geometry::polygon::principal_axis;
 use crate::geometry::polygonize::{MaskPolygon, PolygonizeOptions, polygonize, simplify_closed};
 use crate::geometry::raster::Rasterizer;
 use image::GrayImage;
@@ -92,17 +93,7 @@ struct Dash {
 
 impl Dash {
     fn of(points: &[Point]) -> Self {
-        let n = points.len() as f64;
-        let centre = [points.iter().map(|p| p[0]).sum::<f64>() / n, points.iter().map(|p| p[1]).sum::<f64>() / n];
-        let (mut sxx, mut syy, mut sxy) = (0.0, 0.0, 0.0);
-        for p in points {
-            let (dx, dy) = (p[0] - centre[0], p[1] - centre[1]);
-            sxx += dx * dx;
-            syy += dy * dy;
-            sxy += dx * dy;
-        }
-        let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-        let axis = [angle.cos(), angle.sin()];
+        let (centre, axis) = principal_axis(points.iter().copied());
         let along = |p: &Point| (p[0] - centre[0]) * axis[0] + (p[1] - centre[1]) * axis[1];
         let across = |p: &Point| -(p[0] - centre[0]) * axis[1] + (p[1] - centre[1]) * axis[0];
         let extent = |f: &dyn Fn(&Point) -> f64| {

@@ -22,6 +22,20 @@ fn position(k: usize) -> [f64; 2] {
     [50.0 + 10.0 * (k % 30) as f64, 50.0 + 10.0 * (k / 30) as f64]
 }
 
+/// The last completed edit that a saved vertex shows: it sits on `position(k)`, or part-way
+/// along the drag from there to `position(k + 1)` when autosave ran mid-drag.
+fn edit_shown(vertex: [f64; 2]) -> Option<usize> {
+    let near = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).abs() < 0.05 && (a[1] - b[1]).abs() < 0.05;
+    let on_drag = |k: usize| {
+        let (a, b) = (position(k), position(k + 1));
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let t = (((vertex[0] - a[0]) * dx + (vertex[1] - a[1]) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
+        near(vertex, [a[0] + t * dx, a[1] + t * dy])
+    };
+    let edits = 0..30 * 30;
+    edits.clone().find(|&k| near(vertex, position(k))).or_else(|| edits.into_iter().find(|&k| on_drag(k)))
+}
+
 #[test]
 #[ignore = "run by kill_9_loses_at_most_the_last_second as its child process"]
 fn crash_child_edits_until_killed() {
@@ -94,9 +108,8 @@ fn kill_9_loses_at_most_the_last_second() {
     let edits = read_log();
     assert!(edits.len() >= 20, "the child made only {} edits", edits.len());
     let labels = saved(dir.path(), "img_0"); // parses: the file is whole
-    let [x, y] = labels.regions[0].points[0];
-    let saved_edit = ((y - 50.0) / 10.0).round() as usize * 30 + ((x - 50.0) / 10.0).round() as usize;
-    assert_near([x, y], position(saved_edit));
+    let vertex = labels.regions[0].points[0];
+    let saved_edit = edit_shown(vertex).unwrap_or_else(|| panic!("the saved vertex {vertex:?} is no edit's position"));
     let must_have = edits.iter().filter(|(_, t)| *t <= killed_at - 1.0).map(|(k, _)| *k).max().unwrap();
     eprintln!("killed after edit {}; the file holds edit {saved_edit}; edits up to {must_have} were older than 1 s", edits.last().unwrap().0);
     assert!(

@@ -152,6 +152,6 @@ fn bad_model_inputs_get_clear_errors() {
 fn shipped_config_file_matches_the_default_model() {
     let model = psvmark::model::predict_folder::default_model_path();
     let info = psvmark::model::weights::read_checkpoint_info(&model).unwrap();
-    let shipped = psvmark::model::config::ModelConfig::from_json_file(&model.with_extension("json")).unwrap();
+    let shipped = psvmark::model::config::ModelConfig::from_json_file(model.with_extension("json")).unwrap();
     assert_eq!(info.config, shipped, "assets/models/default.json is the default model's config");
 }

@@ -6,6 +6,23 @@ use super::polygonize::signed_area;
 
 pub type Point = [f64; 2];
 
+/// Centre and unit direction of the total-least-squares line through `points`
+/// (the principal axis of their scatter).
+pub fn principal_axis(points: impl Iterator<Item = Point> + Clone) -> (Point, Point) {
+    let count = points.clone().count().max(1) as f64;
+    let sum = points.clone().fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
+    let centre = [sum[0] / count, sum[1] / count];
+    let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+    for p in points {
+        let (dx, dy) = (p[0] - centre[0], p[1] - centre[1]);
+        sxx += dx * dx;
+        sxy += dx * dy;
+        syy += dy * dy;
+    }
+    let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    (centre, [angle.cos(), angle.sin()])
+}
+
 /// Non-zero winding test, the fill rule the rasteriser uses: a point is inside
 /// when the polygon winds around it at least once.
 pub fn contains(points: &[Point], p: Point) -> bool {
@@ -80,6 +97,16 @@ mod tests {
     use super::*;
 
     const L_SHAPE: [Point; 6] = [[0.0, 0.0], [2.0, 0.0], [2.0, 6.0], [6.0, 6.0], [6.0, 8.0], [0.0, 8.0]];
+
+    #[test]
+    fn principal_axis_follows_the_long_side() {
+        // a thin band along the 30-degree direction through (10, 5)
+        let (c, s) = (30f64.to_radians().cos(), 30f64.to_radians().sin());
+        let band = (-20..=20).flat_map(|t| [-1.0, 1.0].map(|w| [10.0 + t as f64 * c - w * s, 5.0 + t as f64 * s + w * c]));
+        let (centre, axis) = principal_axis(band.collect::<Vec<_>>().into_iter());
+        assert!((centre[0] - 10.0).abs() < 1e-9 && (centre[1] - 5.0).abs() < 1e-9, "{centre:?}");
+        assert!((axis[0] * c + axis[1] * s).abs() > 1.0 - 1e-9, "{axis:?}");
+    }
 
     #[test]
     fn contains_agrees_with_the_raster_pixel_centre_rule() {

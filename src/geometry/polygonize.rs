@@ -10,6 +10,7 @@
 //! centre, so under the non-zero fill rule the polygon rasterises with the hole
 //! empty. The result is still one ordinary polygon a labeler can edit.
 
+use super::polygon::principal_axis;
 use crate::classes::NUM_CLASSES;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
@@ -305,17 +306,8 @@ impl Line {
     fn fit(ring: &[[f64; 2]], from: usize, to: usize) -> Self {
         let n = ring.len();
         let count = (to + n - from) % n + 1;
-        let samples = || (0..count).map(|k| ring[(from + k) % n]);
-        let centre = samples().fold([0.0, 0.0], |c, p| [c[0] + p[0] / count as f64, c[1] + p[1] / count as f64]);
-        let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-        for p in samples() {
-            let (dx, dy) = (p[0] - centre[0], p[1] - centre[1]);
-            sxx += dx * dx;
-            sxy += dx * dy;
-            syy += dy * dy;
-        }
-        let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
-        Self { centre, direction: [angle.cos(), angle.sin()] }
+        let (centre, direction) = principal_axis((0..count).map(|k| ring[(from + k) % n]));
+        Self { centre, direction }
     }
 
     /// Largest distance of ring[from..=to] (cyclic) from the line.

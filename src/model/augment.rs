@@ -7,6 +7,7 @@
 //! because white and yellow markings are different classes. Brightness steps, blur and noise
 //! imitate camera seams, warp smear and sensor noise.
 
+use crate::synth::rng::mix64;
 use image::{GrayImage, Luma, Rgb, RgbImage};
 
 /// SplitMix64 (Steele, Lea & Flood 2014): tiny, fast, and good enough for augmentation.
@@ -29,10 +30,7 @@ impl SplitMix64 {
 
     pub fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        mix64(self.state)
     }
 
     /// Uniform in [0, 1).

@@ -90,12 +90,6 @@ impl PredictionCache {
         MaskFolder { dir: self.dir.clone(), kind: MaskKind::IndexMasks, files }
     }
 
-    /// Masks in the folder that this model file did not make (older model, `infer`).
-    pub fn stale_count(&self) -> usize {
-        let all = crate::dataset::files_by_stem(&self.dir, &["png"]).unwrap_or_default();
-        all.keys().filter(|s| !self.is_fresh(s)).count()
-    }
-
     /// Predicts every image of `images` (stem, path) that has no fresh prediction.
     /// `on_image(stem, reused)` runs after each image; returning `false` stops (cancel).
     /// Returns how many images it predicted (reused ones not counted).
@@ -109,8 +103,7 @@ impl PredictionCache {
         for (stem, path) in images {
             let reused = self.is_fresh(stem);
             if !reused {
-                let image = image::open(path).map_err(|e| Error::image(path, e))?.to_rgb8();
-                let mask = predictor.predict(&image).map_err(|e| anyhow::anyhow!("{}: inference failed: {e}", path.display()))?;
+                let (_, mask) = super::predict_folder::predict_file(predictor, path)?;
                 self.store(stem, &mask)?;
                 predicted += 1;
             }
@@ -141,7 +134,6 @@ mod tests {
         write_mask(&cache.mask_path("b"), &mask).unwrap();
         assert!(!cache.is_fresh("b"));
         assert_eq!(cache.fresh_masks().files.keys().collect::<Vec<_>>(), ["a"]);
-        assert_eq!(cache.stale_count(), 1);
 
         // Reopened with the same file: still fresh. With changed weights: stale, but kept on disk.
         assert!(PredictionCache::open(dir.path(), "m", &model).unwrap().is_fresh("a"));

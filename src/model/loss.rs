@@ -217,7 +217,7 @@ mod tests {
         let device = Device::flex();
         // 4x2 mask: a 1-px-wide class-3 column at x = 1, everything else background
         let label = GrayImage::from_fn(4, 2, |x, _| Luma([if x == 1 { 3 } else { 0 }]));
-        let full = label_targets(&[label.clone()], (4, 2), 6, &device).unwrap();
+        let full = label_targets(std::slice::from_ref(&label), (4, 2), 6, &device).unwrap();
         let full = full.into_data().try_to_vec::<f32>().unwrap();
         assert_eq!(
             &full[3 * 8..4 * 8],

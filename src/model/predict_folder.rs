@@ -3,14 +3,23 @@
 
 use super::infer::Predictor;
 use crate::classes::ClassTable;
+use crate::formats::image_file::read_rgb;
 use crate::formats::mask_png::{write_mask, write_png};
 use crate::formats::overlay::overlay;
 use anyhow::Context;
+use image::{GrayImage, RgbImage};
 use std::path::{Path, PathBuf};
 
 /// The default model shipped with psvmark.
 pub fn default_model_path() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/default.safetensors")
+}
+
+/// Decodes the image at `path` and predicts its mask; errors name the file.
+pub fn predict_file(predictor: &Predictor, path: &Path) -> anyhow::Result<(RgbImage, GrayImage)> {
+    let image = read_rgb(path)?;
+    let mask = predictor.predict(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+    Ok((image, mask))
 }
 
 /// Predicts every `(stem, image path)` into `out/<stem>.png`, and into
@@ -30,8 +39,7 @@ pub fn predict_images(
     }
     let mut done = 0;
     for (stem, path) in images {
-        let image = image::open(path).with_context(|| format!("{}: cannot decode image", path.display()))?.to_rgb8();
-        let mask = predictor.predict(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+        let (image, mask) = predict_file(predictor, path)?;
         write_mask(&out.join(format!("{stem}.png")), &mask)?;
         if let Some(dir) = overlays {
             let blended = overlay(&image, &mask, classes, 0.6);

@@ -221,10 +221,6 @@ impl Report {
     pub fn to_html(&self, thumbnails: &[Thumbnail]) -> String {
         html::render(self, thumbnails)
     }
-
-    pub fn confusion_matrix(&self) -> ConfusionMatrix {
-        ConfusionMatrix { counts: self.confusion }
-    }
 }
 
 /// Which report files to write; each is written atomically.

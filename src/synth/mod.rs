@@ -14,7 +14,7 @@ mod geom;
 mod lighting;
 mod markings;
 mod paint;
-mod rng;
+pub mod rng;
 
 use canvas::Canvas;
 use distractors::Scene;

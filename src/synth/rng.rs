@@ -74,8 +74,9 @@ impl Rng {
     }
 }
 
-/// SplitMix64 finaliser: a strong 64-bit mixing function.
-fn mix64(mut z: u64) -> u64 {
+/// SplitMix64 finaliser: a strong 64-bit mixing function (also the training
+/// augmentation's generator and the per-scene seeds).
+pub fn mix64(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
