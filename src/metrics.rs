@@ -7,7 +7,7 @@
 //! * IoU(c) = TP / (TP + FP + FN);
 //! * mIoU = mean of IoU over all six classes, background included.
 //!
-//! A class with no pixel in label or prediction has no IoU (`None`, JSON null);
+//! A class with no pixel in either the label or the prediction has no IoU (`None`, JSON null);
 //! means are taken over the classes that have a value, and reports say how many.
 
 use crate::classes::NUM_CLASSES;
