@@ -197,7 +197,8 @@ impl LabelFile {
         label_path.parent().unwrap_or(Path::new(".")).join(&self.image)
     }
 
-    /// Smallest id not used by any region.
+    /// An id no region uses: one past the largest, or the lowest free one when the
+    /// largest is `u64::MAX`.
     pub fn next_region_id(&self) -> u64 {
         match self.regions.iter().map(|r| r.id).max() {
             None => 1,

@@ -38,20 +38,16 @@ pub fn write_mask(path: &Path, mask: &GrayImage) -> Result<()> {
     write_png(path, &DynamicImage::ImageLuma8(mask.clone()))
 }
 
-/// Writes any image as PNG, atomically.
+/// Writes any image as PNG, atomically. Encoded in memory first: streaming into the file
+/// would lose write errors (the PNG encoder writes its last chunk when dropped and a
+/// `BufWriter` flushes on drop, both ignoring failures), so a full disk could persist a
+/// truncated file.
 pub fn write_png(path: &Path, image: &DynamicImage) -> Result<()> {
-    write_atomic(path, &encode(path, image, ImageFormat::Png)?)
-}
-
-/// Encodes `image` in memory. Streaming into the file would lose write errors: the
-/// PNG encoder writes its last chunk when dropped and a `BufWriter` flushes on drop,
-/// both ignoring failures, so a full disk could persist a truncated file.
-fn encode(path: &Path, image: &DynamicImage, format: ImageFormat) -> Result<Vec<u8>> {
     let mut bytes = Vec::new();
     image
-        .write_to(&mut Cursor::new(&mut bytes), format)
-        .map_err(|e| Error::invalid(path, format!("cannot encode image: {e}")))?;
-    Ok(bytes)
+        .write_to(&mut Cursor::new(&mut bytes), ImageFormat::Png)
+        .map_err(|e| Error::invalid(path, format!("cannot encode PNG: {e}")))?;
+    write_atomic(path, &bytes)
 }
 
 #[cfg(test)]

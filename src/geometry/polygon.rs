@@ -9,9 +9,8 @@ pub type Point = [f64; 2];
 /// Centre and unit direction of the total-least-squares line through `points`
 /// (the principal axis of their scatter).
 pub fn principal_axis(points: impl Iterator<Item = Point> + Clone) -> (Point, Point) {
-    let count = points.clone().count().max(1) as f64;
-    let sum = points.clone().fold([0.0, 0.0], |s, p| [s[0] + p[0], s[1] + p[1]]);
-    let centre = [sum[0] / count, sum[1] / count];
+    let (sum, count) = points.clone().fold(([0.0, 0.0], 0usize), |(s, n), p| ([s[0] + p[0], s[1] + p[1]], n + 1));
+    let centre = [sum[0] / count.max(1) as f64, sum[1] / count.max(1) as f64];
     let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
     for p in points {
         let (dx, dy) = (p[0] - centre[0], p[1] - centre[1]);

@@ -414,11 +414,11 @@ fn save_resume_state(
     optimizer
         .save(&optimizer_path)
         .map_err(|error| anyhow::anyhow!("cannot save {}: {error}", optimizer_path.display()))?;
-    let state_path = resume_dir(out_dir).join("state.json");
-    write_atomic(&state_path, serde_json::to_string_pretty(state)?.as_bytes())?;
+    let dir = resume_dir(out_dir);
+    write_atomic(&dir.join("state.json"), serde_json::to_string_pretty(state)?.as_bytes())?;
     // Only now is the previous epoch's pair no longer needed.
     let current = [model_path, optimizer_path];
-    for entry in std::fs::read_dir(resume_dir(out_dir))?.flatten() {
+    for entry in std::fs::read_dir(&dir)?.flatten() {
         let path = entry.path();
         if path.extension().is_some_and(|e| e == "bpk") && !current.contains(&path) {
             std::fs::remove_file(&path).with_context(|| format!("cannot remove {}", path.display()))?;
