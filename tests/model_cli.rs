@@ -96,6 +96,15 @@ fn train_infer_eval_resume_end_to_end() {
     let miou = |json: &Value| json["summary"]["miou"].as_f64().unwrap();
     assert!((miou(&wide_json) - miou(&json)).abs() < 0.01, "{} vs {}", miou(&wide_json), miou(&json));
 
+    // averaging two snapshots of the run gives a checkpoint that eval takes
+    let mean = dir.path().join("mean.safetensors");
+    let out = psvmark().args(["average", arg(&run.join("best.safetensors")), arg(&model), "--out", arg(&mean)]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("the mean of 2 checkpoints"));
+    psvmark().args(["eval", "--model", arg(&mean), "--data", arg(&data), "--out", arg(&dir.path().join("mean.json"))]).assert().success();
+    let err = stderr_of(psvmark().args(["average", arg(&model), arg(&wide), "--out", arg(&mean)]));
+    assert!(err.contains("wide.safetensors") && err.contains("config"), "{err}");
+
     // calibrate on the val split: a table per class, the chosen offsets folded in and recorded
     let calibrated = dir.path().join("calibrated.safetensors");
     let out = psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(&calibrated)]).output().unwrap();

@@ -3,6 +3,7 @@
 
 mod ablate;
 mod app;
+mod average;
 mod bench;
 mod bench_model;
 mod calibrate;
@@ -47,6 +48,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Double a checkpoint's channels without changing its outputs, to train a bigger model from a smaller one (use with train --init)
     Widen(widen::WidenArgs),
+    /// Average the weights of checkpoints of one run (stochastic weight averaging), then calibrate the mean
+    Average(average::AverageArgs),
     /// Train the paper's comparison family with one short budget and print Table I-III style results
     Ablate(ablate::AblateArgs),
     /// Benchmark the report pipeline and the rasterizer on synthetic data
@@ -75,6 +78,7 @@ pub fn run() -> ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::Widen(args) => widen::run(args),
+        Command::Average(args) => average::run(args),
         Command::Ablate(args) => ablate::run(args),
         Command::Bench(args) => bench::run(args),
         Command::BenchModel(args) => bench_model::run(args),

@@ -1,6 +1,7 @@
 //! The VH-HFCN model family: configuration, network, loss, checkpoints, inference, training.
 
 pub mod augment;
+pub mod average;
 pub mod calibrate;
 pub mod backend;
 pub mod cache;
@@ -10,6 +11,7 @@ pub mod infer;
 pub mod loss;
 pub mod network;
 pub mod predict_folder;
+pub mod tensor_file;
 pub mod train;
 pub mod weights;
 pub mod widen;

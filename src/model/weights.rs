@@ -31,7 +31,7 @@ pub const FORMAT: &str = "psvmark-segmentation/1";
 const KEY_FORMAT: &str = "psvmark.format";
 pub(super) const KEY_CONFIG: &str = "psvmark.model_config";
 const KEY_CLASSES: &str = "psvmark.class_table";
-const KEY_METRICS: &str = "psvmark.metrics";
+pub(super) const KEY_METRICS: &str = "psvmark.metrics";
 
 /// What a checkpoint carries besides its weights.
 #[derive(Debug, Clone, PartialEq)]

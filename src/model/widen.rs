@@ -9,23 +9,25 @@
 //! names of `weights.rs`; the VH-stage's `concat` combine is refused, since its output
 //! channels are two stacked blocks that a plain copy would interleave.
 
-use std::{collections::HashMap, path::Path};
+use std::path::Path;
 
-use anyhow::{Context, bail, ensure};
-use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+use anyhow::ensure;
 
-use super::{augment::SplitMix64, config::{ModelConfig, VhCombine}, backend::Backend, weights::{KEY_CONFIG, load_checkpoint}};
+use super::{
+    augment::SplitMix64,
+    backend::Backend,
+    config::{ModelConfig, VhCombine},
+    tensor_file::{Array, TensorFile},
+    weights::{KEY_CONFIG, load_checkpoint},
+};
 
-/// A row-major f32 tensor.
-#[derive(Clone)]
-struct Array {
-    shape: Vec<usize>,
-    values: Vec<f32>,
+trait Doubled {
+    /// Doubles `axis`: the first half gets value·share, the second value·(1 - share) when
+    /// `split` (a share per value), else both get the value.
+    fn doubled(&self, axis: usize, split: Option<&mut SplitMix64>) -> Array;
 }
 
-impl Array {
-    /// Doubles `axis`: the first half gets value·first, the second value·(1 - first) when
-    /// `split`, else both get the value.
+impl Doubled for Array {
     fn doubled(&self, axis: usize, split: Option<&mut SplitMix64>) -> Array {
         let inner: usize = self.shape[axis + 1..].iter().product();
         let block = self.shape[axis] * inner;
@@ -92,37 +94,14 @@ pub fn widen_checkpoint(input: &Path, output: &Path, seed: u64) -> anyhow::Resul
         "{}: widening supports the VH-stage combines sum and conv+, not concat",
         input.display()
     );
-    let bytes = std::fs::read(input).with_context(|| format!("cannot read checkpoint {}", input.display()))?;
-    let tensors = SafeTensors::deserialize(&bytes)
-        .map_err(|error| anyhow::anyhow!("{}: not a complete safetensors file ({error:?})", input.display()))?;
-    let (_, header) = SafeTensors::read_metadata(&bytes)
-        .map_err(|error| anyhow::anyhow!("{}: unreadable header ({error:?})", input.display()))?;
-    let mut metadata: HashMap<String, String> = header.metadata().clone().unwrap_or_default();
+    let mut file = TensorFile::read(input)?;
     let config = widened_config(&info.config);
-    metadata.insert(KEY_CONFIG.to_string(), serde_json::to_string(&config)?);
-
+    file.metadata.insert(KEY_CONFIG.to_string(), serde_json::to_string(&config)?);
     let mut rng = SplitMix64::new(seed);
-    let mut names = tensors.names();
-    names.sort();
-    let mut widened = Vec::with_capacity(names.len());
-    for name in names {
-        let view = tensors.tensor(name).expect("name comes from the file");
-        if view.dtype() != Dtype::F32 {
-            bail!("{}: tensor {name} is {:?}, expected F32", input.display(), view.dtype());
-        }
-        let values = view.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
-        let array = Array { shape: view.shape().to_vec(), values };
-        let wide = widen_tensor(name, &array, &mut rng);
-        let data: Vec<u8> = wide.values.iter().flat_map(|value| value.to_le_bytes()).collect();
-        widened.push((name.to_string(), wide.shape, data));
+    for (name, array) in &mut file.tensors {
+        *array = widen_tensor(name, array, &mut rng);
     }
-    let views = widened
-        .iter()
-        .map(|(name, shape, data)| Ok((name.as_str(), TensorView::new(Dtype::F32, shape.clone(), data)?)))
-        .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()
-        .map_err(|error| anyhow::anyhow!("{error:?}"))?;
-    let serialized = safetensors::serialize(views, Some(metadata)).map_err(|error| anyhow::anyhow!("{error:?}"))?;
-    crate::atomic::write_atomic(output, &serialized)?;
+    file.write(output)?;
     Ok(config)
 }
 
