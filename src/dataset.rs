@@ -91,11 +91,30 @@ impl Dataset {
     }
 }
 
-/// Cuts `stems` in order into parts proportional to `ratios`.
+/// Cuts `stems` in order into parts proportional to `ratios`: largest-remainder rounding
+/// (ties go to the earlier part), and once there are enough stems every part with a
+/// non-zero ratio gets at least one, so a small folder still has a validation image.
 pub fn split_by_ratio(stems: &[String], ratios: [usize; 3]) -> [Vec<String>; 3] {
-    let total: usize = ratios.iter().sum();
-    let first = stems.len() * ratios[0] / total;
-    let second = first + stems.len() * ratios[1] / total;
+    let total: usize = ratios.iter().sum::<usize>().max(1);
+    let n = stems.len();
+    let mut counts = ratios.map(|ratio| n * ratio / total);
+    let mut by_remainder = [0, 1, 2];
+    by_remainder.sort_by_key(|&part| std::cmp::Reverse(n * ratios[part] % total));
+    let assigned: usize = counts.iter().sum();
+    for &part in by_remainder.iter().take(n - assigned) {
+        counts[part] += 1;
+    }
+    let wanted = ratios.iter().filter(|&&ratio| ratio > 0).count();
+    if n >= wanted {
+        for part in 0..3 {
+            if ratios[part] > 0 && counts[part] == 0 {
+                let largest = (0..3).max_by_key(|&p| (counts[p], std::cmp::Reverse(p))).expect("three parts");
+                counts[largest] -= 1;
+                counts[part] += 1;
+            }
+        }
+    }
+    let (first, second) = (counts[0], counts[0] + counts[1]);
     [stems[..first].to_vec(), stems[first..second].to_vec(), stems[second..].to_vec()]
 }
 
@@ -194,6 +213,17 @@ mod tests {
         assert_eq!((train.len(), val.len(), test.len()), (12, 2, 6));
         assert_eq!(train[0], "000");
         assert_eq!(test[5], "019");
+        let sizes = |n: usize| {
+            let stems: Vec<String> = (0..n).map(|i| i.to_string()).collect();
+            split_by_ratio(&stems, PAPER_SPLIT_RATIOS).map(|part| part.len())
+        };
+        assert_eq!(sizes(1000), [600, 100, 300]);
+        assert_eq!(sizes(9), [5, 1, 3], "largest remainders round up");
+        assert_eq!(sizes(5), [3, 1, 1], "a small folder keeps a validation image");
+        assert_eq!(sizes(3), [1, 1, 1]);
+        assert_eq!(sizes(2), [1, 0, 1]);
+        assert_eq!(sizes(0), [0, 0, 0]);
+        assert_eq!(split_by_ratio(&["a".to_string()], [1, 0, 0])[0].len(), 1);
     }
 
     #[test]

@@ -46,7 +46,8 @@ pub enum JobEvent {
     Progress { done: usize, total: usize },
     /// A new prediction of `stem` is in the cache.
     Predicted { model: String, stem: String },
-    Scored { model: String, report: Result<Report, String> },
+    /// A model's fresh scores (boxed: a report is far larger than the other events).
+    Scored { model: String, report: Result<Box<Report>, String> },
     /// The job ended: a summary, or what went wrong.
     Finished(Result<String, String>),
 }
@@ -128,7 +129,7 @@ fn run(request: &JobRequest, cancel: &AtomicBool, events: &Sender<JobEvent>) -> 
     }
     for model in &request.score {
         let report = score(&request.root, model, &request.classes, &request.filter);
-        let _ = events.send(JobEvent::Scored { model: model.name.clone(), report });
+        let _ = events.send(JobEvent::Scored { model: model.name.clone(), report: report.map(Box::new) });
     }
     Ok(summary)
 }

@@ -107,7 +107,7 @@ impl PsvApp {
                 }
                 JobEvent::Scored { model, report } => match report {
                     Ok(report) => {
-                        self.reviewer.reports.insert(model, report);
+                        self.reviewer.reports.insert(model, *report);
                     }
                     Err(error) => {
                         self.reviewer.reports.remove(&model);

@@ -32,7 +32,8 @@ pub fn resize_for_network(image: &RgbImage, config: &ModelConfig) -> RgbImage {
     image::imageops::resize(image, width, height, FilterType::Triangle)
 }
 
-/// Stacks same-size images into a normalised `[batch, 3, h, w]` tensor.
+/// Stacks same-size images into a normalised `[batch, 3, h, w]` tensor. The batch must be
+/// non-empty and of one size (a programming error otherwise: `load_batch` checks user data).
 pub fn images_to_tensor(images: &[RgbImage], device: &Device) -> Tensor<4> {
     let (width, height) = images[0].dimensions();
     let plane = (width * height) as usize;
