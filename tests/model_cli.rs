@@ -76,6 +76,12 @@ fn train_infer_eval_resume_end_to_end() {
     let read = |stem: &str| psvmark::formats::mask_png::read_mask(&pair_pred.join(format!("{stem}.png"))).unwrap();
     assert_eq!(image::imageops::flip_horizontal(&read("a")), read("b"));
     psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--no-mirror"]).assert().success();
+    // --all-flips averages over the four flips, so an upside-down copy's mask is the mask upside down
+    image::imageops::flip_vertical(&image).save(pair.join("b.png")).unwrap();
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips"]).assert().success();
+    assert_eq!(image::imageops::flip_vertical(&read("a")), read("b"));
+    let err = stderr_of(psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips", "--no-mirror"]));
+    assert!(err.contains("cannot be used with"), "{err}");
 
     let report = dir.path().join("eval.json");
     let out = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--out", arg(&report)]).output().unwrap();

@@ -7,7 +7,7 @@ use crate::dataset::MaskFolder;
 use crate::formats::label_file::ReviewStatus;
 use crate::model::backend::Backend;
 use crate::model::cache::PredictionCache;
-use crate::model::infer::Predictor;
+use crate::model::infer::{FlipAveraging, Predictor};
 use crate::report::{self, Report, ReportOptions};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -108,7 +108,7 @@ fn run(request: &JobRequest, cancel: &AtomicBool, events: &Sender<JobEvent>) -> 
         // The predictor holds burn tensors, so it is built here, on the worker thread.
         let (predictor, _) = Predictor::from_checkpoint(&model.path, Backend::Flex.device()).map_err(|e| format!("{e:#}"))?;
         // The same inference as `psvmark infer` and `eval` run by default.
-        let predictor = predictor.with_mirror_averaging(true);
+        let predictor = predictor.with_flip_averaging(FlipAveraging::Mirror);
         let mut cache = PredictionCache::open(&request.root, &model.name, &model.path).map_err(|e| e.to_string())?;
         let total = images.len();
         let mut done = 0;

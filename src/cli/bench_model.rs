@@ -1,6 +1,6 @@
 //! `psvmark bench-model`: speed of a model on this machine, per backend: inference on
 //! one 1000x1000 image (resize to the input scale, forward, logits upsampled back,
-//! argmax), once and with mirror averaging, and one training step (forward + backward +
+//! argmax), once, with mirror averaging and with all four flips, and one training step (forward + backward +
 //! Adam). Figures only.
 
 use anyhow::Context;
@@ -10,7 +10,7 @@ use image::{GrayImage, RgbImage};
 use psvmark::dataset::Dataset;
 use psvmark::formats::image_file::read_rgb;
 use psvmark::model::backend::Backend;
-use psvmark::model::infer::{Predictor, images_to_tensor, resize_for_network};
+use psvmark::model::infer::{FlipAveraging, Predictor, images_to_tensor, resize_for_network};
 use psvmark::model::loss::{Cost, label_targets};
 use psvmark::model::network::SegmentationNet;
 use psvmark::model::predict_folder::default_model_path;
@@ -62,9 +62,12 @@ pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
         let runs = if backend == Backend::Flex { args.runs } else { 2 };
         let inference = median_ms(runs, || predictor.predict(&image).map(drop))?;
         println!("{backend:?}: inference {}x{} incl. resize and upsample: {inference:.0} ms", image.width(), image.height());
-        let predictor = predictor.with_mirror_averaging(true);
+        let predictor = predictor.with_flip_averaging(FlipAveraging::Mirror);
         let mirrored = median_ms(runs, || predictor.predict(&image).map(drop))?;
         println!("{backend:?}: the same with mirror averaging (the default of infer and eval): {mirrored:.0} ms");
+        let predictor = predictor.with_flip_averaging(FlipAveraging::AllFlips);
+        let all_flips = median_ms(runs, || predictor.predict(&image).map(drop))?;
+        println!("{backend:?}: the same averaged over all four flips (--all-flips): {all_flips:.0} ms");
         // ndarray's transposed convolutions are ~200x slower: a full-size step would take minutes.
         let (batch, crop, runs) = if backend == Backend::Flex { (args.batch, args.crop, 3) } else { (1, 128, 1) };
         let step = train_step_ms(&info.config, backend, &image, &mask, batch, crop, runs)?;

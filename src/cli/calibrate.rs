@@ -37,7 +37,7 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     let samples = DatasetSamples::split(&args.data, &args.split, &classes)?;
     anyhow::ensure!(!samples.is_empty(), "{}: the {} split has no labelled images", args.data.display(), args.split);
     let bar = progress::bar(CALIBRATION_PASSES * samples.len(), "calibrating");
-    let (calibrated, info, calibration) = calibrate(model, &info, &samples, &default_offsets(), args.inference.mirror_averaging(), &device, &mut || bar.inc(1))
+    let (calibrated, info, calibration) = calibrate(model, &info, &samples, &default_offsets(), args.inference.flip_averaging(), &device, &mut || bar.inc(1))
         .with_context(|| format!("calibrating {} on {}", model_path.display(), args.data.display()))?;
     bar.finish_and_clear();
 

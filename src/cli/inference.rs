@@ -1,9 +1,9 @@
-//! Options shared by the commands that run a model: backend and mirror averaging.
+//! Options shared by the commands that run a model: backend and flip averaging.
 
 use anyhow::Context;
 use clap::Args;
 use psvmark::model::backend::Backend;
-use psvmark::model::infer::Predictor;
+use psvmark::model::infer::{FlipAveraging, Predictor};
 use psvmark::model::weights::CheckpointInfo;
 use std::path::Path;
 
@@ -13,18 +13,26 @@ pub struct InferenceArgs {
     #[arg(long, default_value = "flex")]
     pub backend: Backend,
     /// Run each image once instead of averaging its logits with its mirror image's (half the time)
-    #[arg(long)]
+    #[arg(long, conflicts_with = "all_flips")]
     pub no_mirror: bool,
+    /// Average the logits over all four flips (mirrored, upside down, both): about 0.5 mIoU
+    /// points more than the mirror alone, twice its time
+    #[arg(long)]
+    pub all_flips: bool,
 }
 
 impl InferenceArgs {
-    pub fn mirror_averaging(&self) -> bool {
-        !self.no_mirror
+    pub fn flip_averaging(&self) -> FlipAveraging {
+        match (self.no_mirror, self.all_flips) {
+            (true, _) => FlipAveraging::Off,
+            (false, true) => FlipAveraging::AllFlips,
+            (false, false) => FlipAveraging::Mirror,
+        }
     }
 
     pub fn load(&self, model: &Path) -> anyhow::Result<(Predictor, CheckpointInfo)> {
         let (predictor, info) = Predictor::from_checkpoint(model, self.backend.device())
             .with_context(|| format!("loading model {}", model.display()))?;
-        Ok((predictor.with_mirror_averaging(self.mirror_averaging()), info))
+        Ok((predictor.with_flip_averaging(self.flip_averaging()), info))
     }
 }

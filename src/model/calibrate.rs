@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use serde_json::json;
 
 use super::{
-    infer::Predictor,
+    infer::{FlipAveraging, Predictor},
     network::SegmentationNet,
     train::{SampleSource, load_sample},
     weights::CheckpointInfo,
@@ -152,14 +152,14 @@ pub fn calibrate(
     info: &CheckpointInfo,
     samples: &dyn SampleSource,
     offsets: &[f32],
-    mirror_averaging: bool,
+    flips: FlipAveraging,
     device: &burn::prelude::Device,
     on_image: &mut dyn FnMut(),
 ) -> anyhow::Result<(SegmentationNet, CheckpointInfo, Calibration)> {
     anyhow::ensure!(!samples.is_empty(), "no labelled images to calibrate on");
     anyhow::ensure!(offsets.contains(&0.0), "the calibration offsets must include 0 (the model as it is)");
     let classes = info.config.num_classes;
-    let predictor = Predictor::new(model.clone(), info.config.clone(), device.clone()).with_mirror_averaging(mirror_averaging);
+    let predictor = Predictor::new(model.clone(), info.config.clone(), device.clone()).with_flip_averaging(flips);
     let sweep = sweep_logit_offsets(&predictor, samples, &single_class_candidates(classes, offsets), on_image)?;
     let best_per_class: Vec<usize> = (0..classes)
         .map(|class| match class {
@@ -289,7 +289,7 @@ mod tests {
     fn calibrate_picks_the_best_offsets_and_records_them() {
         let (model, info, device) = tiny();
         let offsets = default_offsets();
-        let (calibrated, new_info, calibration) = calibrate(model, &info, &Bands, &offsets, false, &device, &mut || {}).unwrap();
+        let (calibrated, new_info, calibration) = calibrate(model, &info, &Bands, &offsets, FlipAveraging::Off, &device, &mut || {}).unwrap();
         let best = calibration.chosen().matrix.miou().unwrap();
         assert!(calibration.sweep.iter().all(|score| score.matrix.miou().unwrap() <= best));
         assert!(calibration.combined.matrix.miou().unwrap() <= best);
@@ -303,7 +303,7 @@ mod tests {
         assert_eq!(metrics["epoch"], 3, "earlier metrics kept");
         let recorded: Vec<f32> = serde_json::from_value(metrics["calibration"]["logit_offsets"].clone()).unwrap();
         assert_eq!(recorded, calibration.chosen().offsets);
-        assert!(calibrate(SegmentationNet::new(&info.config, &Device::flex()), &info, &Bands, &[1.0], false, &Device::flex(), &mut || {}).is_err());
+        assert!(calibrate(SegmentationNet::new(&info.config, &Device::flex()), &info, &Bands, &[1.0], FlipAveraging::Off, &Device::flex(), &mut || {}).is_err());
     }
 
     #[test]

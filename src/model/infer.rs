@@ -82,13 +82,43 @@ pub fn resize_bilinear(x: Tensor<4>, size: [usize; 2]) -> Tensor<4> {
     interpolate(x, options)
 }
 
+/// Test-time augmentation: the flipped copies of the image the network also runs on, its
+/// logits (flipped back) averaged with the image's own. The training augmentation flips
+/// both ways, so every flip is a view the network knows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FlipAveraging {
+    /// One pass.
+    #[default]
+    Off,
+    /// The image and its left-right mirror (2 passes).
+    Mirror,
+    /// The image, its mirror, upside down and both (4 passes).
+    AllFlips,
+}
+
+impl FlipAveraging {
+    /// The (upside down, mirrored) flips run besides the image itself.
+    fn extra_flips(self) -> &'static [(bool, bool)] {
+        match self {
+            FlipAveraging::Off => &[],
+            FlipAveraging::Mirror => &[(false, true)],
+            FlipAveraging::AllFlips => &[(false, true), (true, false), (true, true)],
+        }
+    }
+}
+
+/// `x` flipped along height and/or width (its own inverse).
+fn flipped(x: Tensor<4>, (vertical, horizontal): (bool, bool)) -> Tensor<4> {
+    let x = if vertical { x.flip([2]) } else { x };
+    if horizontal { x.flip([3]) } else { x }
+}
+
 /// Runs a model on images of any size.
 pub struct Predictor {
     model: SegmentationNet,
     config: ModelConfig,
     device: Device,
-    /// Also run the left-right mirrored image and average the two logit maps.
-    mirror_averaging: bool,
+    flip_averaging: FlipAveraging,
 }
 
 impl Predictor {
@@ -99,7 +129,7 @@ impl Predictor {
             model: model.valid(),
             config,
             device: device.without_autodiff(),
-            mirror_averaging: false,
+            flip_averaging: FlipAveraging::Off,
         }
     }
 
@@ -122,10 +152,9 @@ impl Predictor {
         Ok(self)
     }
 
-    /// Test-time augmentation: average the logits of the image and of its mirror image
-    /// (twice the inference time).
-    pub fn with_mirror_averaging(mut self, enabled: bool) -> Self {
-        self.mirror_averaging = enabled;
+    /// Test-time augmentation (see [`FlipAveraging`]); the time grows with the passes.
+    pub fn with_flip_averaging(mut self, flips: FlipAveraging) -> Self {
+        self.flip_averaging = flips;
         self
     }
 
@@ -137,10 +166,13 @@ impl Predictor {
             "cannot segment an empty {width}x{height} image"
         );
         let input = images_to_tensor(&[resize_for_network(image, &self.config)], &self.device);
+        let extra = self.flip_averaging.extra_flips();
         let mut logits = self.model.forward(input.clone()).logits;
-        if self.mirror_averaging {
-            let mirrored = self.model.forward(input.flip([3])).logits.flip([3]);
-            logits = (logits + mirrored).mul_scalar(0.5);
+        for &flip in extra {
+            logits = logits + flipped(self.model.forward(flipped(input.clone(), flip)).logits, flip);
+        }
+        if !extra.is_empty() {
+            logits = logits.mul_scalar(1.0 / (1 + extra.len()) as f32);
         }
         Ok(resize_bilinear(logits, [height as usize, width as usize]))
     }
@@ -189,8 +221,28 @@ mod tests {
         };
         let single = Predictor::new(SegmentationNet::new(&config, &device), config, device);
         assert!(gap(&single) > 1e-3);
-        let averaged = single.with_mirror_averaging(true);
+        let averaged = single.with_flip_averaging(FlipAveraging::Mirror);
         assert!(gap(&averaged) < 1e-5);
+    }
+
+    /// With all four flips, turning the image upside down (and/or mirroring it) flips the
+    /// logits exactly; mirror averaging alone is not symmetric upside down.
+    #[test]
+    fn all_flips_make_predictions_symmetric_both_ways() {
+        let device = Device::flex();
+        let config = ModelConfig { width: None, channels: Some([2, 3, 4, 5, 6]), input_scale: 1.0, ..Default::default() };
+        let image = RgbImage::from_fn(45, 37, |x, y| image::Rgb([(x * 5) as u8, (y * 7) as u8, ((x * y) % 251) as u8]));
+        let upside_down = image::imageops::flip_vertical(&image);
+        let gap = |predictor: &Predictor| {
+            let logits = predictor.predict_logits(&image).unwrap().flip([2]);
+            let flipped_logits = predictor.predict_logits(&upside_down).unwrap();
+            (logits - flipped_logits).abs().max().into_scalar::<f32>()
+        };
+        let mirror = Predictor::new(SegmentationNet::new(&config, &device), config, device).with_flip_averaging(FlipAveraging::Mirror);
+        assert!(gap(&mirror) > 1e-3);
+        let all = mirror.with_flip_averaging(FlipAveraging::AllFlips);
+        assert!(gap(&all) < 1e-5);
+        assert!(all.predict(&image).unwrap().pixels().all(|p| p[0] < 6));
     }
 
     #[test]
