@@ -206,43 +206,37 @@ mod tests {
         assert!(predictor.predict(&RgbImage::new(0, 5)).is_err());
     }
 
-    /// With mirror averaging, mirroring the image mirrors the logits exactly; without it the
-    /// network (padding on one side, untrained weights) is not mirror-symmetric.
-    #[test]
-    fn mirror_averaging_makes_predictions_mirror_symmetric() {
-        let device = Device::flex();
-        let config = ModelConfig { width: None, channels: Some([2, 3, 4, 5, 6]), input_scale: 1.0, ..Default::default() };
-        let image = RgbImage::from_fn(45, 37, |x, y| image::Rgb([(x * 5) as u8, (y * 7) as u8, ((x * y) % 251) as u8]));
-        let mirror_image = image::imageops::flip_horizontal(&image);
-        let gap = |predictor: &Predictor| {
-            let logits = predictor.predict_logits(&image).unwrap().flip([3]);
-            let mirror_logits = predictor.predict_logits(&mirror_image).unwrap();
-            (logits - mirror_logits).abs().max().into_scalar::<f32>()
-        };
-        let single = Predictor::new(SegmentationNet::new(&config, &device), config, device);
-        assert!(gap(&single) > 1e-3);
-        let averaged = single.with_flip_averaging(FlipAveraging::Mirror);
-        assert!(gap(&averaged) < 1e-5);
+    /// How far the logits of `image` flipped by `flip` are from the logits of the flipped image.
+    fn flip_gap(predictor: &Predictor, image: &RgbImage, flip: (bool, bool)) -> f32 {
+        let (vertical, horizontal) = flip;
+        let mut flipped_image = image.clone();
+        if vertical {
+            flipped_image = image::imageops::flip_vertical(&flipped_image);
+        }
+        if horizontal {
+            flipped_image = image::imageops::flip_horizontal(&flipped_image);
+        }
+        let logits = flipped(predictor.predict_logits(image).unwrap(), flip);
+        (logits - predictor.predict_logits(&flipped_image).unwrap()).abs().max().into_scalar::<f32>()
     }
 
-    /// With all four flips, turning the image upside down (and/or mirroring it) flips the
-    /// logits exactly; mirror averaging alone is not symmetric upside down.
+    /// Mirror averaging makes the logits exactly mirror-symmetric, all four flips symmetric
+    /// upside down too; a single pass (padding on one side, untrained weights) is neither.
     #[test]
-    fn all_flips_make_predictions_symmetric_both_ways() {
+    fn flip_averaging_makes_predictions_symmetric() {
         let device = Device::flex();
         let config = ModelConfig { width: None, channels: Some([2, 3, 4, 5, 6]), input_scale: 1.0, ..Default::default() };
         let image = RgbImage::from_fn(45, 37, |x, y| image::Rgb([(x * 5) as u8, (y * 7) as u8, ((x * y) % 251) as u8]));
-        let upside_down = image::imageops::flip_vertical(&image);
-        let gap = |predictor: &Predictor| {
-            let logits = predictor.predict_logits(&image).unwrap().flip([2]);
-            let flipped_logits = predictor.predict_logits(&upside_down).unwrap();
-            (logits - flipped_logits).abs().max().into_scalar::<f32>()
-        };
-        let mirror = Predictor::new(SegmentationNet::new(&config, &device), config, device).with_flip_averaging(FlipAveraging::Mirror);
-        assert!(gap(&mirror) > 1e-3);
-        let all = mirror.with_flip_averaging(FlipAveraging::AllFlips);
-        assert!(gap(&all) < 1e-5);
-        assert!(all.predict(&image).unwrap().pixels().all(|p| p[0] < 6));
+        let (mirror, upside_down) = ((false, true), (true, false));
+        let predictor = Predictor::new(SegmentationNet::new(&config, &device), config, device);
+        assert!(flip_gap(&predictor, &image, mirror) > 1e-3);
+        let predictor = predictor.with_flip_averaging(FlipAveraging::Mirror);
+        assert!(flip_gap(&predictor, &image, mirror) < 1e-5);
+        assert!(flip_gap(&predictor, &image, upside_down) > 1e-3);
+        let predictor = predictor.with_flip_averaging(FlipAveraging::AllFlips);
+        for flip in [mirror, upside_down, (true, true)] {
+            assert!(flip_gap(&predictor, &image, flip) < 1e-5, "{flip:?}");
+        }
     }
 
     #[test]
