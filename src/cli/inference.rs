@@ -9,7 +9,7 @@ use std::path::Path;
 
 #[derive(Args)]
 pub struct InferenceArgs {
-    /// flex (default, fast) or ndarray
+    /// flex (default, fast CPU), ndarray, or wgpu / cuda in a build with that feature
     #[arg(long, default_value = "flex")]
     pub backend: Backend,
     /// Run each image once instead of averaging its logits with its mirror image's (half the time)

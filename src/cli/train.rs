@@ -36,7 +36,7 @@ pub struct TrainArgs {
     /// Final learning rate of the cosine schedule
     #[arg(long, default_value_t = 1e-5)]
     lr_final: f64,
-    /// flex (default, fast) or ndarray
+    /// flex (default, fast CPU), ndarray, or wgpu / cuda in a build with that feature
     #[arg(long, default_value = "flex")]
     backend: Backend,
     /// Continue from the run folder's last completed epoch
