@@ -9,11 +9,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, ensure};
 use serde_json::{Value, json};
 
-use super::{
-    backend::Backend,
-    tensor_file::TensorFile,
-    weights::{KEY_METRICS, load_checkpoint},
-};
+use super::{tensor_file::TensorFile, weights::KEY_METRICS};
 
 /// Writes the element-wise mean of the checkpoints `inputs` (at least two, one config) to
 /// `output`, atomically. The metadata is the first input's, except the metrics: they list
@@ -22,41 +18,35 @@ use super::{
 /// the recorded offsets would no longer be what the weights hold).
 pub fn average_checkpoints(inputs: &[PathBuf], output: &Path) -> anyhow::Result<()> {
     ensure!(inputs.len() >= 2, "averaging needs at least two checkpoints, got {}", inputs.len());
-    let mut sum: Option<TensorFile> = None;
+    let checkpoints = inputs.iter().map(|path| TensorFile::read_checkpoint(path)).collect::<anyhow::Result<Vec<_>>>()?;
+    let first_config = &checkpoints[0].0.config;
     let mut sources = Vec::with_capacity(inputs.len());
     let mut calibrations = Vec::with_capacity(inputs.len());
-    let mut first_config = None;
-    for path in inputs {
-        // Loading checks every tensor's name and shape against the file's config.
-        let (_, info) = load_checkpoint(path, &Backend::Flex.device())?;
-        let config = first_config.get_or_insert_with(|| info.config.clone());
+    for (path, (info, _)) in inputs.iter().zip(&checkpoints) {
         ensure!(
-            info.config == *config,
+            info.config == *first_config,
             "{}: its model config {} differs from {}'s {}",
             path.display(),
             info.config.to_json(),
             inputs[0].display(),
-            config.to_json()
+            first_config.to_json()
         );
         let metrics: Value = serde_json::from_str(&info.metrics_json)
             .with_context(|| format!("{}: its metrics are not JSON", path.display()))?;
         calibrations.push(metrics.get("calibration").cloned());
         sources.push(json!({ "file": path.display().to_string(), "metrics": metrics }));
-        let file = TensorFile::read(path)?;
-        match &mut sum {
-            None => sum = Some(file),
-            Some(total) => {
-                for ((_, total), (_, array)) in total.tensors.iter_mut().zip(&file.tensors) {
-                    total.values.iter_mut().zip(&array.values).for_each(|(t, v)| *t += v);
-                }
-            }
-        }
     }
     ensure!(
         calibrations.iter().all(|calibration| *calibration == calibrations[0]),
         "the checkpoints carry different calibrations; average uncalibrated checkpoints, then calibrate the mean"
     );
-    let mut mean = sum.expect("at least two inputs");
+    let mut files = checkpoints.into_iter().map(|(_, file)| file);
+    let mut mean = files.next().expect("at least two inputs");
+    for file in files {
+        for ((_, total), (_, array)) in mean.tensors.iter_mut().zip(&file.tensors) {
+            total.values.iter_mut().zip(&array.values).for_each(|(t, v)| *t += v);
+        }
+    }
     let count = inputs.len() as f32;
     for (_, array) in &mut mean.tensors {
         array.values.iter_mut().for_each(|value| *value /= count);
@@ -72,7 +62,7 @@ pub fn average_checkpoints(inputs: &[PathBuf], output: &Path) -> anyhow::Result<
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::{config::ModelConfig, network::SegmentationNet, weights::{CheckpointInfo, save_checkpoint}};
+    use crate::model::{config::ModelConfig, network::SegmentationNet, weights::{CheckpointInfo, load_checkpoint, save_checkpoint}};
     use burn::prelude::*;
 
     fn saved(dir: &Path, name: &str, config: &ModelConfig, metrics: &str) -> PathBuf {
@@ -94,7 +84,8 @@ mod tests {
         let b = saved(dir.path(), "b.safetensors", &small(), r#"{"epoch":5}"#);
         let out = dir.path().join("mean.safetensors");
         average_checkpoints(&[a.clone(), b.clone()], &out).unwrap();
-        let (fa, fb, fm) = (TensorFile::read(&a).unwrap(), TensorFile::read(&b).unwrap(), TensorFile::read(&out).unwrap());
+        let read = |path: &Path| TensorFile::read_checkpoint(path).unwrap().1;
+        let (fa, fb, fm) = (read(&a), read(&b), read(&out));
         assert_eq!(fm.tensors.len(), fa.tensors.len());
         for (((name, ta), (_, tb)), (mean_name, tm)) in fa.tensors.iter().zip(&fb.tensors).zip(&fm.tensors) {
             assert_eq!(name, mean_name);

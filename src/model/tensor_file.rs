@@ -1,11 +1,15 @@
 //! A checkpoint's tensors as plain f32 arrays, for the commands that rewrite weights
-//! without building the network (`widen`, `average`). Callers validate the file with
-//! [`super::weights::load_checkpoint`] first, so names and shapes match the config.
+//! tensor by tensor (`widen`, `average`).
 
 use std::{collections::HashMap, path::Path};
 
 use anyhow::{Context, bail};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
+
+use super::{
+    backend::Backend,
+    weights::{CheckpointInfo, load_checkpoint_bytes},
+};
 
 /// A row-major f32 tensor.
 #[derive(Clone, Debug, PartialEq)]
@@ -21,11 +25,18 @@ pub struct TensorFile {
 }
 
 impl TensorFile {
-    pub fn read(path: &Path) -> anyhow::Result<TensorFile> {
+    /// Reads a checkpoint once: it is validated like [`super::weights::load_checkpoint`]
+    /// (every tensor's name and shape against its config), so callers can index shapes.
+    pub fn read_checkpoint(path: &Path) -> anyhow::Result<(CheckpointInfo, TensorFile)> {
         let bytes = std::fs::read(path).with_context(|| format!("cannot read checkpoint {}", path.display()))?;
-        let parsed = SafeTensors::deserialize(&bytes)
+        let (_, info) = load_checkpoint_bytes(path, bytes.clone(), &Backend::Flex.device())?;
+        Ok((info, Self::parse(path, &bytes)?))
+    }
+
+    fn parse(path: &Path, bytes: &[u8]) -> anyhow::Result<TensorFile> {
+        let parsed = SafeTensors::deserialize(bytes)
             .map_err(|error| anyhow::anyhow!("{}: not a complete safetensors file ({error:?})", path.display()))?;
-        let (_, header) = SafeTensors::read_metadata(&bytes)
+        let (_, header) = SafeTensors::read_metadata(bytes)
             .map_err(|error| anyhow::anyhow!("{}: unreadable header ({error:?})", path.display()))?;
         let mut names = parsed.names();
         names.sort();

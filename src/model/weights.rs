@@ -85,7 +85,15 @@ pub fn load_checkpoint(
     path: &Path,
     device: &Device,
 ) -> anyhow::Result<(SegmentationNet, CheckpointInfo)> {
-    let bytes = read_file(path)?;
+    load_checkpoint_bytes(path, read_file(path)?, device)
+}
+
+/// [`load_checkpoint`] of a file already read into `bytes`; errors name `path`.
+pub(super) fn load_checkpoint_bytes(
+    path: &Path,
+    bytes: Vec<u8>,
+    device: &Device,
+) -> anyhow::Result<(SegmentationNet, CheckpointInfo)> {
     let load = || -> anyhow::Result<_> {
         let info = parse_info(&bytes)?;
         let mut model = SegmentationNet::new(&info.config, device);

@@ -15,10 +15,9 @@ use anyhow::ensure;
 
 use super::{
     augment::SplitMix64,
-    backend::Backend,
     config::{ModelConfig, VhCombine},
     tensor_file::{Array, TensorFile},
-    weights::{KEY_CONFIG, load_checkpoint},
+    weights::KEY_CONFIG,
 };
 
 trait Doubled {
@@ -86,15 +85,14 @@ fn widened_config(config: &ModelConfig) -> ModelConfig {
 /// Writes the checkpoint `input` widened 2x to `output` (atomically) and returns its config.
 /// All other metadata (class table, training metrics) is carried over.
 pub fn widen_checkpoint(input: &Path, output: &Path, seed: u64) -> anyhow::Result<ModelConfig> {
-    // Loading checks every tensor's name and shape against the config, so the rules
+    // Reading checks every tensor's name and shape against the config, so the rules
     // below can index shapes without checking them again.
-    let (_, info) = load_checkpoint(input, &Backend::Flex.device())?;
+    let (info, mut file) = TensorFile::read_checkpoint(input)?;
     ensure!(
         info.config.vh_combine != VhCombine::Concat || info.config.arch != super::config::Architecture::VhHfcn,
         "{}: widening supports the VH-stage combines sum and conv+, not concat",
         input.display()
     );
-    let mut file = TensorFile::read(input)?;
     let config = widened_config(&info.config);
     file.metadata.insert(KEY_CONFIG.to_string(), serde_json::to_string(&config)?);
     let mut rng = SplitMix64::new(seed);
