@@ -11,6 +11,7 @@ use psvmark::ClassTable;
 use psvmark::formats::label_file::ReviewStatus;
 use psvmark::formats::mask_png::read_mask;
 use psvmark::model::cache::PredictionCache;
+use psvmark::model::infer::FlipAveraging;
 use psvmark::model::predict_folder::default_model_path;
 use psvmark::review::is_machine_made;
 
@@ -24,8 +25,12 @@ fn click_label(h: &mut egui_kittest::Harness<'_, psvmark::app::PsvApp>, label: &
 /// model had predicted it perfectly (the tests must not depend on its accuracy).
 fn fake_prediction(root: &std::path::Path, stem: &str) {
     let model = default_model_path();
-    let mut cache = PredictionCache::open(root, "default", &model).unwrap();
+    let mut cache = PredictionCache::open(root, "default", &model, FlipAveraging::Mirror).unwrap();
     cache.store(stem, &read_mask(&root.join(format!("masks/{stem}.png"))).unwrap()).unwrap();
+}
+
+fn default_cache(root: &std::path::Path, flips: FlipAveraging) -> PredictionCache {
+    PredictionCache::open(root, "default", &default_model_path(), flips).unwrap()
 }
 
 #[test]
@@ -43,7 +48,7 @@ fn run_the_default_model_overlay_error_view_table_review_and_export() {
     let cached = root.join("predictions/default/synth_000000.png");
     let mask = read_mask(&cached).unwrap();
     assert_eq!(mask.dimensions(), (1000, 1000));
-    assert!(PredictionCache::open(root, "default", &default_model_path()).unwrap().is_fresh("synth_000000"));
+    assert!(default_cache(root, FlipAveraging::Mirror).is_fresh("synth_000000"));
     let modified = std::fs::metadata(&cached).unwrap().modified().unwrap();
     // Running again reuses the cached prediction.
     click_label(&mut h, "Run on this image");
@@ -196,4 +201,42 @@ fn compare_labels_with_a_model_side_by_side_and_with_a_swipe() {
     click_label(&mut h, "Swipe");
     assert_eq!(h.state().reviewer.compare.mode, psvmark::app::reviewer::CompareMode::Swipe);
     assert!(h.state().reviewer.has_layer("compare-right"));
+}
+
+#[test]
+fn switching_the_test_time_flips_hides_predictions_made_the_other_way_and_is_remembered() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    let settings = root.join("settings.json");
+    let (folder, settings_path) = (root.to_path_buf(), settings.clone());
+    let mut h = egui_kittest::Harness::builder()
+        .with_size(egui::Vec2::new(1600.0, 1000.0))
+        .build_eframe(move |_| psvmark::app::PsvApp::new(Some(&folder), Some(settings_path.clone())));
+    h.run();
+    click_label(&mut h, "Models");
+    assert_eq!(h.state().reviewer.flips, FlipAveraging::Mirror, "the default, as `psvmark infer`");
+    click_label(&mut h, "Run on this image");
+    wait_for_job(&mut h);
+    assert!(h.state_mut().prediction("default").is_some());
+
+    // Choose a single pass: the mirrored prediction is no longer shown, nor fresh.
+    click_label(&mut h, "test-time flips");
+    click_label(&mut h, "single pass");
+    wait_for_job(&mut h);
+    assert_eq!(h.state().reviewer.flips, FlipAveraging::Off);
+    assert!(h.state_mut().prediction("default").is_none());
+    assert_eq!(psvmark::app::settings::Settings::load(&settings).flip_averaging, FlipAveraging::Off);
+
+    // Running again predicts the image anew, single pass, and stamps it so.
+    click_label(&mut h, "Run on this image");
+    wait_for_job(&mut h);
+    assert!(h.state().message.as_deref().unwrap().contains("1 predicted, 0 reused"), "{:?}", h.state().message);
+    assert!(default_cache(root, FlipAveraging::Off).is_fresh("synth_000000"));
+    assert!(!default_cache(root, FlipAveraging::Mirror).is_fresh("synth_000000"));
+    assert!(h.state_mut().prediction("default").is_some());
+
+    // A new app on the same settings starts with a single pass.
+    let folder = root.to_path_buf();
+    let reopened = psvmark::app::PsvApp::new(Some(&folder), Some(settings));
+    assert_eq!(reopened.reviewer.flips, FlipAveraging::Off);
 }

@@ -5,6 +5,7 @@
 use super::psv_app::PsvApp;
 use super::region_painter::class_color;
 use super::reviewer::{CompareMode, NumbersTab, Source};
+use crate::model::infer::FlipAveraging;
 use egui::{RichText, Ui};
 
 impl PsvApp {
@@ -64,6 +65,19 @@ impl PsvApp {
     fn model_run_ui(&mut self, ui: &mut Ui) {
         let busy = self.reviewer.is_busy();
         let usable = self.reviewer.models.selected().is_some_and(|m| m.info.is_ok()) && self.session.is_some();
+        let mut flips = self.reviewer.flips;
+        ui.add_enabled_ui(!busy, |ui| {
+            egui::ComboBox::new("flip_averaging", "test-time flips")
+                .selected_text(flips.name())
+                .show_ui(ui, |ui| {
+                    for choice in FlipAveraging::ALL {
+                        ui.selectable_value(&mut flips, choice, choice.name());
+                    }
+                })
+                .response
+                .on_hover_text("Average each prediction over flipped copies of the image: the mirror (default, as `psvmark infer`) costs 2 passes, all four flips 4 and about 0.5 mIoU points more");
+        });
+        self.set_flip_averaging(flips);
         ui.horizontal(|ui| {
             if ui.add_enabled(usable && !busy, egui::Button::new("Run on this image")).on_hover_text("Predict the current image (cached)").clicked() {
                 self.run_model(false);

@@ -64,7 +64,7 @@ impl PsvApp {
             },
             filter: ImageFilter::default(),
             help_open: false,
-            reviewer: Reviewer::new(models),
+            reviewer: Reviewer::new(models, settings.flip_averaging),
             message: None,
             settings,
             settings_path,
@@ -126,6 +126,7 @@ impl PsvApp {
         self.settings.band_widths_cm = self.editor.band_widths;
         self.settings.fill_opacity = self.style.fill_opacity;
         self.settings.outline_only = self.style.outline_only;
+        self.settings.flip_averaging = self.reviewer.flips;
         if let Some(path) = &self.settings_path
             && let Err(error) = self.settings.save(path)
         {

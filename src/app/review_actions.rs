@@ -9,6 +9,7 @@ use super::reviewer::Source;
 use crate::dataset::MaskFolder;
 use crate::formats::label_file::ReviewStatus;
 use crate::model::cache::PredictionCache;
+use crate::model::infer::FlipAveraging;
 use crate::prelabel::{PrelabelOptions, add_prelabels, ego_car_mask, prelabel_polygons};
 use crate::report::{self, ReportFiles};
 use crate::review::{self, accept_machine_regions, model_source};
@@ -24,8 +25,8 @@ const SECOND_LABELS_KEY: &str = "/second-labels";
 pub const REPORT_FILES: [&str; 4] = ["report.json", "report.csv", "report.md", "report.html"];
 
 /// What the worker needs of a model entry whose checkpoint could be read.
-fn usable_model_ref(entry: &ModelEntry) -> Option<ModelRef> {
-    entry.info.is_ok().then(|| ModelRef { name: entry.name.clone(), path: entry.path.clone() })
+fn usable_model_ref(entry: &ModelEntry, flips: FlipAveraging) -> Option<ModelRef> {
+    entry.info.is_ok().then(|| ModelRef { name: entry.name.clone(), path: entry.path.clone(), flips })
 }
 
 impl PsvApp {
@@ -40,11 +41,23 @@ impl PsvApp {
     }
 
     fn model_refs(&self) -> Vec<ModelRef> {
-        self.reviewer.models.entries.iter().filter_map(usable_model_ref).collect()
+        self.reviewer.models.entries.iter().filter_map(|entry| usable_model_ref(entry, self.reviewer.flips)).collect()
     }
 
     fn selected_model_ref(&self) -> Option<ModelRef> {
-        self.reviewer.models.selected().and_then(usable_model_ref)
+        self.reviewer.models.selected().and_then(|entry| usable_model_ref(entry, self.reviewer.flips))
+    }
+
+    /// Switches the test-time flips of every model: the predictions made the other way
+    /// stay on disk but are not shown or scored, and the numbers are redone.
+    pub fn set_flip_averaging(&mut self, flips: FlipAveraging) {
+        if flips == self.reviewer.flips || self.reviewer.is_busy() {
+            return;
+        }
+        self.reviewer.flips = flips;
+        self.reviewer.forget_predictions();
+        self.save_settings();
+        self.refresh_scores();
     }
 
     /// Runs the selected model on the current image or on every image, in the
@@ -134,7 +147,7 @@ impl PsvApp {
         if !self.reviewer.caches.contains_key(model) {
             let root = self.session.as_ref()?.root().to_path_buf();
             let path = self.reviewer.models.by_name(model)?.path.clone();
-            let cache = PredictionCache::open(&root, model, &path).ok()?;
+            let cache = PredictionCache::open(&root, model, &path, self.reviewer.flips).ok()?;
             self.reviewer.caches.insert(model.to_string(), cache);
         }
         self.reviewer.caches.get(model)

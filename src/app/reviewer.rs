@@ -8,6 +8,7 @@ use crate::classes::NUM_CLASSES;
 use crate::dataset::MaskFolder;
 use crate::formats::label_file::Region;
 use crate::model::cache::PredictionCache;
+use crate::model::infer::FlipAveraging;
 use crate::report::{ImageRow, Report};
 use egui::TextureHandle;
 use image::GrayImage;
@@ -150,6 +151,8 @@ pub struct LabelMask {
 
 pub struct Reviewer {
     pub models: ModelList,
+    /// The test-time flips every model runs with here (see [`FlipAveraging`]).
+    pub flips: FlipAveraging,
     pub job: Option<Job>,
     /// Stem the current job pre-labels when its prediction arrives.
     pub prelabel_when_done: Option<String>,
@@ -176,9 +179,10 @@ pub struct Reviewer {
 }
 
 impl Reviewer {
-    pub fn new(models: ModelList) -> Self {
+    pub fn new(models: ModelList, flips: FlipAveraging) -> Self {
         Self {
             models,
+            flips,
             job: None,
             prelabel_when_done: None,
             style: LayerStyle::default(),
@@ -209,12 +213,17 @@ impl Reviewer {
         self.textures.contains_key(purpose)
     }
 
-    /// Forgets everything read from a dataset (another folder was opened).
-    pub fn forget_dataset(&mut self) {
+    /// Forgets every model's loaded predictions and scores (they were made another way).
+    pub fn forget_predictions(&mut self) {
         self.reports.clear();
         self.caches.clear();
         self.predictions.clear();
         self.mask_generation += 1;
+    }
+
+    /// Forgets everything read from a dataset (another folder was opened).
+    pub fn forget_dataset(&mut self) {
+        self.forget_predictions();
         self.label_mask = LabelMask::default();
         self.compare.second_labels = None;
         self.textures.clear();

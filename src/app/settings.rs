@@ -3,6 +3,7 @@
 
 use crate::atomic::{create_dir, write_atomic};
 use crate::classes::NUM_CLASSES;
+use crate::model::infer::FlipAveraging;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -19,6 +20,8 @@ pub struct Settings {
     pub reviewer: String,
     /// Checkpoints added to the model list, in the order added.
     pub models: Vec<PathBuf>,
+    /// The test-time flips the app's predictions use.
+    pub flip_averaging: FlipAveraging,
 }
 
 impl Default for Settings {
@@ -30,6 +33,8 @@ impl Default for Settings {
             outline_only: false,
             reviewer: std::env::var("USER").unwrap_or_default(),
             models: Vec::new(),
+            // What `psvmark infer` and `eval` run by default.
+            flip_averaging: FlipAveraging::Mirror,
         }
     }
 }

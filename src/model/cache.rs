@@ -2,12 +2,13 @@
 //! the same index masks `psvmark infer` writes, so `psvmark report --pred` reads them.
 //!
 //! A prediction is reused only when it was made by a model file with the same
-//! content: `.psvmark-cache.json` in the folder maps each stem to the fingerprint
-//! (length and FNV-1a hash) of the checkpoint that made it. Masks without an entry
+//! content and the same test-time flips: `.psvmark-cache.json` in the folder maps
+//! each stem to the stamp of what made it, the fingerprint (length and FNV-1a hash)
+//! of the checkpoint and the flip averaging (e.g. `a5f3c0-…e1 mirror`). Masks without an entry
 //! (written by `infer`, or by an older model) are never trusted, never deleted:
 //! they are overwritten when the model runs on that image again.
 
-use super::infer::Predictor;
+use super::infer::{FlipAveraging, Predictor};
 use crate::atomic::{create_dir, write_atomic};
 use crate::dataset::{MaskFolder, MaskKind};
 use crate::error::{Error, Result};
@@ -24,14 +25,15 @@ const STAMP_FILE: &str = ".psvmark-cache.json";
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 struct Stamps {
-    /// Stem -> fingerprint of the model file that wrote its mask.
+    /// Stem -> stamp (model fingerprint and flip averaging) of what wrote its mask.
     masks: BTreeMap<String, String>,
 }
 
 #[derive(Debug, Clone)]
 pub struct PredictionCache {
     pub dir: PathBuf,
-    fingerprint: String,
+    /// What a fresh mask's stamp must be: this model file, run with these flips.
+    stamp: String,
     stamps: Stamps,
 }
 
@@ -48,9 +50,9 @@ pub fn fingerprint(model_path: &Path) -> Result<String> {
 }
 
 impl PredictionCache {
-    /// The cache of `model_path`'s predictions under `dataset_root`, named `name`
-    /// (usually [`model_name`]). Nothing is written until the first [`Self::store`].
-    pub fn open(dataset_root: &Path, name: &str, model_path: &Path) -> Result<Self> {
+    /// The cache of `model_path`'s predictions with `flips` under `dataset_root`, named
+    /// `name` (usually [`model_name`]). Nothing is written until the first [`Self::store`].
+    pub fn open(dataset_root: &Path, name: &str, model_path: &Path, flips: FlipAveraging) -> Result<Self> {
         let dir = dataset_root.join(PREDICTIONS_DIR).join(name);
         let stamp_path = dir.join(STAMP_FILE);
         let stamps = match std::fs::read_to_string(&stamp_path) {
@@ -58,16 +60,17 @@ impl PredictionCache {
             Ok(text) => serde_json::from_str(&text).unwrap_or_default(),
             Err(_) => Stamps::default(),
         };
-        Ok(Self { dir, fingerprint: fingerprint(model_path)?, stamps })
+        let stamp = format!("{} {}", fingerprint(model_path)?, flips.name());
+        Ok(Self { dir, stamp, stamps })
     }
 
     pub fn mask_path(&self, stem: &str) -> PathBuf {
         self.dir.join(format!("{stem}.png"))
     }
 
-    /// Whether `stem` has a mask made by this very model file.
+    /// Whether `stem` has a mask made by this very model file with these flips.
     pub fn is_fresh(&self, stem: &str) -> bool {
-        self.stamps.masks.get(stem) == Some(&self.fingerprint) && self.mask_path(stem).is_file()
+        self.stamps.masks.get(stem) == Some(&self.stamp) && self.mask_path(stem).is_file()
     }
 
     /// The fresh prediction of `stem`, if there is one.
@@ -79,7 +82,7 @@ impl PredictionCache {
     pub fn store(&mut self, stem: &str, mask: &GrayImage) -> Result<()> {
         create_dir(&self.dir)?;
         write_mask(&self.mask_path(stem), mask)?;
-        self.stamps.masks.insert(stem.to_string(), self.fingerprint.clone());
+        self.stamps.masks.insert(stem.to_string(), self.stamp.clone());
         let text = serde_json::to_string_pretty(&self.stamps).expect("stamps always serialize");
         write_atomic(&self.dir.join(STAMP_FILE), text.as_bytes())
     }
@@ -90,7 +93,8 @@ impl PredictionCache {
         MaskFolder { dir: self.dir.clone(), kind: MaskKind::IndexMasks, files }
     }
 
-    /// Predicts every image of `images` (stem, path) that has no fresh prediction.
+    /// Predicts every image of `images` (stem, path) that has no fresh prediction;
+    /// `predictor` must run with the flips the cache was opened with.
     /// `on_image(stem, reused)` runs after each image; returning `false` stops (cancel).
     /// Returns how many images it predicted (reused ones not counted).
     pub fn predict_missing(
@@ -120,11 +124,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_prediction_is_fresh_only_for_the_model_file_that_made_it() {
+    fn a_prediction_is_fresh_only_for_the_model_file_and_flips_that_made_it() {
         let dir = tempfile::tempdir().unwrap();
         let model = dir.path().join("m.safetensors");
         std::fs::write(&model, b"weights v1").unwrap();
-        let mut cache = PredictionCache::open(dir.path(), &model_name(&model), &model).unwrap();
+        let mut cache = PredictionCache::open(dir.path(), &model_name(&model), &model, FlipAveraging::Mirror).unwrap();
         assert_eq!(cache.dir, dir.path().join("predictions/m"));
         assert!(cache.load("a").is_none());
         let mask = GrayImage::from_raw(2, 1, vec![0, 3]).unwrap();
@@ -135,10 +139,14 @@ mod tests {
         assert!(!cache.is_fresh("b"));
         assert_eq!(cache.fresh_masks().files.keys().collect::<Vec<_>>(), ["a"]);
 
-        // Reopened with the same file: still fresh. With changed weights: stale, but kept on disk.
-        assert!(PredictionCache::open(dir.path(), "m", &model).unwrap().is_fresh("a"));
+        // Reopened with the same file and flips: still fresh; with other flips: stale.
+        // With changed weights: stale, but kept on disk.
+        let reopen = |flips| PredictionCache::open(dir.path(), "m", &model, flips).unwrap();
+        assert!(reopen(FlipAveraging::Mirror).is_fresh("a"));
+        assert!(!reopen(FlipAveraging::Off).is_fresh("a"));
+        assert!(!reopen(FlipAveraging::AllFlips).is_fresh("a"));
         std::fs::write(&model, b"weights v2").unwrap();
-        let changed = PredictionCache::open(dir.path(), "m", &model).unwrap();
+        let changed = reopen(FlipAveraging::Mirror);
         assert!(!changed.is_fresh("a"));
         assert!(changed.mask_path("a").is_file());
         assert_eq!(MaskFolder::open(&changed.dir).unwrap().files.len(), 2, "the stamp file is not a mask");

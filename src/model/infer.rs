@@ -11,6 +11,7 @@ use burn::{
     },
 };
 use image::{GrayImage, RgbImage, imageops::FilterType};
+use serde::{Deserialize, Serialize};
 
 use super::{
     config::ModelConfig,
@@ -85,7 +86,8 @@ pub fn resize_bilinear(x: Tensor<4>, size: [usize; 2]) -> Tensor<4> {
 /// Test-time augmentation: the flipped copies of the image the network also runs on, its
 /// logits (flipped back) averaged with the image's own. The training augmentation flips
 /// both ways, so every flip is a view the network knows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
 pub enum FlipAveraging {
     /// One pass.
     #[default]
@@ -97,6 +99,17 @@ pub enum FlipAveraging {
 }
 
 impl FlipAveraging {
+    pub const ALL: [FlipAveraging; 3] = [FlipAveraging::Off, FlipAveraging::Mirror, FlipAveraging::AllFlips];
+
+    /// Short name: a key in prediction-cache stamps, and what the app shows.
+    pub fn name(self) -> &'static str {
+        match self {
+            FlipAveraging::Off => "single pass",
+            FlipAveraging::Mirror => "mirror",
+            FlipAveraging::AllFlips => "all four flips",
+        }
+    }
+
     /// The (upside down, mirrored) flips run besides the image itself.
     fn extra_flips(self) -> &'static [(bool, bool)] {
         match self {
