@@ -18,6 +18,7 @@ pub mod model;
 pub mod prelabel;
 pub mod report;
 pub mod review;
+pub mod rng;
 pub mod synth;
 
 pub use classes::{ClassTable, NUM_CLASSES};

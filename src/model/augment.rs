@@ -7,65 +7,15 @@
 //! because white and yellow markings are different classes. Brightness steps, blur and noise
 //! imitate camera seams, warp smear and sensor noise.
 
-use crate::synth::rng::mix64;
+use crate::rng::Rng;
 use image::{GrayImage, Luma, Rgb, RgbImage};
 
-/// SplitMix64 (Steele, Lea & Flood 2014): tiny, fast, and good enough for augmentation.
-#[derive(Debug, Clone)]
-pub struct SplitMix64 {
-    state: u64,
-}
-
-impl SplitMix64 {
-    pub fn new(seed: u64) -> Self {
-        Self { state: seed }
-    }
-
-    /// A generator for one item of a stream, independent of the order items are drawn in.
-    pub fn for_item(seed: u64, stream: u64, item: u64) -> Self {
-        let mut mixer = Self::new(seed ^ stream.wrapping_mul(0xA24B_AED4_963E_E407));
-        let salt = mixer.next_u64();
-        Self::new(salt ^ item.wrapping_mul(0x9FB2_1C65_1E98_DF25))
-    }
-
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        mix64(self.state)
-    }
-
-    /// Uniform in [0, 1).
-    pub fn next_f64(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 / (1u64 << 53) as f64
-    }
-
-    /// Uniform in [low, high).
-    pub fn uniform(&mut self, low: f64, high: f64) -> f64 {
-        low + (high - low) * self.next_f64()
-    }
-
-    /// Uniform integer in 0..=max.
-    pub fn below_or_equal(&mut self, max: u32) -> u32 {
-        (self.next_u64() % (max as u64 + 1)) as u32
-    }
-
-    pub fn chance(&mut self, probability: f64) -> bool {
-        self.next_f64() < probability
-    }
-
-    /// Standard normal sample (Box-Muller).
-    pub fn normal(&mut self) -> f64 {
-        let u1 = self.next_f64().max(f64::MIN_POSITIVE);
-        let u2 = self.next_f64();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-    }
-
-    /// In-place Fisher-Yates shuffle.
-    pub fn shuffle<T>(&mut self, items: &mut [T]) {
-        for i in (1..items.len()).rev() {
-            let j = self.below_or_equal(i as u32) as usize;
-            items.swap(i, j);
-        }
-    }
+/// A standard normal sample by Box-Muller (two draws), the noise of the shipped training
+/// runs (the generator's own [`Rng::normal`] draws four).
+fn box_muller(rng: &mut Rng) -> f64 {
+    let u1 = rng.uniform().max(f64::MIN_POSITIVE);
+    let u2 = rng.uniform();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
 /// Strength of each augmentation; [`AugmentOptions::none`] switches everything off.
@@ -133,12 +83,12 @@ pub fn augment(
     label: &GrayImage,
     crop: Option<u32>,
     options: &AugmentOptions,
-    rng: &mut SplitMix64,
+    rng: &mut Rng,
 ) -> (RgbImage, GrayImage) {
     let (mut image, mut label) = match crop {
         Some(size) => {
             let (low, high) = options.scale;
-            let window = ((size as f64 * rng.uniform(low, high)).round() as u32).max(1);
+            let window = ((size as f64 * rng.range(low, high)).round() as u32).max(1);
             let focus = rng.chance(options.focus_on_markings);
             let (image, label) = random_crop(image, label, window, focus, rng);
             if window == size {
@@ -163,12 +113,12 @@ pub fn augment(
     jitter_colours(&mut image, options, rng);
     if rng.chance(options.blur_probability) {
         let (low, high) = options.blur_sigma;
-        image = image::imageops::blur(&image, rng.uniform(low as f64, high as f64) as f32);
+        image = image::imageops::blur(&image, rng.range(low as f64, high as f64) as f32);
     }
     if rng.chance(options.noise_probability) {
-        let sigma = rng.uniform(0.0, options.noise_sigma);
+        let sigma = rng.range(0.0, options.noise_sigma);
         for value in image.iter_mut() {
-            *value = (*value as f64 + sigma * rng.normal())
+            *value = (*value as f64 + sigma * box_muller(rng))
                 .round()
                 .clamp(0.0, 255.0) as u8;
         }
@@ -181,13 +131,13 @@ fn random_crop(
     label: &GrayImage,
     size: u32,
     focus_on_marking: bool,
-    rng: &mut SplitMix64,
+    rng: &mut Rng,
 ) -> (RgbImage, GrayImage) {
     let (width, height) = image.dimensions();
     let (max_x, max_y) = (width.saturating_sub(size), height.saturating_sub(size));
     let (x0, y0) = match focus_on_marking.then(|| random_marking_pixel(label, rng)).flatten() {
         Some((x, y)) => ((x.saturating_sub(size / 2)).min(max_x), (y.saturating_sub(size / 2)).min(max_y)),
-        None => (rng.below_or_equal(max_x), rng.below_or_equal(max_y)),
+        None => (rng.int_range(0, max_x as i64) as u32, rng.int_range(0, max_y as i64) as u32),
     };
     let mut image_crop = RgbImage::from_pixel(size, size, Rgb([0, 0, 0]));
     let mut label_crop = GrayImage::from_pixel(size, size, Luma([0]));
@@ -203,19 +153,19 @@ fn random_crop(
 
 /// A uniformly drawn labelled pixel, found by rejection sampling (a few hundred draws
 /// at most on a PSV image); `None` when the label has (almost) no markings.
-fn random_marking_pixel(label: &GrayImage, rng: &mut SplitMix64) -> Option<(u32, u32)> {
+fn random_marking_pixel(label: &GrayImage, rng: &mut Rng) -> Option<(u32, u32)> {
     let (width, height) = label.dimensions();
     (0..2000).find_map(|_| {
-        let (x, y) = (rng.below_or_equal(width - 1), rng.below_or_equal(height - 1));
+        let (x, y) = (rng.int_range(0, (width - 1) as i64) as u32, rng.int_range(0, (height - 1) as i64) as u32);
         (label.get_pixel(x, y)[0] != 0).then_some((x, y))
     })
 }
 
-fn jitter_colours(image: &mut RgbImage, options: &AugmentOptions, rng: &mut SplitMix64) {
-    let brightness = rng.uniform(-options.brightness, options.brightness) * 255.0;
-    let contrast = 1.0 + rng.uniform(-options.contrast, options.contrast);
+fn jitter_colours(image: &mut RgbImage, options: &AugmentOptions, rng: &mut Rng) {
+    let brightness = rng.range(-options.brightness, options.brightness) * 255.0;
+    let contrast = 1.0 + rng.range(-options.contrast, options.contrast);
     let gains: [f64; 3] =
-        std::array::from_fn(|_| 1.0 + rng.uniform(-options.colour, options.colour));
+        std::array::from_fn(|_| 1.0 + rng.range(-options.colour, options.colour));
     if brightness == 0.0 && contrast == 1.0 && gains == [1.0; 3] {
         return;
     }
@@ -252,20 +202,11 @@ mod tests {
                 &label,
                 Some(16),
                 &AugmentOptions::default(),
-                &mut SplitMix64::new(seed),
+                &mut Rng::new(seed),
             )
         };
         assert_eq!(run(7), run(7));
         assert_ne!(run(7).0, run(8).0);
-    }
-
-    #[test]
-    fn item_streams_do_not_depend_on_draw_order() {
-        let first = SplitMix64::for_item(1, 2, 3).next_u64();
-        let _ = SplitMix64::for_item(1, 2, 4).next_u64();
-        assert_eq!(SplitMix64::for_item(1, 2, 3).next_u64(), first);
-        assert_ne!(SplitMix64::for_item(1, 2, 4).next_u64(), first);
-        assert_ne!(SplitMix64::for_item(1, 3, 3).next_u64(), first);
     }
 
     #[test]
@@ -281,7 +222,7 @@ mod tests {
                 &label,
                 Some(16),
                 &options,
-                &mut SplitMix64::new(seed),
+                &mut Rng::new(seed),
             );
             assert_eq!(out_image.dimensions(), (16, 16));
             // class 2 exactly where the source column was x < 5, whose red channel is < 30
@@ -295,12 +236,12 @@ mod tests {
     fn zoom_keeps_the_crop_size_and_scales_markings() {
         let (image, label) = sample();
         let zoom_in = AugmentOptions { scale: (0.5, 0.5), ..AugmentOptions::none() };
-        let (out_image, out_label) = augment(&image, &label, Some(16), &zoom_in, &mut SplitMix64::new(3));
+        let (out_image, out_label) = augment(&image, &label, Some(16), &zoom_in, &mut Rng::new(3));
         assert_eq!((out_image.dimensions(), out_label.dimensions()), ((16, 16), (16, 16)));
         // An 8-pixel window blown up to 16: each source column becomes two, labels stay classes.
         assert!(out_label.pixels().all(|p| p[0] == 0 || p[0] == 2));
         let zoom_out = AugmentOptions { scale: (2.0, 2.0), ..AugmentOptions::none() };
-        let (_, small) = augment(&image, &label, Some(16), &zoom_out, &mut SplitMix64::new(3));
+        let (_, small) = augment(&image, &label, Some(16), &zoom_out, &mut Rng::new(3));
         let marked = |l: &GrayImage| l.pixels().filter(|p| p[0] == 2).count();
         assert!(marked(&small) < marked(&out_label) || marked(&out_label) == 0);
     }
@@ -314,7 +255,7 @@ mod tests {
         }
         let focused = AugmentOptions { focus_on_markings: 1.0, ..AugmentOptions::none() };
         for seed in 0..10 {
-            let (_, crop) = augment(&image, &label, Some(8), &focused, &mut SplitMix64::new(seed));
+            let (_, crop) = augment(&image, &label, Some(8), &focused, &mut Rng::new(seed));
             assert_eq!(crop.pixels().filter(|p| p[0] == 4).count(), 9, "seed {seed}");
         }
     }
@@ -327,7 +268,7 @@ mod tests {
             &label,
             Some(64),
             &AugmentOptions::none(),
-            &mut SplitMix64::new(0),
+            &mut Rng::new(0),
         );
         assert_eq!(out_label.dimensions(), (64, 64));
         assert_eq!(out_label.get_pixel(63, 63)[0], 0);
@@ -335,19 +276,22 @@ mod tests {
         assert_eq!(out_image.get_pixel(39, 29), image.get_pixel(39, 29));
     }
 
+    /// Every augmentation drawn from six item streams, then a shuffle, hashed.
     #[test]
-    fn uniform_and_shuffle_behave() {
-        let mut rng = SplitMix64::new(42);
-        assert!(
-            (0..1000)
-                .map(|_| rng.uniform(2.0, 3.0))
-                .all(|v| (2.0..3.0).contains(&v))
-        );
-        let mut items: Vec<u32> = (0..50).collect();
-        rng.shuffle(&mut items);
-        let mut sorted = items.clone();
-        sorted.sort();
-        assert_eq!(sorted, (0..50).collect::<Vec<_>>());
-        assert_ne!(items, sorted);
+    fn augmentation_streams_stay_those_of_the_shipped_training_runs() {
+        let (image, label) = sample();
+        let mut h = 0xcbf2_9ce4_8422_2325u64;
+        for seed in 0..6u64 {
+            let mut rng = Rng::for_item(seed, 2, 3);
+            let (i, l) = augment(&image, &label, Some(16), &AugmentOptions { noise_probability: 1.0, blur_probability: 0.5, ..AugmentOptions::default() }, &mut rng);
+            let mut order: Vec<u32> = (0..20).collect();
+            rng.shuffle(&mut order);
+            for b in i.as_raw().iter().chain(l.as_raw()).copied().chain(order.iter().map(|&o| o as u8)) {
+                h = (h ^ b as u64).wrapping_mul(0x0100_0000_01b3);
+            }
+        }
+        // Recorded before the generator was shared with the synthetic scenes: the runs in
+        // the README drew their crops, flips, jitter and noise from these streams.
+        assert_eq!(format!("{h:016x}"), "99376d19076fe013");
     }
 }

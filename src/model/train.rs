@@ -30,7 +30,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    augment::{AugmentOptions, SplitMix64, augment},
+    augment::{AugmentOptions, augment},
     backend::Backend,
     config::ModelConfig,
     infer::{Predictor, images_to_tensor, resize_for_network},
@@ -41,6 +41,7 @@ use super::{
 use crate::atomic::write_atomic;
 use crate::classes::NUM_CLASSES;
 use crate::metrics::ConfusionMatrix;
+use crate::rng::Rng;
 
 /// A dataset split: image `index` and its index mask (same size, values 0..6).
 pub trait SampleSource: Sync {
@@ -216,7 +217,7 @@ pub fn train(
         .map_or(steps_in_data, |cap| cap.clamp(1, steps_in_data));
     for epoch in summary.epochs_completed + 1..=options.epochs {
         let mut order: Vec<usize> = (0..train.len()).collect();
-        SplitMix64::for_item(options.seed, 0, epoch as u64).shuffle(&mut order);
+        Rng::for_item(options.seed, 0, epoch as u64).shuffle(&mut order);
         let mut loss_sum = 0.0;
         for (step, indices) in order
             .chunks(options.batch_size)
@@ -364,7 +365,7 @@ fn load_batch(
         .par_iter()
         .map(|&index| {
             let (image, label) = load_sample(source, index, "training")?;
-            let mut rng = SplitMix64::for_item(options.seed, epoch as u64, index as u64);
+            let mut rng = Rng::for_item(options.seed, epoch as u64, index as u64);
             let (image, label) = augment(
                 &image,
                 &label,

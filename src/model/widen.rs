@@ -14,24 +14,24 @@ use std::path::Path;
 use anyhow::ensure;
 
 use super::{
-    augment::SplitMix64,
     config::{ModelConfig, VhCombine},
     tensor_file::{Array, TensorFile},
     weights::KEY_CONFIG,
 };
+use crate::rng::Rng;
 
 trait Doubled {
     /// Doubles `axis`: the first half gets value·share, the second value·(1 - share) when
     /// `split` (a share per value), else both get the value.
-    fn doubled(&self, axis: usize, split: Option<&mut SplitMix64>) -> Array;
+    fn doubled(&self, axis: usize, split: Option<&mut Rng>) -> Array;
 }
 
 impl Doubled for Array {
-    fn doubled(&self, axis: usize, split: Option<&mut SplitMix64>) -> Array {
+    fn doubled(&self, axis: usize, split: Option<&mut Rng>) -> Array {
         let inner: usize = self.shape[axis + 1..].iter().product();
         let block = self.shape[axis] * inner;
         let shares: Vec<f32> = match split {
-            Some(rng) => (0..self.values.len()).map(|_| rng.uniform(0.3, 0.7) as f32).collect(),
+            Some(rng) => (0..self.values.len()).map(|_| rng.range(0.3, 0.7) as f32).collect(),
             None => Vec::new(),
         };
         let mut values = Vec::with_capacity(2 * self.values.len());
@@ -51,7 +51,7 @@ impl Doubled for Array {
 }
 
 /// The doubled counterpart of tensor `name` (see the module comment for the rules).
-fn widen_tensor(name: &str, array: &Array, rng: &mut SplitMix64) -> Array {
+fn widen_tensor(name: &str, array: &Array, rng: &mut Rng) -> Array {
     let head = name.split('.').next().unwrap_or_default();
     let is_weight = name.ends_with(".weight");
     match head {
@@ -95,7 +95,7 @@ pub fn widen_checkpoint(input: &Path, output: &Path, seed: u64) -> anyhow::Resul
     );
     let config = widened_config(&info.config);
     file.metadata.insert(KEY_CONFIG.to_string(), serde_json::to_string(&config)?);
-    let mut rng = SplitMix64::new(seed);
+    let mut rng = Rng::new(seed);
     for (name, array) in &mut file.tensors {
         *array = widen_tensor(name, array, &mut rng);
     }
@@ -161,7 +161,7 @@ mod tests {
         assert_eq!(widened_config(&compact).width, Some(0.25));
         assert_eq!(widened_config(&compact).channels, None);
         // a split weight is shared unevenly between the copies (symmetry broken), summing to it
-        let mut rng = SplitMix64::new(1);
+        let mut rng = Rng::new(1);
         let array = Array { shape: vec![1, 2, 1, 1], values: vec![1.0, -2.0] };
         let wide = widen_tensor("enc.1.conv1.conv.weight", &array, &mut rng);
         assert_eq!(wide.shape, vec![2, 4, 1, 1]);

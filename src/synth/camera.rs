@@ -5,7 +5,7 @@
 
 use super::canvas::{Canvas, Rgb};
 use super::geom::*;
-use super::rng::{Rng, hash_unit};
+use crate::rng::{Rng, hash_unit};
 
 const FRONT: usize = 0;
 const REAR: usize = 1;

@@ -2,7 +2,7 @@
 //! fields (smooth noise, lighting) sampled bilinearly.
 
 use super::geom::{P, fill_polygon};
-use super::rng::hash_unit;
+use crate::rng::hash_unit;
 
 pub type Rgb = [f32; 3];
 

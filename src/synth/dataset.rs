@@ -2,7 +2,7 @@
 //! `images/<stem>.jpg`, `labels/<stem>.json`, `masks/<stem>.png`, `splits/` 6:1:3.
 
 use super::render_scene;
-use super::rng::mix64;
+use crate::rng::mix64;
 use crate::atomic::{create_dir, write_atomic};
 use crate::classes::ClassTable;
 use crate::dataset::{PAPER_SPLIT_RATIOS, split_by_ratio, write_splits};

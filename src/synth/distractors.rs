@@ -7,7 +7,7 @@ use super::geom::*;
 use super::lighting::Lighting;
 use super::markings::{Layout, SceneKind, SlotSpace};
 use super::paint::{PaintStyle, paint_polygon};
-use super::rng::Rng;
+use crate::rng::Rng;
 
 /// Everything a distractor needs to draw itself and stay off the markings.
 pub struct Scene<'a> {

@@ -3,7 +3,7 @@
 
 use super::canvas::{Canvas, Field, Rgb};
 use super::geom::*;
-use super::rng::{Rng, hash_unit};
+use crate::rng::{Rng, hash_unit};
 
 #[derive(Clone, Copy, PartialEq, Debug)]
 pub enum FloorKind {

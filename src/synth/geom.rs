@@ -1,7 +1,7 @@
 //! Plane geometry: vectors, polylines, bands, clipping against the ego car, the
 //! road frame, and a scanline polygon fill with the pixel-centre rule.
 
-use super::rng::Rng;
+use crate::rng::Rng;
 
 pub type P = [f64; 2];
 

@@ -3,7 +3,7 @@
 
 use super::canvas::{Canvas, Field};
 use super::geom::*;
-use super::rng::Rng;
+use crate::rng::Rng;
 
 pub struct Lighting {
     light: Field,

@@ -5,7 +5,7 @@
 use super::canvas::{Canvas, Field};
 use super::geom::*;
 use super::paint::{Paint, PaintStyle, paint_polygon};
-use super::rng::Rng;
+use crate::rng::Rng;
 
 pub const PARKING_SLOT: u8 = 1;
 pub const WHITE_SOLID: u8 = 2;

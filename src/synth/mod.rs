@@ -14,14 +14,13 @@ mod geom;
 mod lighting;
 mod markings;
 mod paint;
-pub mod rng;
 
 use canvas::Canvas;
 use distractors::Scene;
 use floor::FloorKind;
 use geom::Rect;
 use lighting::Lighting;
-use rng::Rng;
+use crate::rng::Rng;
 
 /// One labelled marking: class index (1 parking_slot, 2 white_solid, 3 white_dashed, 4 yellow_solid, 5 yellow_dashed)
 /// and a closed polygon (implicitly closed, no repeated last point) in image pixel coordinates (x right, y down, pixel (x,y) covers [x,x+1)x[y,y+1)).

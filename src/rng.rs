@@ -1,4 +1,5 @@
-//! Deterministic random numbers.
+//! Deterministic random numbers: the synthetic scenes, the training augmentation and
+//! the order of training samples.
 //!
 //! A hand-written SplitMix64 instead of the `rand` crate: a seeded scene must stay
 //! bit-identical forever, and `rand` may change its algorithms between versions.
@@ -17,6 +18,14 @@ impl Rng {
     pub fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
         mix64(self.state)
+    }
+
+    /// A generator for one item of a stream (the training augmentation of one image in one
+    /// epoch), independent of the order items are drawn in.
+    pub fn for_item(seed: u64, stream: u64, item: u64) -> Rng {
+        let mut mixer = Rng::new(seed ^ stream.wrapping_mul(0xA24B_AED4_963E_E407));
+        let salt = mixer.next_u64();
+        Rng::new(salt ^ item.wrapping_mul(0x9FB2_1C65_1E98_DF25))
     }
 
     /// An independent generator, so that one part of the scene can change how many
@@ -60,6 +69,13 @@ impl Rng {
         &items[self.int_range(0, items.len() as i64 - 1) as usize]
     }
 
+    /// In-place Fisher-Yates shuffle.
+    pub fn shuffle<T>(&mut self, items: &mut [T]) {
+        for i in (1..items.len()).rev() {
+            items.swap(i, self.int_range(0, i as i64) as usize);
+        }
+    }
+
     /// Picks an item with probability proportional to its weight.
     pub fn choose_weighted<T: Copy>(&mut self, items: &[(T, f64)]) -> T {
         let total: f64 = items.iter().map(|(_, w)| w).sum();
@@ -74,8 +90,7 @@ impl Rng {
     }
 }
 
-/// SplitMix64 finaliser: a strong 64-bit mixing function (also the training
-/// augmentation's generator and the per-scene seeds).
+/// SplitMix64 finaliser: a strong 64-bit mixing function (also the per-scene seeds).
 pub fn mix64(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
@@ -87,4 +102,31 @@ pub fn mix64(mut z: u64) -> u64 {
 pub fn hash_unit(x: i64, y: i64, seed: u64) -> f32 {
     let h = mix64(seed ^ mix64((x as u64).wrapping_mul(0x9E37_79B9) ^ (y as u64).rotate_left(32)));
     (h >> 40) as f32 * (1.0 / (1u64 << 24) as f32)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn item_streams_do_not_depend_on_draw_order() {
+        let first = Rng::for_item(1, 2, 3).next_u64();
+        let _ = Rng::for_item(1, 2, 4).next_u64();
+        assert_eq!(Rng::for_item(1, 2, 3).next_u64(), first);
+        assert_ne!(Rng::for_item(1, 2, 4).next_u64(), first);
+        assert_ne!(Rng::for_item(1, 3, 3).next_u64(), first);
+    }
+
+    #[test]
+    fn ranges_stay_in_bounds_and_shuffle_permutes() {
+        let mut rng = Rng::new(42);
+        assert!((0..1000).map(|_| rng.range(2.0, 3.0)).all(|v| (2.0..3.0).contains(&v)));
+        assert!((0..1000).map(|_| rng.int_range(-2, 2)).all(|v| (-2..=2).contains(&v)));
+        let mut items: Vec<u32> = (0..50).collect();
+        rng.shuffle(&mut items);
+        let mut sorted = items.clone();
+        sorted.sort();
+        assert_eq!(sorted, (0..50).collect::<Vec<_>>());
+        assert_ne!(items, sorted);
+    }
 }
