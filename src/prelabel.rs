@@ -19,6 +19,10 @@ pub struct PrelabelOptions {
     pub max_offset_px: f64,
     /// …and the gap between them along the axis is at most this long (px).
     pub max_gap_px: f64,
+    /// Regions with fewer painted pixels than this after the dashes are joined are
+    /// dropped (fragments that would cost a delete each), unless they reach the image's
+    /// edge, where a marking cut off by the border may be small yet real.
+    pub min_region_px: u64,
 }
 
 /// Pixels darker than this in every channel may be the ego car (SPEC §2: black).
@@ -49,6 +53,10 @@ fn crosses_ego_car(ego_car: &GrayImage, a: Point, b: Point) -> bool {
     false
 }
 
+/// The largest threshold that drops no region of the true masks of 40 validation scenes
+/// (`synth --count 1000 --seed 1`): there it cuts the default model's deletions by a third.
+const MIN_REGION_PX: u64 = 800;
+
 impl Default for PrelabelOptions {
     fn default() -> Self {
         Self {
@@ -57,6 +65,7 @@ impl Default for PrelabelOptions {
             max_angle_deg: 12.0,
             max_offset_px: 12.0,
             max_gap_px: 450.0,
+            min_region_px: MIN_REGION_PX,
         }
     }
 }
@@ -68,7 +77,14 @@ pub fn prelabel_polygons(mask: &GrayImage, ego_car: &GrayImage, classes: &ClassT
     let (dashes, mut polygons): (Vec<MaskPolygon>, Vec<MaskPolygon>) =
         polygonize(mask, &options.polygonize).into_iter().partition(|p| classes.name(p.class_index).contains("dashed"));
     polygons.extend(join_dashes(dashes, ego_car, options));
+    polygons.retain(|p| p.area >= options.min_region_px || reaches_image_edge(p, mask.width(), mask.height()));
     polygons
+}
+
+/// Whether `polygon` reaches the border of a `width` x `height` image (within a pixel).
+fn reaches_image_edge(polygon: &MaskPolygon, width: u32, height: u32) -> bool {
+    let (right, bottom) = (width as f64 - 1.0, height as f64 - 1.0);
+    polygon.points.iter().any(|&[x, y]| x <= 1.0 || y <= 1.0 || x >= right || y >= bottom)
 }
 
 /// Appends the prediction's regions to `labels`, marked as made by `source`
@@ -310,7 +326,8 @@ mod tests {
         rect(&mut mask, 180..190, 10..50, 5);
         rect(&mut mask, 180..190, 150..190, 5);
         let ego_car = ego_car_mask(200, 300, (0..200 * 300).map(|i| if (60..140).contains(&(i / 200)) && i % 200 >= 170 { [3, 3, 3] } else { [90, 90, 90] }));
-        let polygons = prelabel_polygons(&mask, &ego_car, &classes, &PrelabelOptions::default());
+        let keep_all = PrelabelOptions { min_region_px: 0, ..PrelabelOptions::default() };
+        let polygons = prelabel_polygons(&mask, &ego_car, &classes, &keep_all);
         assert_eq!(polygons.iter().filter(|p| p.class_index == 5).count(), 2);
         let dashed: Vec<&MaskPolygon> = polygons.iter().filter(|p| p.class_index == 3).collect();
         assert_eq!(dashed.len(), 2, "{polygons:?}");
@@ -321,6 +338,26 @@ mod tests {
         let covered: Vec<(u32, u32)> = raster.enumerate_pixels().filter(|p| p.2[0] == 3).map(|p| (p.0, p.1)).collect();
         assert_eq!(covered.len(), 12 * 250, "dashes and gaps, 12 px wide, from y 10 to 260");
         assert!(covered.iter().all(|&(x, y)| (50..62).contains(&x) && (10..260).contains(&y)));
+    }
+
+    #[test]
+    fn small_regions_are_dropped_after_the_dashes_are_joined_unless_they_reach_the_border() {
+        let classes = ClassTable::default();
+        let mut mask = GrayImage::new(200, 300);
+        // Three 10 x 20 dashes in a row: 200 px each, 600 together.
+        for k in 0..3 {
+            rect(&mut mask, 20..30, 40 + 40 * k..60 + 40 * k, 3);
+        }
+        rect(&mut mask, 100..110, 100..120, 1); // a 200 px fragment inside the image
+        rect(&mut mask, 190..200, 200..220, 1); // the same size, cut off by the right border
+        rect(&mut mask, 60..70, 150..250, 2); // a 1000 px lane piece
+        let ego_car = GrayImage::new(200, 300);
+        let options = PrelabelOptions { min_region_px: 500, ..PrelabelOptions::default() };
+        let mut kept: Vec<(u8, u64)> = prelabel_polygons(&mask, &ego_car, &classes, &options).iter().map(|p| (p.class_index, p.area)).collect();
+        kept.sort();
+        assert_eq!(kept, [(1, 200), (2, 1000), (3, 600)]);
+        let kept_border = prelabel_polygons(&mask, &ego_car, &classes, &options).into_iter().find(|p| p.class_index == 1).unwrap();
+        assert!(kept_border.points.iter().all(|q| q[0] > 189.5), "the border fragment: {:?}", kept_border.points);
     }
 
     #[test]
