@@ -48,7 +48,7 @@ impl ClassTable {
 
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let table: ClassTable = serde_json::from_str(text)
-            .map_err(|e| Error::Json { path: path.to_path_buf(), source: e })?;
+            .map_err(|e| Error::Json { path: path.to_path_buf(), error: e })?;
         table.validate(path)?;
         Ok(table)
     }

@@ -15,7 +15,12 @@ pub const SPLITS: [&str; 3] = ["train", "val", "test"];
 /// The paper's 6:1:3 train/val/test split.
 pub const PAPER_SPLIT_RATIOS: [usize; 3] = [6, 1, 3];
 
-/// Files in `dir` (not recursive) with one of `extensions`, keyed by stem, sorted.
+fn file_name(path: &Path) -> String {
+    path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().to_string())
+}
+
+/// Files in `dir` (not recursive) with one of `extensions`, keyed by stem, sorted; two files
+/// with one stem (`a.jpg`, `a.png`) are an error, since either could be meant.
 pub fn files_by_stem(dir: &Path, extensions: &[&str]) -> Result<BTreeMap<String, PathBuf>> {
     let mut files = BTreeMap::new();
     for entry in std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))? {
@@ -27,7 +32,11 @@ pub fn files_by_stem(dir: &Path, extensions: &[&str]) -> Result<BTreeMap<String,
         if let Some(stem) = path.file_stem().and_then(|s| s.to_str())
             && !stem.starts_with('.')
         {
-            files.entry(stem.to_string()).or_insert(path);
+            let stem = stem.to_string();
+            if let Some(other) = files.insert(stem.clone(), path.clone()) {
+                let (first, second) = if other < path { (other, path) } else { (path, other) };
+                return Err(Error::invalid(dir, format!("two files are named `{stem}`: {} and {}; keep one", file_name(&first), file_name(&second))));
+            }
         }
     }
     Ok(files)
@@ -77,10 +86,16 @@ impl Dataset {
             return Ok(None);
         }
         let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        Ok(Some(text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect()))
+        let stems: Vec<String> = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect();
+        let missing: Vec<&str> = stems.iter().filter(|s| !self.images.contains_key(*s)).map(String::as_str).collect();
+        if let Some(first) = missing.first() {
+            let more = if missing.len() > 1 { format!(" and {} more", missing.len() - 1) } else { String::new() };
+            return Err(Error::invalid(&path, format!("lists `{first}`{more}, with no image in images/")));
+        }
+        Ok(Some(stems))
     }
 
-    /// Stems of `name` from `splits/`, or the paper's 6:1:3 split of the sorted stems.
+    /// Stems of `name` from `splits/`, each with an image, or the paper's 6:1:3 split of the sorted stems.
     pub fn split_or_default(&self, name: &str) -> Result<Vec<String>> {
         if let Some(stems) = self.split(name)? {
             return Ok(stems);
@@ -188,6 +203,15 @@ impl MaskFolder {
         }
     }
 
+    /// The width and height of `stem`'s label, without rasterising it.
+    pub fn dimensions(&self, stem: &str, classes: &ClassTable) -> Result<(u32, u32)> {
+        let path = &self.files[stem];
+        match self.kind {
+            MaskKind::Polygons => LabelFile::load(path, classes).map(|label| (label.width, label.height)),
+            MaskKind::IndexMasks => image::image_dimensions(path).map_err(|e| Error::image(path, e)),
+        }
+    }
+
     /// The image behind `stem`, when it can be found: named by the label file, or in
     /// the `images/` folder beside this one.
     pub fn image_path(&self, stem: &str, classes: &ClassTable) -> Option<PathBuf> {
@@ -237,5 +261,16 @@ mod tests {
         assert_eq!(d.image_ref_from_labels("a"), "../a.jpg");
         assert_eq!(d.split_or_default("train").unwrap(), ["a"]);
         assert!(Dataset::open(&dir.path().join("missing")).unwrap_err().to_string().contains("not a folder"));
+        // A second image named `a` makes the stem ambiguous.
+        image::RgbImage::new(4, 4).save(dir.path().join("a.png")).unwrap();
+        let error = Dataset::open(dir.path()).unwrap_err().to_string();
+        assert!(error.contains("two files are named `a`: a.jpg and a.png"), "{error}");
+        std::fs::remove_file(dir.path().join("a.png")).unwrap();
+
+        // A split may only list stems that have an image.
+        std::fs::create_dir(dir.path().join("splits")).unwrap();
+        std::fs::write(dir.path().join("splits/test.txt"), "a\nghost\nb\nghost2\n").unwrap();
+        let error = Dataset::open(dir.path()).unwrap().split("test").unwrap_err().to_string();
+        assert!(error.contains("test.txt: lists `ghost` and 1 more, with no image"), "{error}");
     }
 }

@@ -2,29 +2,31 @@
 
 use std::path::{Path, PathBuf};
 
+/// The underlying error is part of the message, not a `source`: the CLI prints the whole
+/// cause chain, which would repeat it.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
-    #[error("{}: {source}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
-    #[error("{}: invalid JSON: {source}", path.display())]
-    Json { path: PathBuf, source: serde_json::Error },
+    #[error("{}: {error}", path.display())]
+    Io { path: PathBuf, error: std::io::Error },
+    #[error("{}: invalid JSON: {error}", path.display())]
+    Json { path: PathBuf, error: serde_json::Error },
     #[error("{}: {problem}", path.display())]
     Invalid { path: PathBuf, problem: String },
     #[error("{}: region {region}: {problem}", path.display())]
     InvalidRegion { path: PathBuf, region: usize, problem: String },
-    #[error("{}: cannot decode image: {source}", path.display())]
-    Image { path: PathBuf, source: image::ImageError },
+    #[error("{}: cannot decode image: {error}", path.display())]
+    Image { path: PathBuf, error: image::ImageError },
 }
 
 impl Error {
-    pub fn io(path: &Path, source: std::io::Error) -> Self {
-        Error::Io { path: path.to_path_buf(), source }
+    pub fn io(path: &Path, error: std::io::Error) -> Self {
+        Error::Io { path: path.to_path_buf(), error }
     }
     pub fn invalid(path: &Path, problem: impl Into<String>) -> Self {
         Error::Invalid { path: path.to_path_buf(), problem: problem.into() }
     }
-    pub fn image(path: &Path, source: image::ImageError) -> Self {
-        Error::Image { path: path.to_path_buf(), source }
+    pub fn image(path: &Path, error: image::ImageError) -> Self {
+        Error::Image { path: path.to_path_buf(), error }
     }
 }
 

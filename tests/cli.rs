@@ -147,6 +147,18 @@ fn report_fails_on_missing_mismatched_or_broken_files_unless_allowed() {
     assert_eq!(report["summary"]["images"], 2);
     let skipped: Vec<&str> = report["skipped"].as_array().unwrap().iter().map(|p| p["stem"].as_str().unwrap()).collect();
     assert_eq!(skipped, ["extra", "synth_000002", "synth_000003"]);
+
+    // Nothing to score is a failure, not an empty report.
+    let nothing = dir.path().join("nothing");
+    std::fs::create_dir_all(&nothing).unwrap();
+    let empty_out = dir.path().join("empty.json");
+    let failed = psvmark()
+        .args(["report", "--labels", data.join("labels").to_str().unwrap(), "--pred", nothing.to_str().unwrap(), "--allow-missing", "--out", empty_out.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!failed.status.success());
+    assert!(String::from_utf8_lossy(&failed.stderr).contains("no image was scored"), "{}", String::from_utf8_lossy(&failed.stderr));
+    assert!(!empty_out.exists());
 }
 
 #[test]
@@ -209,6 +221,8 @@ fn masks_to_polygons_and_back_keeps_iou_per_region() {
     let data = synth(dir.path(), 8, 11, 1000);
     let as_polygons = dir.path().join("from_masks");
     psvmark().args(["convert", "--from", "masks", "--to", "psvmark", "--in", data.to_str().unwrap(), "--out", as_polygons.to_str().unwrap()]).assert().success();
+    let nan = psvmark().args(["convert", "--from", "masks", "--to", "psvmark", "--in", data.to_str().unwrap(), "--out", as_polygons.to_str().unwrap(), "--tolerance", "NaN"]).output().unwrap();
+    assert!(!nan.status.success() && String::from_utf8_lossy(&nan.stderr).contains("--tolerance"));
     let back = dir.path().join("back");
     psvmark().args(["convert", "--from", "psvmark", "--to", "masks", "--in", as_polygons.to_str().unwrap(), "--out", back.to_str().unwrap()]).assert().success();
     let classes = ClassTable::default();

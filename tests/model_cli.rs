@@ -164,6 +164,42 @@ fn bad_model_inputs_get_clear_errors() {
 }
 
 #[test]
+fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, config) = setup(dir.path());
+    let model = psvmark::model::predict_folder::default_model_path();
+    let masks_before = std::fs::read(data.join("masks/synth_000000.png")).unwrap();
+    for out in [data.join("masks"), data.join("images"), data.join("labels")] {
+        let err = stderr_of(psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&out), "--no-mirror"]));
+        assert!(err.contains("holds the inputs"), "{err}");
+    }
+    let err = stderr_of(psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--pred-out", arg(&data.join("masks")), "--no-mirror", "--out", arg(&dir.path().join("e.json"))]));
+    assert!(err.contains("holds the inputs"), "{err}");
+    assert_eq!(std::fs::read(data.join("masks/synth_000000.png")).unwrap(), masks_before);
+
+    // A run whose loss turns NaN stops with an error and saves no checkpoint of it.
+    let run = dir.path().join("diverged");
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run)]).args(["--epochs", "1", "--max-steps", "3", "--batch", "2", "--crop", "32", "--lr", "1e30"]));
+    assert!(err.contains("diverged") && err.contains("epoch 1, step"), "{err}");
+    assert!(!run.join("last.safetensors").exists() && !run.join("best.safetensors").exists());
+    for flag in ["--batch", "--epochs", "--max-steps"] {
+        let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r")), flag, "0"]));
+        assert!(err.contains(flag), "{err}");
+    }
+    assert!(!dir.path().join("r").exists(), "a refused run leaves no folder");
+
+    // An image of another size than its label is named before the model runs.
+    let image = data.join("images/synth_000019.jpg");
+    image::RgbImage::new(48, 80).save(&image).unwrap();
+    let err = stderr_of(psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--split", "all", "--no-mirror", "--out", arg(&dir.path().join("e.json"))]));
+    assert!(err.contains("synth_000019.jpg is 48x80 but its label") && err.contains("96x96"), "{err}");
+    // A split that lists a missing image is an error, not a smaller split.
+    std::fs::write(data.join("splits/test.txt"), "synth_000001\nghost\n").unwrap();
+    let err = stderr_of(psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--no-mirror", "--out", arg(&dir.path().join("e.json"))]));
+    assert!(err.contains("test.txt: lists `ghost`"), "{err}");
+}
+
+#[test]
 fn shipped_config_file_matches_the_default_model() {
     let model = psvmark::model::predict_folder::default_model_path();
     let info = psvmark::model::weights::read_checkpoint_info(&model).unwrap();

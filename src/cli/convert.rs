@@ -28,6 +28,7 @@ pub struct ConvertArgs {
 }
 
 pub fn run(args: ConvertArgs) -> anyhow::Result<ExitCode> {
+    anyhow::ensure!(args.tolerance.is_finite() && args.tolerance >= 0.0, "--tolerance must be a number of pixels >= 0, not {}", args.tolerance);
     let classes = ClassTable::for_dataset(&args.input)?;
     let options = PolygonizeOptions { tolerance: args.tolerance, min_area: args.min_area };
     let items = convert::read_source(args.from, &args.input, &classes, &options)?;

@@ -36,6 +36,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(!stems.is_empty(), "{}: the {} split has no images", args.data.display(), args.split);
     let images: Vec<(String, PathBuf)> = stems.iter().filter_map(|s| Some((s.clone(), dataset.images.get(s)?.clone()))).collect();
 
+    let mut labels = MaskFolder::open(&args.data)?;
+    labels.files.retain(|stem, _| stems.contains(stem));
+    check_image_sizes(&images, &labels, &classes)?;
+
     let temp = tempfile::tempdir()?;
     let pred_dir = args.pred_out.clone().unwrap_or_else(|| temp.path().to_path_buf());
     let bar = progress::bar(images.len(), "inferring");
@@ -45,8 +49,6 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     })?;
     bar.finish_and_clear();
 
-    let mut labels = MaskFolder::open(&args.data)?;
-    labels.files.retain(|stem, _| stems.contains(stem));
     // Only the masks just written: a reused --pred-out may hold older ones.
     let mut predictions = MaskFolder::open_as(&pred_dir, MaskKind::IndexMasks)?;
     predictions.files.retain(|stem, _| stems.contains(stem));
@@ -56,4 +58,25 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     println!("{} images of the {} split of {}:\n", report.summary.images, args.split, args.data.display());
     print!("{}", table_iii(&[(name.as_str(), &report)]));
     Ok(ExitCode::SUCCESS)
+}
+
+/// Each image must have its label's size (predictions are never resized): checked before
+/// the model runs, naming the image and the label.
+fn check_image_sizes(images: &[(String, PathBuf)], labels: &MaskFolder, classes: &ClassTable) -> anyhow::Result<()> {
+    for (stem, image) in images {
+        let Some(label) = labels.files.get(stem) else { continue };
+        let image_size = image::image_dimensions(image).map_err(|e| psvmark::Error::image(image, e))?;
+        let label_size = labels.dimensions(stem, classes)?;
+        anyhow::ensure!(
+            image_size == label_size,
+            "{} is {}x{} but its label {} is {}x{}",
+            image.display(),
+            image_size.0,
+            image_size.1,
+            label.display(),
+            label_size.0,
+            label_size.1
+        );
+    }
+    Ok(())
 }

@@ -71,6 +71,16 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
         }
         Err(ReportError::Input(e)) => return Err(e.into()),
     };
+    for skipped in &report.skipped {
+        eprintln!("skipped {}: {}", skipped.stem, skipped.problem);
+    }
+    let status = args.status.map_or(String::new(), |status| format!(" with review status {status:?}"));
+    anyhow::ensure!(
+        report.summary.images > 0,
+        "no image was scored: {} labelled image(s){status} and {} skipped; nothing written",
+        labels.files.len(),
+        report.skipped.len()
+    );
     report::write_files(&report, &args.outputs.files(), &labels, &predictions, &classes).context("writing the report")?;
     let s = &report.summary;
     println!(
@@ -80,8 +90,5 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
         report::percent(s.pixel_accuracy),
         report::percent(s.mean_pixel_accuracy)
     );
-    for skipped in &report.skipped {
-        eprintln!("skipped {}: {}", skipped.stem, skipped.problem);
-    }
     Ok(ExitCode::SUCCESS)
 }

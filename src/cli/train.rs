@@ -22,10 +22,10 @@ pub struct TrainArgs {
     #[arg(long)]
     out: PathBuf,
     /// Epochs (paper: 50)
-    #[arg(long, default_value_t = TrainOptions::default().epochs)]
+    #[arg(long, default_value_t = TrainOptions::default().epochs, value_parser = at_least_one())]
     epochs: usize,
     /// Batch size (paper: 10)
-    #[arg(long, default_value_t = TrainOptions::default().batch_size)]
+    #[arg(long, default_value_t = TrainOptions::default().batch_size, value_parser = at_least_one())]
     batch: usize,
     /// Adam learning rate (paper: 1e-4)
     #[arg(long, default_value_t = TrainOptions::default().learning_rate)]
@@ -60,8 +60,12 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = TrainOptions::default().seed)]
     seed: u64,
     /// Cap on steps per epoch (quick experiments)
-    #[arg(long)]
+    #[arg(long, value_parser = at_least_one())]
     max_steps: Option<usize>,
+}
+
+fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::new().range(1..)
 }
 
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {

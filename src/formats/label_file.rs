@@ -127,7 +127,7 @@ impl LabelFile {
 
     pub fn parse(text: &str, path: &Path, classes: &ClassTable) -> Result<Self> {
         let file: LabelFile = serde_json::from_str(text)
-            .map_err(|e| Error::Json { path: path.to_path_buf(), source: e })?;
+            .map_err(|e| Error::Json { path: path.to_path_buf(), error: e })?;
         file.validate(path, classes)?;
         Ok(file)
     }

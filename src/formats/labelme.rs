@@ -47,7 +47,7 @@ fn polygon() -> String {
 
 pub fn read(path: &Path) -> Result<LabelMeFile> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::Json { path: path.to_path_buf(), source: e })
+    serde_json::from_str(&text).map_err(|e| Error::Json { path: path.to_path_buf(), error: e })
 }
 
 pub fn write(path: &Path, file: &LabelMeFile) -> Result<()> {

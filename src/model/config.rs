@@ -15,6 +15,10 @@ use serde::{Deserialize, Serialize};
 /// Channel widths of the five encoder stages at `width = 1.0`: VGG-16's, the backbone of FCN
 /// and of the paper's networks.
 pub const BASE_CHANNELS: [usize; 5] = [64, 128, 256, 512, 512];
+/// Limits far beyond anything this CPU (or a GPU) trains, so a typo in a config gets an
+/// error instead of exhausting the memory: 4x the paper's network, 2048 channels a stage.
+pub const MAX_WIDTH: f64 = 4.0;
+pub const MAX_CHANNELS: usize = 2048;
 
 /// VH-stage kernel lengths evaluated in the paper's Table I.
 pub const VH_KERNELS: [usize; 5] = [3, 5, 7, 9, 11];
@@ -85,11 +89,11 @@ fn default_num_classes() -> usize {
 pub enum ConfigError {
     #[error("vh_kernel {0} is not one of {VH_KERNELS:?}")]
     UnsupportedKernel(usize),
-    #[error("width {0} must be a positive finite number")]
+    #[error("width {0} must be a number in (0, {MAX_WIDTH}] (1 = the paper's network)")]
     BadWidth(f64),
     #[error("give either `width` or `channels`, not both")]
     WidthAndChannels,
-    #[error("channels {0:?} must all be at least 1")]
+    #[error("channels {0:?} must all be in 1..={MAX_CHANNELS}")]
     BadChannels([usize; 5]),
     #[error("input_scale {0} must be in (0, 4]")]
     BadInputScale(f64),
@@ -138,10 +142,10 @@ impl ModelConfig {
         }
         match (self.width, self.channels) {
             (Some(_), Some(_)) => return Err(ConfigError::WidthAndChannels),
-            (Some(width), None) if !(width.is_finite() && width > 0.0) => {
+            (Some(width), None) if !(width > 0.0 && width <= MAX_WIDTH) => {
                 return Err(ConfigError::BadWidth(width));
             }
-            (None, Some(channels)) if channels.contains(&0) => {
+            (None, Some(channels)) if channels.iter().any(|&c| c == 0 || c > MAX_CHANNELS) => {
                 return Err(ConfigError::BadChannels(channels));
             }
             _ => {}
@@ -214,7 +218,9 @@ mod tests {
         assert!(error(r#"{"arch":"fcn","width":0}"#).contains("width 0"));
         assert!(error(r#"{"arch":"fcn","width":-1.5}"#).contains("width -1.5"));
         assert!(error(r#"{"arch":"fcn","width":1,"channels":[1,2,3,4,5]}"#).contains("not both"));
-        assert!(error(r#"{"arch":"fcn","channels":[1,0,3,4,5]}"#).contains("at least 1"));
+        assert!(error(r#"{"arch":"fcn","channels":[1,0,3,4,5]}"#).contains("in 1..=2048"));
+        assert!(error(r#"{"arch":"fcn","channels":[1,1000000,3,4,5]}"#).contains("in 1..=2048"));
+        assert!(error(r#"{"arch":"fcn","width":10000}"#).contains("width 10000 must be a number in (0, 4]"));
         assert!(error(r#"{"arch":"fcn","input_scale":0}"#).contains("input_scale"));
         assert!(error(r#"{"arch":"fcn","vh_combine":"max"}"#).contains("unknown variant `max`"));
         assert!(error(r#"{"arch":"fcn","depth":3}"#).contains("unknown field `depth`"));

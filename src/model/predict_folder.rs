@@ -22,6 +22,25 @@ pub fn predict_file(predictor: &Predictor, path: &Path) -> anyhow::Result<(RgbIm
     Ok((image, mask))
 }
 
+/// Masks written into `out` must not replace what they are made from: an image folder, or the
+/// `labels/` or `masks/` beside a dataset's `images/` (the ground truth).
+fn refuse_input_folder(out: &Path, images: &[(String, PathBuf)]) -> anyhow::Result<()> {
+    let Ok(out) = out.canonicalize() else { return Ok(()) }; // not there yet: nothing to replace
+    for (_, image) in images {
+        let Some(folder) = image.parent().and_then(|p| p.canonicalize().ok()) else { continue };
+        let mut inputs = vec![folder.clone()];
+        if folder.file_name().is_some_and(|name| name == "images")
+            && let Some(root) = folder.parent()
+        {
+            inputs.extend(["labels", "masks"].map(|sub| root.join(sub)));
+        }
+        if let Some(input) = inputs.iter().find(|input| **input == out) {
+            anyhow::bail!("{}: this folder holds the inputs (images or labels); write the predictions elsewhere", input.display());
+        }
+    }
+    Ok(())
+}
+
 /// Predicts every `(stem, image path)` into `out/<stem>.png`, and into
 /// `overlays/<stem>.png` when given. `on_image` runs after each image; returning
 /// `false` from `keep_going` stops early (cancel).
@@ -33,6 +52,9 @@ pub fn predict_images(
     classes: &ClassTable,
     on_image: &mut dyn FnMut(&str) -> bool,
 ) -> anyhow::Result<usize> {
+    for dir in std::iter::once(out).chain(overlays) {
+        refuse_input_folder(dir, images)?;
+    }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     if let Some(dir) = overlays {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;

@@ -181,8 +181,7 @@ pub fn train(
     );
     ensure!(!train.is_empty(), "the training set is empty");
     ensure!(options.batch_size > 0, "batch_size must be at least 1");
-    std::fs::create_dir_all(resume_dir(&options.out_dir))
-        .with_context(|| format!("cannot create output folder {}", options.out_dir.display()))?;
+    ensure!(options.epochs > 0, "the number of epochs must be at least 1");
 
     let base_device = options.backend.device();
     base_device.seed(options.seed);
@@ -193,6 +192,9 @@ pub fn train(
         ensure!(info.config == *config, "{}: its model config differs from the one being trained", path.display());
         model = initial;
     }
+    // Created once the inputs are known to be good, so a failed start leaves no empty run.
+    std::fs::create_dir_all(resume_dir(&options.out_dir))
+        .with_context(|| format!("cannot create output folder {}", options.out_dir.display()))?;
     let mut optimizer = AdamConfig::new().init();
     let mut summary = TrainSummary {
         epochs_completed: 0,
@@ -247,6 +249,14 @@ pub fn train(
                 targets,
                 learning_rate,
                 options.loss,
+            );
+            // Weights that produced a NaN or infinite loss are broken too: stop before any
+            // checkpoint of them is saved.
+            ensure!(
+                loss.is_finite(),
+                "epoch {epoch}, step {}: the loss is {loss} (learning rate {learning_rate:.3e}); \
+                 the training diverged, try a lower --lr (nothing of this epoch was saved)",
+                step + 1
             );
             loss_sum += loss;
             let images_per_sec = indices.len() as f64 / started.elapsed().as_secs_f64();

@@ -94,6 +94,7 @@ pub fn widen_checkpoint(input: &Path, output: &Path, seed: u64) -> anyhow::Resul
         input.display()
     );
     let config = widened_config(&info.config);
+    config.validate().map_err(|e| anyhow::anyhow!("{}: cannot be widened further: {e}", input.display()))?;
     file.metadata.insert(KEY_CONFIG.to_string(), serde_json::to_string(&config)?);
     let mut rng = Rng::new(seed);
     for (name, array) in &mut file.tensors {
