@@ -182,6 +182,10 @@ pub fn train(
     ensure!(!train.is_empty(), "the training set is empty");
     ensure!(options.batch_size > 0, "batch_size must be at least 1");
     ensure!(options.epochs > 0, "the number of epochs must be at least 1");
+    // A broken validation sample would otherwise surface only after a whole epoch.
+    for index in 0..val.len() {
+        load_sample(val, index, "validation")?;
+    }
 
     let base_device = options.backend.device();
     base_device.seed(options.seed);
@@ -633,5 +637,31 @@ mod tests {
             train(&other, &options, &Stripes, &Stripes, &mut |_| {}).unwrap_err()
         );
         assert!(message.contains("another model config"), "{message}");
+    }
+
+    /// Validation samples, the last of them unreadable.
+    struct BrokenLast;
+
+    impl SampleSource for BrokenLast {
+        fn len(&self) -> usize {
+            3
+        }
+        fn load(&self, index: usize) -> anyhow::Result<(RgbImage, GrayImage)> {
+            anyhow::ensure!(index < 2, "images/broken.jpg: cannot decode image");
+            Stripes.load(index)
+        }
+    }
+
+    #[test]
+    fn a_broken_validation_sample_stops_training_before_it_starts() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut steps = 0;
+        let error = train(&config(), &options(dir.path(), 1), &Stripes, &BrokenLast, &mut |event| {
+            steps += usize::from(matches!(event, TrainEvent::Step { .. }));
+        })
+        .unwrap_err();
+        assert!(format!("{error:#}").contains("validation sample 2") && format!("{error:#}").contains("broken.jpg"), "{error:#}");
+        assert_eq!(steps, 0);
+        assert!(!dir.path().join("resume").exists());
     }
 }
