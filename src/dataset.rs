@@ -95,13 +95,17 @@ impl Dataset {
         Ok(Some(stems))
     }
 
-    /// Stems of `name` from `splits/`, each with an image, or the paper's 6:1:3 split of the sorted stems.
+    /// Stems of `name` from `splits/`, each with an image, or the paper's 6:1:3 split of the
+    /// sorted stems; `all` is every image.
     pub fn split_or_default(&self, name: &str) -> Result<Vec<String>> {
+        if name == "all" {
+            return Ok(self.images.keys().cloned().collect());
+        }
         if let Some(stems) = self.split(name)? {
             return Ok(stems);
         }
         let stems: Vec<String> = self.images.keys().cloned().collect();
-        let index = SPLITS.iter().position(|s| *s == name).ok_or_else(|| Error::invalid(&self.root, format!("unknown split `{name}`")))?;
+        let index = SPLITS.iter().position(|s| *s == name).ok_or_else(|| Error::invalid(&self.root, format!("unknown split `{name}` (train, val, test or all)")))?;
         Ok(split_by_ratio(&stems, PAPER_SPLIT_RATIOS)[index].clone())
     }
 }
@@ -260,6 +264,7 @@ mod tests {
         assert_eq!(d.images.keys().collect::<Vec<_>>(), ["a", "b"]);
         assert_eq!(d.image_ref_from_labels("a"), "../a.jpg");
         assert_eq!(d.split_or_default("train").unwrap(), ["a"]);
+        assert_eq!(d.split_or_default("all").unwrap(), ["a", "b"]);
         assert!(Dataset::open(&dir.path().join("missing")).unwrap_err().to_string().contains("not a folder"));
         // A second image named `a` makes the stem ambiguous.
         image::RgbImage::new(4, 4).save(dir.path().join("a.png")).unwrap();

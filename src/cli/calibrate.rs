@@ -19,7 +19,7 @@ pub struct CalibrateArgs {
     /// Labelled dataset folder
     #[arg(long)]
     data: PathBuf,
-    /// Split to calibrate on (not the one you report on)
+    /// Split to calibrate on: train, val, test or all (not the one you report on)
     #[arg(long, default_value = "val")]
     split: String,
     /// Calibrated checkpoint to write (may be --model itself; written atomically)

@@ -32,7 +32,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let (predictor, _) = args.inference.load(&model)?;
     let classes = ClassTable::for_dataset(&args.data)?;
     let dataset = Dataset::open(&args.data)?;
-    let stems = if args.split == "all" { dataset.images.keys().cloned().collect() } else { dataset.split_or_default(&args.split)? };
+    let stems = dataset.split_or_default(&args.split)?;
     anyhow::ensure!(!stems.is_empty(), "{}: the {} split has no images", args.data.display(), args.split);
     let images: Vec<(String, PathBuf)> = stems.iter().filter_map(|s| Some((s.clone(), dataset.images.get(s)?.clone()))).collect();
 

@@ -103,20 +103,26 @@ pub(super) fn load_checkpoint_bytes(
         let result = model
             .load_from(&mut store)
             .map_err(|error| anyhow::anyhow!("{error}"))?;
-        ensure!(result.errors.is_empty(), "bad tensors: {:?}", result.errors);
+        ensure!(result.errors.is_empty(), "bad tensors: {}", first_few(&result.errors));
         ensure!(
             result.missing.is_empty() && result.unused.is_empty(),
-            "tensors do not match its model config: missing {:?}, unexpected {:?}",
-            result
-                .missing
-                .iter()
-                .map(|(name, _)| name)
-                .collect::<Vec<_>>(),
-            result.unused,
+            "tensors do not match its model config: missing {}, unexpected {}",
+            first_few(&result.missing.iter().map(|(name, _)| name).collect::<Vec<_>>()),
+            first_few(&result.unused),
         );
         Ok((model, info))
     };
     load().with_context(|| format!("cannot load checkpoint {}", path.display()))
+}
+
+/// The first three items and how many more: a wrong config mismatches every tensor.
+fn first_few<T: std::fmt::Debug>(items: &[T]) -> String {
+    let shown: Vec<String> = items.iter().take(3).map(|item| format!("{item:?}")).collect();
+    match items.len() {
+        0 => "none".to_string(),
+        n if n > 3 => format!("{} and {} more", shown.join(", "), n - 3),
+        _ => shown.join(", "),
+    }
 }
 
 fn read_file(path: &Path) -> anyhow::Result<Vec<u8>> {
@@ -275,6 +281,7 @@ mod tests {
             message.contains("mismatched.safetensors") && message.contains("do not match"),
             "{message}"
         );
+        assert!(message.len() < 1000 && message.contains("more"), "a short message: {message}");
         assert!(load_checkpoint(&own, &Device::flex()).is_ok());
     }
 
