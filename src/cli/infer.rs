@@ -3,7 +3,7 @@ use clap::Args;
 use psvmark::ClassTable;
 use psvmark::dataset::Dataset;
 use psvmark::model::predict_folder::{default_model_path, predict_images};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 #[derive(Args)]
@@ -29,13 +29,18 @@ pub struct InferArgs {
 
 pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.unwrap_or_else(default_model_path);
-    let (mut predictor, _) = args.inference.load(&model)?;
+    let (mut predictor, info) = args.inference.load(&model)?;
     if let Some(scale) = args.input_scale {
         predictor = predictor.with_input_scale(scale)?;
     }
     let dataset = Dataset::open(&args.images)?;
     anyhow::ensure!(!dataset.images.is_empty(), "{}: no images (jpg or png) found", args.images.display());
     let images: Vec<(String, PathBuf)> = dataset.images.into_iter().collect();
+    if args.input_scale.is_none()
+        && let Some(hint) = input_scale_hint(&images[0].1, info.config.input_scale)
+    {
+        eprintln!("{hint}");
+    }
     let classes = ClassTable::for_dataset(&args.images)?;
     let overlays = args.overlay.then(|| args.out.join("overlays"));
     let bar = progress::bar(images.len(), "inferring");
@@ -46,4 +51,40 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     bar.finish_and_clear();
     println!("wrote {done} masks to {}", args.out.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// PSV images (SPEC §2) are 1000 x 1000 px at 1 cm per pixel: the models learn that ground
+/// resolution.
+const PSV_IMAGE_SIDE: u32 = 1000;
+
+/// A note for images of another size than a PSV image: the input scale at which the model
+/// would see them at its own ground resolution, if they show the usual ~10 x 10 m.
+fn input_scale_hint(image: &Path, model_scale: f64) -> Option<String> {
+    let (width, height) = image::image_dimensions(image).ok()?;
+    let side = width.max(height);
+    (side != PSV_IMAGE_SIDE).then(|| {
+        let matching = model_scale * PSV_IMAGE_SIDE as f64 / side as f64;
+        format!(
+            "note: {} is {width} x {height}, not the 1000 x 1000 of a PSV image (1 cm per pixel); \
+             if it shows the same ground around the car, try --input-scale {matching:.2} (the model runs at {model_scale})",
+            image.display()
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn images_of_another_size_get_the_matching_input_scale() {
+        let dir = tempfile::tempdir().unwrap();
+        let small = dir.path().join("small.png");
+        image::RgbImage::new(480, 600).save(&small).unwrap();
+        let hint = input_scale_hint(&small, 0.5).unwrap();
+        assert!(hint.contains("480 x 600") && hint.contains("--input-scale 0.83"), "{hint}");
+        let psv = dir.path().join("psv.png");
+        image::RgbImage::new(1000, 1000).save(&psv).unwrap();
+        assert_eq!(input_scale_hint(&psv, 0.5), None);
+    }
 }
