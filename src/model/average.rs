@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, ensure};
 use serde_json::{Value, json};
 
-use super::{tensor_file::TensorFile, weights::KEY_METRICS};
+use super::{config::ModelConfig, tensor_file::TensorFile, weights::KEY_METRICS};
 
 /// Writes the element-wise mean of the checkpoints `inputs` (at least two, one config) to
 /// `output`, atomically. The metadata is the first input's, except the metrics: they list
@@ -18,11 +18,20 @@ use super::{tensor_file::TensorFile, weights::KEY_METRICS};
 /// the recorded offsets would no longer be what the weights hold).
 pub fn average_checkpoints(inputs: &[PathBuf], output: &Path) -> anyhow::Result<()> {
     ensure!(inputs.len() >= 2, "averaging needs at least two checkpoints, got {}", inputs.len());
-    let checkpoints = inputs.iter().map(|path| TensorFile::read_checkpoint(path)).collect::<anyhow::Result<Vec<_>>>()?;
-    let first_config = &checkpoints[0].0.config;
+    // One file at a time: the running sum and the file being added are all that is held.
+    let mut mean: Option<(ModelConfig, TensorFile)> = None;
     let mut sources = Vec::with_capacity(inputs.len());
     let mut calibrations = Vec::with_capacity(inputs.len());
-    for (path, (info, _)) in inputs.iter().zip(&checkpoints) {
+    for path in inputs {
+        let (info, file) = TensorFile::read_checkpoint(path)?;
+        let metrics: Value = serde_json::from_str(&info.metrics_json)
+            .with_context(|| format!("{}: its metrics are not JSON", path.display()))?;
+        calibrations.push(metrics.get("calibration").cloned());
+        sources.push(json!({ "file": path.display().to_string(), "metrics": metrics }));
+        let Some((first_config, sum)) = &mut mean else {
+            mean = Some((info.config, file));
+            continue;
+        };
         ensure!(
             info.config == *first_config,
             "{}: its model config {} differs from {}'s {}",
@@ -31,22 +40,15 @@ pub fn average_checkpoints(inputs: &[PathBuf], output: &Path) -> anyhow::Result<
             inputs[0].display(),
             first_config.to_json()
         );
-        let metrics: Value = serde_json::from_str(&info.metrics_json)
-            .with_context(|| format!("{}: its metrics are not JSON", path.display()))?;
-        calibrations.push(metrics.get("calibration").cloned());
-        sources.push(json!({ "file": path.display().to_string(), "metrics": metrics }));
+        for ((_, total), (_, array)) in sum.tensors.iter_mut().zip(&file.tensors) {
+            total.values.iter_mut().zip(&array.values).for_each(|(t, v)| *t += v);
+        }
     }
     ensure!(
         calibrations.iter().all(|calibration| *calibration == calibrations[0]),
         "the checkpoints carry different calibrations; average uncalibrated checkpoints, then calibrate the mean"
     );
-    let mut files = checkpoints.into_iter().map(|(_, file)| file);
-    let mut mean = files.next().expect("at least two inputs");
-    for file in files {
-        for ((_, total), (_, array)) in mean.tensors.iter_mut().zip(&file.tensors) {
-            total.values.iter_mut().zip(&array.values).for_each(|(t, v)| *t += v);
-        }
-    }
+    let (_, mut mean) = mean.expect("at least two inputs");
     let count = inputs.len() as f32;
     for (_, array) in &mut mean.tensors {
         array.values.iter_mut().for_each(|value| *value /= count);
