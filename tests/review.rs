@@ -208,11 +208,7 @@ fn switching_the_test_time_flips_hides_predictions_made_the_other_way_and_is_rem
     let dir = sample_dataset();
     let root = dir.path();
     let settings = root.join("settings.json");
-    let (folder, settings_path) = (root.to_path_buf(), settings.clone());
-    let mut h = egui_kittest::Harness::builder()
-        .with_size(egui::Vec2::new(1600.0, 1000.0))
-        .build_eframe(move |_| psvmark::app::PsvApp::new(Some(&folder), Some(settings_path.clone())));
-    h.run();
+    let mut h = review_harness_with_settings(root, Some(settings.clone()));
     click_label(&mut h, "Models");
     assert_eq!(h.state().reviewer.flips, FlipAveraging::Mirror, "the default, as `psvmark infer`");
     click_label(&mut h, "Run on this image");

@@ -8,6 +8,7 @@ use crate::formats::mask_png::{write_mask, write_png};
 use crate::formats::overlay::overlay;
 use anyhow::Context;
 use image::{GrayImage, RgbImage};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 /// The default model shipped with psvmark.
@@ -22,21 +23,27 @@ pub fn predict_file(predictor: &Predictor, path: &Path) -> anyhow::Result<(RgbIm
     Ok((image, mask))
 }
 
-/// Masks written into `out` must not replace what they are made from: an image folder, or the
-/// `labels/` or `masks/` beside a dataset's `images/` (the ground truth).
-fn refuse_input_folder(out: &Path, images: &[(String, PathBuf)]) -> anyhow::Result<()> {
-    let Ok(out) = out.canonicalize() else { return Ok(()) }; // not there yet: nothing to replace
-    for (_, image) in images {
-        let Some(folder) = image.parent().and_then(|p| p.canonicalize().ok()) else { continue };
-        let mut inputs = vec![folder.clone()];
+/// The folders masks must never be written into: each image folder (canonical), and the
+/// `labels/` and `masks/` beside a dataset's `images/` (the ground truth).
+fn input_folders(images: &[(String, PathBuf)]) -> BTreeSet<PathBuf> {
+    let image_folders: BTreeSet<PathBuf> = images.iter().filter_map(|(_, image)| image.parent()).map(Path::to_path_buf).collect();
+    let mut folders = BTreeSet::new();
+    for folder in image_folders.iter().filter_map(|folder| folder.canonicalize().ok()) {
         if folder.file_name().is_some_and(|name| name == "images")
             && let Some(root) = folder.parent()
         {
-            inputs.extend(["labels", "masks"].map(|sub| root.join(sub)));
+            folders.extend(["labels", "masks"].map(|sub| root.join(sub)));
         }
-        if let Some(input) = inputs.iter().find(|input| **input == out) {
-            anyhow::bail!("{}: this folder holds the inputs (images or labels); write the predictions elsewhere", input.display());
-        }
+        folders.insert(folder);
+    }
+    folders
+}
+
+/// Refuses `out` when it is one of `inputs`: its masks would replace what they are made from.
+fn refuse_input_folder(out: &Path, inputs: &BTreeSet<PathBuf>) -> anyhow::Result<()> {
+    let Ok(out) = out.canonicalize() else { return Ok(()) }; // not there yet: nothing to replace
+    if inputs.contains(&out) {
+        anyhow::bail!("{}: this folder holds the inputs (images or labels); write the predictions elsewhere", out.display());
     }
     Ok(())
 }
@@ -52,8 +59,9 @@ pub fn predict_images(
     classes: &ClassTable,
     on_image: &mut dyn FnMut(&str) -> bool,
 ) -> anyhow::Result<usize> {
+    let inputs = input_folders(images);
     for dir in std::iter::once(out).chain(overlays) {
-        refuse_input_folder(dir, images)?;
+        refuse_input_folder(dir, &inputs)?;
     }
     std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
     if let Some(dir) = overlays {

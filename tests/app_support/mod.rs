@@ -125,8 +125,13 @@ pub fn sample_dataset() -> tempfile::TempDir {
 
 /// The app on `folder` in a window large enough for the review panels.
 pub fn review_harness(folder: &Path) -> Harness<'static, PsvApp> {
+    review_harness_with_settings(folder, None)
+}
+
+/// [`review_harness`] reading and writing its settings at `settings`.
+pub fn review_harness_with_settings(folder: &Path, settings: Option<PathBuf>) -> Harness<'static, PsvApp> {
     let folder = folder.to_path_buf();
-    let mut h = Harness::builder().with_size(Vec2::new(1600.0, 1000.0)).build_eframe(move |_| PsvApp::new(Some(&folder), None));
+    let mut h = Harness::builder().with_size(Vec2::new(1600.0, 1000.0)).build_eframe(move |_| PsvApp::new(Some(&folder), settings.clone()));
     h.run();
     h
 }
