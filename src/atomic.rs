@@ -3,7 +3,7 @@
 
 use crate::error::{Error, Result};
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic_with(path, |file| file.write_all(bytes))
@@ -16,27 +16,56 @@ pub fn write_atomic_with(
     path: &Path,
     write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>,
 ) -> Result<()> {
-    let dir = match path.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d,
-        _ => Path::new("."),
-    };
-    create_dir(dir)?;
-    let mut temp = tempfile::Builder::new()
-        .prefix(".psvmark-")
-        .suffix(".tmp")
-        .tempfile_in(dir)
-        .map_err(|e| Error::io(path, e))?;
-    write(temp.as_file_mut()).map_err(|e| Error::io(path, e))?;
-    if let Some(permissions) = permissions_for(path) {
-        temp.as_file().set_permissions(permissions).map_err(|e| Error::io(path, e))?;
+    StagedFile::write(path, write)?.commit()
+}
+
+/// Writes several files all or nothing: every file is written to its temp file first, and
+/// the renames follow only when all of them succeeded, so a failure on one (a full disk, a
+/// read-only folder) leaves every destination as it was.
+pub fn write_all_atomic(files: &[(&Path, &[u8])]) -> Result<()> {
+    let staged = files
+        .iter()
+        .map(|&(path, bytes)| StagedFile::write(path, |file| file.write_all(bytes)))
+        .collect::<Result<Vec<_>>>()?;
+    staged.into_iter().try_for_each(StagedFile::commit)
+}
+
+/// A file written and synced to a temp file beside its destination, not yet renamed over
+/// it. Dropped without `commit`, the temp file is removed.
+struct StagedFile {
+    path: PathBuf,
+    dir: PathBuf,
+    temp: tempfile::NamedTempFile,
+}
+
+impl StagedFile {
+    fn write(path: &Path, write: impl FnOnce(&mut std::fs::File) -> std::io::Result<()>) -> Result<Self> {
+        let dir = match path.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d,
+            _ => Path::new("."),
+        };
+        create_dir(dir)?;
+        let mut temp = tempfile::Builder::new()
+            .prefix(".psvmark-")
+            .suffix(".tmp")
+            .tempfile_in(dir)
+            .map_err(|e| Error::io(path, e))?;
+        write(temp.as_file_mut()).map_err(|e| Error::io(path, e))?;
+        if let Some(permissions) = permissions_for(path) {
+            temp.as_file().set_permissions(permissions).map_err(|e| Error::io(path, e))?;
+        }
+        temp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
+        Ok(Self { path: path.to_path_buf(), dir: dir.to_path_buf(), temp })
     }
-    temp.as_file().sync_all().map_err(|e| Error::io(path, e))?;
-    temp.persist(path).map_err(|e| Error::io(path, e.error))?;
-    // Make the rename itself durable.
-    if let Ok(d) = std::fs::File::open(dir) {
-        let _ = d.sync_all();
+
+    fn commit(self) -> Result<()> {
+        self.temp.persist(&self.path).map_err(|e| Error::io(&self.path, e.error))?;
+        // Make the rename itself durable.
+        if let Ok(d) = std::fs::File::open(&self.dir) {
+            let _ = d.sync_all();
+        }
+        Ok(())
     }
-    Ok(())
 }
 
 /// The permissions a file written to `path` gets, when they must be set.
@@ -94,6 +123,24 @@ mod tests {
             write_atomic(&path, b"y").unwrap();
             assert_eq!(mode(&path), 0o600);
         }
+    }
+
+    #[test]
+    fn a_failure_on_one_of_several_files_writes_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let first = dir.path().join("report.json");
+        write_atomic(&first, b"old").unwrap();
+        // A folder cannot be made below a regular file.
+        let blocked = dir.path().join("report.json/report.csv");
+        let result = write_all_atomic(&[(&first, b"new"), (&blocked, b"csv")]);
+        assert!(result.unwrap_err().to_string().contains("report.json"));
+        assert_eq!(std::fs::read(&first).unwrap(), b"old");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+
+        let second = dir.path().join("report.csv");
+        write_all_atomic(&[(&first, b"new"), (&second, b"csv")]).unwrap();
+        assert_eq!(std::fs::read(&first).unwrap(), b"new");
+        assert_eq!(std::fs::read(&second).unwrap(), b"csv");
     }
 
     #[test]

@@ -86,6 +86,26 @@ fn report_of_labels_against_their_own_masks_is_perfect_and_writes_every_format()
 }
 
 #[test]
+fn report_files_are_written_all_or_nothing() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 3, 1, 128);
+    let json = dir.path().join("r.json");
+    std::fs::write(&json, "earlier report").unwrap();
+    // The HTML page cannot be written: its folder would be below a regular file.
+    let blocked_html = json.join("r.html");
+    let output = psvmark()
+        .args(["report", "--labels", data.to_str().unwrap(), "--pred", data.join("masks").to_str().unwrap()])
+        .args(["--out", json.to_str().unwrap(), "--csv", dir.path().join("r.csv").to_str().unwrap()])
+        .args(["--html", blocked_html.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("r.json"), "{output:?}");
+    assert_eq!(std::fs::read_to_string(&json).unwrap(), "earlier report");
+    assert!(!dir.path().join("r.csv").exists());
+}
+
+#[test]
 fn report_compares_two_labelers_and_sorts_worst_first() {
     let dir = tempfile::tempdir().unwrap();
     let data = synth(dir.path(), 4, 2, 256);

@@ -223,7 +223,7 @@ impl Report {
     }
 }
 
-/// Which report files to write; each is written atomically.
+/// Which report files to write; they are written together, all or nothing.
 #[derive(Debug, Clone, Default)]
 pub struct ReportFiles<'a> {
     pub json: Option<&'a Path>,
@@ -241,26 +241,26 @@ pub fn write_files(
     predictions: &MaskFolder,
     classes: &ClassTable,
 ) -> crate::Result<()> {
-    use crate::atomic::write_atomic;
-    if let Some(path) = files.json {
-        write_atomic(path, report.to_json().as_bytes())?;
-    }
-    if let Some(path) = files.csv {
-        write_atomic(path, report.to_csv().as_bytes())?;
-    }
-    if let Some(path) = files.markdown {
-        write_atomic(path, report.to_markdown().as_bytes())?;
-    }
-    if let Some(path) = files.html {
+    let html = files.html.map(|path| {
         let thumbnails: Vec<Thumbnail> = report
             .images
             .iter()
             .take(html::WORST_IMAGES)
             .filter_map(|row| render_thumbnail(&row.stem, labels, predictions, classes).ok())
             .collect();
-        write_atomic(path, report.to_html(&thumbnails).as_bytes())?;
-    }
-    Ok(())
+        (path, report.to_html(&thumbnails))
+    });
+    let contents: Vec<(&Path, String)> = [
+        files.json.map(|path| (path, report.to_json())),
+        files.csv.map(|path| (path, report.to_csv())),
+        files.markdown.map(|path| (path, report.to_markdown())),
+        html,
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    let bytes: Vec<(&Path, &[u8])> = contents.iter().map(|(path, text)| (*path, text.as_bytes())).collect();
+    crate::atomic::write_all_atomic(&bytes)
 }
 
 /// Formats a fraction as a percentage with two decimals, `–` for none.
