@@ -6,6 +6,7 @@
 //! front ends over these modules.
 
 pub mod app;
+pub mod assets;
 pub mod atomic;
 pub mod classes;
 pub mod convert;

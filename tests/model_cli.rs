@@ -137,6 +137,12 @@ fn bad_model_inputs_get_clear_errors() {
     std::fs::write(&truncated, b"\x40\x00\x00\x00\x00\x00\x00\x00{\"__metadata__\":").unwrap();
     let err = stderr_of(psvmark().args(["infer", "--model", arg(&truncated), "--images", arg(&data), "--out", arg(&pred)]));
     assert!(err.contains("truncated.safetensors"), "{err}");
+    // With no --model, the default model comes from $PSVMARK_ASSETS when that folder has one.
+    let assets = dir.path().join("installed-assets");
+    std::fs::create_dir_all(assets.join("models")).unwrap();
+    std::fs::copy(&truncated, assets.join("models/default.safetensors")).unwrap();
+    let err = stderr_of(psvmark().env(psvmark::assets::ASSETS_ENV, &assets).args(["infer", "--images", arg(&data), "--out", arg(&pred)]));
+    assert!(err.contains("installed-assets/models/default.safetensors"), "{err}");
 
     let foreign = dir.path().join("foreign.bin");
     std::fs::write(&foreign, b"PK\x03\x04 this is a zip file, not a model").unwrap();
@@ -167,7 +173,7 @@ fn bad_model_inputs_get_clear_errors() {
 fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let (data, config) = setup(dir.path());
-    let model = psvmark::model::predict_folder::default_model_path();
+    let model = psvmark::assets::default_model_path();
     let masks_before = std::fs::read(data.join("masks/synth_000000.png")).unwrap();
     for out in [data.join("masks"), data.join("images"), data.join("labels")] {
         let err = stderr_of(psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&out), "--no-mirror"]));
@@ -201,7 +207,7 @@ fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
 
 #[test]
 fn shipped_config_file_matches_the_default_model() {
-    let model = psvmark::model::predict_folder::default_model_path();
+    let model = psvmark::assets::default_model_path();
     let info = psvmark::model::weights::read_checkpoint_info(&model).unwrap();
     let shipped = psvmark::model::config::ModelConfig::from_json_file(model.with_extension("json")).unwrap();
     assert_eq!(info.config, shipped, "assets/models/default.json is the default model's config");

@@ -12,7 +12,7 @@ use psvmark::formats::label_file::ReviewStatus;
 use psvmark::formats::mask_png::read_mask;
 use psvmark::model::cache::PredictionCache;
 use psvmark::model::infer::FlipAveraging;
-use psvmark::model::predict_folder::default_model_path;
+use psvmark::assets::default_model_path;
 use psvmark::review::is_machine_made;
 
 fn click_label(h: &mut egui_kittest::Harness<'_, psvmark::app::PsvApp>, label: &str) {

@@ -15,7 +15,7 @@ use psvmark::formats::label_file::LabelFile;
 use psvmark::formats::mask_png::read_mask;
 use psvmark::model::cache::PredictionCache;
 use psvmark::model::infer::FlipAveraging;
-use psvmark::model::predict_folder::default_model_path;
+use psvmark::assets::default_model_path;
 use psvmark::prelabel::{ClickCount, PrelabelOptions, add_prelabels, click_savings, ego_car_mask, prelabel_polygons};
 use std::time::Instant;
 

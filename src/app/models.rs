@@ -2,7 +2,7 @@
 //! user added (file dialog or `--model`), each with what its file says about it.
 
 use crate::model::cache::model_name;
-use crate::model::predict_folder::default_model_path;
+use crate::assets::default_model_path;
 use crate::model::weights::{CheckpointInfo, read_checkpoint_info};
 use std::path::{Path, PathBuf};
 

@@ -1,5 +1,5 @@
 use clap::Args;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Args, Default)]
@@ -11,19 +11,13 @@ pub struct AppArgs {
     models: Vec<PathBuf>,
 }
 
-/// The bundled sample dataset: `assets/samples` beside the working directory, else in the source tree.
-fn samples_dir() -> PathBuf {
-    let local = Path::new("assets/samples");
-    if local.is_dir() { local.to_path_buf() } else { Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/samples") }
-}
-
 /// Whether a window can be opened at all (an X11 or Wayland display is set).
 pub fn has_display() -> bool {
     ["DISPLAY", "WAYLAND_DISPLAY"].iter().any(|v| std::env::var_os(v).is_some_and(|s| !s.is_empty()))
 }
 
 pub fn run(args: AppArgs) -> anyhow::Result<ExitCode> {
-    let dir = args.dir.unwrap_or_else(samples_dir);
+    let dir = args.dir.unwrap_or_else(psvmark::assets::samples_dir);
     psvmark::app::run(Some(&dir), &args.models).map_err(|e| anyhow::anyhow!("cannot open the app window: {e}"))?;
     Ok(ExitCode::SUCCESS)
 }

@@ -13,7 +13,7 @@ use psvmark::model::backend::Backend;
 use psvmark::model::infer::{FlipAveraging, Predictor, images_to_tensor, resize_for_network};
 use psvmark::model::loss::{Cost, label_targets};
 use psvmark::model::network::SegmentationNet;
-use psvmark::model::predict_folder::default_model_path;
+use psvmark::assets::default_model_path;
 use psvmark::model::train::train_step;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -51,7 +51,7 @@ fn median_ms(runs: usize, mut work: impl FnMut() -> anyhow::Result<()>) -> anyho
 
 pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.unwrap_or_else(default_model_path);
-    let data = args.data.unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("assets/samples"));
+    let data = args.data.unwrap_or_else(psvmark::assets::samples_dir);
     let dataset = Dataset::open(&data)?;
     let (stem, path) = dataset.images.iter().next().with_context(|| format!("{}: no images", data.display()))?;
     let image = read_rgb(path)?;

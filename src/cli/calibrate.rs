@@ -4,7 +4,7 @@ use clap::Args;
 use psvmark::ClassTable;
 use psvmark::model::calibrate::{CALIBRATION_PASSES, calibrate, default_offsets};
 use psvmark::model::data::DatasetSamples;
-use psvmark::model::predict_folder::default_model_path;
+use psvmark::assets::default_model_path;
 use psvmark::model::train::SampleSource;
 use psvmark::model::weights::{load_checkpoint, save_checkpoint};
 use psvmark::report::percent;

@@ -2,7 +2,8 @@ use super::progress;
 use clap::Args;
 use psvmark::ClassTable;
 use psvmark::dataset::Dataset;
-use psvmark::model::predict_folder::{default_model_path, predict_images};
+use psvmark::assets::default_model_path;
+use psvmark::model::predict_folder::predict_images;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 

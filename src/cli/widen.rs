@@ -1,5 +1,5 @@
 use clap::Args;
-use psvmark::model::predict_folder::default_model_path;
+use psvmark::assets::default_model_path;
 use psvmark::model::widen::widen_checkpoint;
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -11,11 +11,6 @@ use image::{GrayImage, RgbImage};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-/// The default model shipped with psvmark.
-pub fn default_model_path() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/default.safetensors")
-}
-
 /// Decodes the image at `path` and predicts its mask; errors name the file.
 pub fn predict_file(predictor: &Predictor, path: &Path) -> anyhow::Result<(RgbImage, GrayImage)> {
     let image = read_rgb(path)?;

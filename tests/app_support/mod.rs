@@ -112,7 +112,7 @@ pub fn assert_points(actual: &[[f64; 2]], expected: &[[f64; 2]]) {
 /// labels and masks), so tests may change it.
 pub fn sample_dataset() -> tempfile::TempDir {
     let dir = tempfile::tempdir().unwrap();
-    let samples = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/samples");
+    let samples = psvmark::assets::samples_dir();
     for sub in ["images", "labels", "masks", "splits"] {
         std::fs::create_dir(dir.path().join(sub)).unwrap();
         for entry in std::fs::read_dir(samples.join(sub)).unwrap() {
