@@ -14,6 +14,7 @@ pub mod dataset;
 pub mod error;
 pub mod formats;
 pub mod geometry;
+pub mod layout;
 pub mod metrics;
 pub mod model;
 pub mod prelabel;

@@ -32,7 +32,7 @@ fn stdout_of(cmd: &mut Command) -> String {
 #[test]
 fn help_explains_every_subcommand() {
     let help = stdout_of(psvmark().arg("--help"));
-    for command in ["app", "report", "synth", "convert", "train", "infer", "eval", "ablate", "bench", "bench-model"] {
+    for command in ["app", "report", "synth", "convert", "train", "infer", "eval", "layout", "ablate", "bench", "bench-model"] {
         assert!(help.contains(command), "{help}");
         psvmark().args([command, "--help"]).assert().success();
     }
@@ -103,6 +103,46 @@ fn report_files_are_written_all_or_nothing() {
     assert!(String::from_utf8_lossy(&output.stderr).contains("r.json"), "{output:?}");
     assert_eq!(std::fs::read_to_string(&json).unwrap(), "earlier report");
     assert!(!dir.path().join("r.csv").exists());
+}
+
+#[test]
+fn layout_finds_slots_and_lanes_in_label_masks_and_names_bad_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 6, 3, 400);
+    let out = dir.path().join("layout");
+    let stdout = stdout_of(psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--overlay"]));
+    assert!(stdout.contains("6 images"), "{stdout}");
+    let (mut slots, mut lanes) = (0, 0);
+    for i in 0..6 {
+        let file = read_json(&out.join(format!("synth_{i:06}.json")));
+        assert_eq!((file["format"].as_str(), file["width"].as_u64(), file["cm_per_px"].as_f64()), (Some("psvmark.layout"), Some(400), Some(2.5)));
+        assert!(file["image"].as_str().unwrap().ends_with(&format!("synth_{i:06}.jpg")), "{file}");
+        for slot in file["slots"].as_array().unwrap() {
+            assert_eq!(slot["corners_px"].as_array().unwrap().len(), 4);
+            // A slot of a PSV scene is 1.8-7 m wide.
+            assert!((180.0..=700.0).contains(&slot["width_cm"].as_f64().unwrap()), "{slot}");
+            // Pixels and car-frame centimetres describe the same corner (origin at the centre, y up).
+            let (px, cm) = (&slot["corners_px"][0], &slot["corners_cm"][0]);
+            assert!((cm[0].as_f64().unwrap() - (px[0].as_f64().unwrap() - 200.0) * 2.5).abs() < 0.5, "{slot}");
+            assert!((cm[1].as_f64().unwrap() - (200.0 - px[1].as_f64().unwrap()) * 2.5).abs() < 0.5, "{slot}");
+        }
+        for lane in file["lanes"].as_array().unwrap() {
+            assert!(["white_solid", "white_dashed", "yellow_solid", "yellow_dashed"].contains(&lane["class"].as_str().unwrap()), "{lane}");
+            assert!(lane["points_px"].as_array().unwrap().len() >= 2);
+        }
+        slots += file["slots"].as_array().unwrap().len();
+        lanes += file["lanes"].as_array().unwrap().len();
+        assert_eq!(image::image_dimensions(out.join(format!("overlays/synth_{i:06}.png"))).unwrap(), (400, 400));
+    }
+    assert!(slots > 0 && lanes > 0, "{slots} slots, {lanes} lanes");
+
+    let err = String::from_utf8(psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--cm-per-px", "NaN"]).output().unwrap().stderr).unwrap();
+    assert!(err.contains("--cm-per-px"), "{err}");
+    std::fs::remove_dir_all(data.join("labels")).unwrap();
+    std::fs::write(data.join("masks/synth_000002.png"), b"\x89PNG broken").unwrap();
+    let output = psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap()]).output().unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("synth_000002.png"), "{output:?}");
 }
 
 #[test]

@@ -206,6 +206,24 @@ fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
 }
 
 #[test]
+fn layout_runs_the_default_model_on_images() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, _) = setup(dir.path());
+    let out = dir.path().join("layout");
+    psvmark()
+        .args(["layout", "--images", arg(&data), "--out", arg(&out), "--overlay", "--no-mirror", "--input-scale", "0.5"])
+        .assert()
+        .success();
+    let stems = std::fs::read_dir(data.join("images")).unwrap().count();
+    let files: Vec<PathBuf> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().path()).filter(|p| p.extension().is_some_and(|e| e == "json")).collect();
+    assert_eq!(files.len(), stems);
+    let file: Value = serde_json::from_str(&std::fs::read_to_string(&files[0]).unwrap()).unwrap();
+    assert_eq!(file["format"], "psvmark.layout");
+    assert!(file["slots"].is_array() && file["lanes"].is_array());
+    assert_eq!(std::fs::read_dir(out.join("overlays")).unwrap().count(), stems);
+}
+
+#[test]
 fn shipped_config_file_matches_the_default_model() {
     let model = psvmark::assets::default_model_path();
     let info = psvmark::model::weights::read_checkpoint_info(&model).unwrap();

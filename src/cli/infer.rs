@@ -1,8 +1,10 @@
+use super::inference::InferenceArgs;
 use super::progress;
 use clap::Args;
 use psvmark::ClassTable;
 use psvmark::dataset::Dataset;
 use psvmark::assets::default_model_path;
+use psvmark::model::infer::Predictor;
 use psvmark::model::predict_folder::predict_images;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -22,7 +24,7 @@ pub struct InferArgs {
     #[arg(long)]
     overlay: bool,
     #[command(flatten)]
-    inference: super::inference::InferenceArgs,
+    inference: InferenceArgs,
     /// Override the model's input scale (images at another cm per pixel than 1)
     #[arg(long)]
     input_scale: Option<f64>,
@@ -30,18 +32,10 @@ pub struct InferArgs {
 
 pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.unwrap_or_else(default_model_path);
-    let (mut predictor, info) = args.inference.load(&model)?;
-    if let Some(scale) = args.input_scale {
-        predictor = predictor.with_input_scale(scale)?;
-    }
     let dataset = Dataset::open(&args.images)?;
     anyhow::ensure!(!dataset.images.is_empty(), "{}: no images (jpg or png) found", args.images.display());
     let images: Vec<(String, PathBuf)> = dataset.images.into_iter().collect();
-    if args.input_scale.is_none()
-        && let Some(hint) = input_scale_hint(&images[0].1, info.config.input_scale)
-    {
-        eprintln!("{hint}");
-    }
+    let predictor = load_for_images(&args.inference, &model, args.input_scale, &images[0].1)?;
     let classes = ClassTable::for_dataset(&args.images)?;
     let overlays = args.overlay.then(|| args.out.join("overlays"));
     let bar = progress::bar(images.len(), "inferring");
@@ -52,6 +46,19 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     bar.finish_and_clear();
     println!("wrote {done} masks to {}", args.out.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// The model to run on images like `first_image`: at `input_scale` when given, else at its
+/// own, with a note of the scale that would suit images that are not PSV-sized.
+pub(super) fn load_for_images(inference: &InferenceArgs, model: &Path, input_scale: Option<f64>, first_image: &Path) -> anyhow::Result<Predictor> {
+    let (predictor, info) = inference.load(model)?;
+    if let Some(scale) = input_scale {
+        return Ok(predictor.with_input_scale(scale)?);
+    }
+    if let Some(hint) = input_scale_hint(first_image, info.config.input_scale) {
+        eprintln!("{hint}");
+    }
+    Ok(predictor)
 }
 
 /// PSV images (SPEC §2) are 1000 x 1000 px at 1 cm per pixel: the models learn that ground

@@ -11,6 +11,7 @@ mod convert;
 mod eval;
 mod infer;
 mod inference;
+mod layout;
 mod progress;
 mod report;
 mod synth;
@@ -44,6 +45,8 @@ enum Command {
     Infer(infer::InferArgs),
     /// Run a model on a labelled dataset and report mIoU in the paper's Table III layout
     Eval(eval::EvalArgs),
+    /// Find parking slots and lanes in masks or model predictions (skeleton, Hough lines, arrangement): JSON in pixels and car-frame cm
+    Layout(layout::LayoutArgs),
     /// Fit one logit offset per class that corrects the class-weighted cost's bias (by mIoU on a labelled split) into a checkpoint
     Calibrate(calibrate::CalibrateArgs),
     /// Double a checkpoint's channels without changing its outputs, to train a bigger model from a smaller one (use with train --init)
@@ -76,6 +79,7 @@ pub fn run() -> ExitCode {
         Command::Train(args) => train::run(args),
         Command::Infer(args) => infer::run(args),
         Command::Eval(args) => eval::run(args),
+        Command::Layout(args) => layout::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::Widen(args) => widen::run(args),
         Command::Average(args) => average::run(args),

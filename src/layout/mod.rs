@@ -1,0 +1,317 @@
+//! From segments to parking slots and lanes (SPEC §6, paper §IV.C): each class's
+//! segmented area is skeletonized, a Hough transform finds lines on the skeleton,
+//! similar lines are partitioned and merged, and the lines are arranged into parking
+//! slots (quadrilaterals with an entrance line) and lanes (polylines with a class).
+//!
+//! Positions are given in image pixels and in centimetres in the car frame: origin at
+//! the image centre, x to the right, y forward (up in the image).
+
+pub mod lanes;
+pub mod segments;
+pub mod skeleton;
+pub mod slots;
+
+use crate::classes::ClassTable;
+use crate::geometry::lane_band::lane_band;
+use crate::geometry::polygon::Point;
+use crate::geometry::raster::rasterize;
+use image::GrayImage;
+use imageproc::region_labelling::{Connectivity, connected_components};
+use lanes::{LaneOptions, chain_lanes};
+use segments::{SegmentOptions, find_segments};
+use serde::{Deserialize, Serialize};
+use slots::{SlotOptions, arrange_slots};
+
+/// The class whose lines bound parking slots; every other marking class is a lane class.
+pub const PARKING_SLOT_CLASS: &str = "parking_slot";
+
+/// A lane: its class and its centre line.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lane {
+    pub class_index: u8,
+    pub points: Vec<Point>,
+}
+
+/// The parking slots and lanes found in one image's mask, in image pixels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneLayout {
+    pub width: u32,
+    pub height: u32,
+    pub cm_per_px: f64,
+    pub slots: Vec<slots::Slot>,
+    pub lanes: Vec<Lane>,
+}
+
+/// Ground sizes of PSV markings (cm), turned into pixels by the image's scale.
+#[derive(Debug, Clone, Copy)]
+pub struct LayoutOptions {
+    /// Connected areas smaller than this are specks, not markings (cm²).
+    pub min_area_cm2: f64,
+    /// Lines shorter than this are not kept (cm).
+    pub min_line_cm: f64,
+    /// A line is cut where its skeleton breaks for longer than this (cm).
+    pub max_line_gap_cm: f64,
+    /// A slot's separators are at least this long (cm)…
+    pub min_separator_cm: f64,
+    /// …and this far apart (cm): parallel slots are up to ~6.5 m long, perpendicular ones ~2.3 m wide.
+    pub slot_width_cm: (f64, f64),
+    /// Pieces of one solid lane are chained across breaks up to this long (cm)…
+    pub solid_join_cm: f64,
+    /// …and pieces of one dashed lane across up to this (cm: a dash gap and a missed dash).
+    pub dashed_join_cm: f64,
+}
+
+impl Default for LayoutOptions {
+    fn default() -> Self {
+        Self {
+            min_area_cm2: 300.0,
+            min_line_cm: 40.0,
+            max_line_gap_cm: 30.0,
+            min_separator_cm: 60.0,
+            slot_width_cm: (180.0, 700.0),
+            solid_join_cm: 150.0,
+            dashed_join_cm: 450.0,
+        }
+    }
+}
+
+/// Skeleton pixels this close to a Hough line belong to it (px, the skeleton's own precision).
+const LINE_TOLERANCE_PX: f64 = 2.5;
+/// Lines closer in direction than this are merged; slot separators closer than
+/// `SLOT_PARALLEL_DEG` are parallel; lanes turn less than `LANE_TURN_DEG` between pieces.
+const MERGE_ANGLE_DEG: f64 = 5.0;
+const SLOT_PARALLEL_DEG: f64 = 8.0;
+const LANE_TURN_DEG: f64 = 20.0;
+
+/// The slots and lanes of an index mask whose pixels are `cm_per_px` centimetres wide.
+pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, options: &LayoutOptions) -> SceneLayout {
+    let px = |cm: f64| cm / cm_per_px;
+    let segment_options = SegmentOptions {
+        min_length: px(options.min_line_cm),
+        max_gap: px(options.max_line_gap_cm),
+        tolerance: LINE_TOLERANCE_PX,
+        merge_angle_deg: MERGE_ANGLE_DEG,
+    };
+    let min_area = (options.min_area_cm2 / (cm_per_px * cm_per_px)).ceil() as usize;
+    let centre = [mask.width() as f64 / 2.0, mask.height() as f64 / 2.0];
+    let slot_class = classes.index_of(PARKING_SLOT_CLASS);
+    let mut layout = SceneLayout { width: mask.width(), height: mask.height(), cm_per_px, slots: Vec::new(), lanes: Vec::new() };
+    for class in classes.markings() {
+        let area = class_area(mask, class.index, min_area);
+        let segments = find_segments(&skeleton::skeletonize(&area), &segment_options);
+        if Some(class.index) == slot_class {
+            let slot_options = SlotOptions {
+                min_separator: px(options.min_separator_cm),
+                min_width: px(options.slot_width_cm.0),
+                max_width: px(options.slot_width_cm.1),
+                parallel_deg: SLOT_PARALLEL_DEG,
+            };
+            layout.slots = arrange_slots(&segments, centre, &slot_options);
+        } else {
+            let join = if class.name.contains("dashed") { options.dashed_join_cm } else { options.solid_join_cm };
+            let lane_options = LaneOptions { max_join: px(join), max_turn_deg: LANE_TURN_DEG };
+            layout.lanes.extend(chain_lanes(&segments, &lane_options).into_iter().map(|points| Lane { class_index: class.index, points }));
+        }
+    }
+    layout
+}
+
+/// The pixels of `class` in `mask`, without its 8-connected areas of fewer than `min_area` pixels.
+fn class_area(mask: &GrayImage, class: u8, min_area: usize) -> GrayImage {
+    let binary = GrayImage::from_fn(mask.width(), mask.height(), |x, y| image::Luma([u8::from(mask.get_pixel(x, y)[0] == class) * 255]));
+    let components = connected_components(&binary, Connectivity::Eight, image::Luma([0u8]));
+    let mut sizes = vec![0usize; components.pixels().map(|p| p[0] as usize + 1).max().unwrap_or(1)];
+    for p in components.pixels() {
+        sizes[p[0] as usize] += 1;
+    }
+    GrayImage::from_fn(mask.width(), mask.height(), |x, y| {
+        let label = components.get_pixel(x, y)[0] as usize;
+        image::Luma([u8::from(label != 0 && sizes[label] >= min_area) * 255])
+    })
+}
+
+/// The file `psvmark layout` writes per image (`psvmark.layout`, version 1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LayoutFile {
+    pub format: String,
+    pub version: u32,
+    /// The image, as given to the command.
+    pub image: String,
+    pub width: u32,
+    pub height: u32,
+    pub cm_per_px: f64,
+    /// How to read the `_cm` coordinates.
+    pub car_frame: String,
+    pub slots: Vec<SlotRecord>,
+    pub lanes: Vec<LaneRecord>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SlotRecord {
+    /// Entrance ends first, then the back corners (a closed quadrilateral).
+    pub corners_px: [Point; 4],
+    pub corners_cm: [Point; 4],
+    pub entrance_px: [Point; 2],
+    pub entrance_cm: [Point; 2],
+    pub width_cm: f64,
+    pub depth_cm: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LaneRecord {
+    pub class: String,
+    pub points_px: Vec<Point>,
+    pub points_cm: Vec<Point>,
+    pub length_cm: f64,
+}
+
+pub const LAYOUT_FORMAT: &str = "psvmark.layout";
+pub const CAR_FRAME: &str = "origin at the image centre, x to the right, y forward (up in the image), centimetres";
+
+impl SceneLayout {
+    /// A pixel position in the car frame (cm).
+    pub fn to_car_frame(&self, p: Point) -> Point {
+        let s = self.cm_per_px;
+        [round((p[0] - self.width as f64 / 2.0) * s), round((self.height as f64 / 2.0 - p[1]) * s)]
+    }
+
+    pub fn to_file(&self, image: &str, classes: &ClassTable) -> LayoutFile {
+        let px = |p: Point| [round(p[0]), round(p[1])];
+        let slots = self
+            .slots
+            .iter()
+            .map(|slot| SlotRecord {
+                corners_px: slot.corners.map(px),
+                corners_cm: slot.corners.map(|p| self.to_car_frame(p)),
+                entrance_px: slot.entrance().map(px),
+                entrance_cm: slot.entrance().map(|p| self.to_car_frame(p)),
+                width_cm: round(slot.width() * self.cm_per_px),
+                depth_cm: round(slot.depth() * self.cm_per_px),
+            })
+            .collect();
+        let lanes = self
+            .lanes
+            .iter()
+            .map(|lane| LaneRecord {
+                class: classes.name(lane.class_index).to_string(),
+                points_px: lane.points.iter().map(|&p| px(p)).collect(),
+                points_cm: lane.points.iter().map(|&p| self.to_car_frame(p)).collect(),
+                length_cm: round(lanes::length(&lane.points) * self.cm_per_px),
+            })
+            .collect();
+        LayoutFile {
+            format: LAYOUT_FORMAT.to_string(),
+            version: 1,
+            image: image.to_string(),
+            width: self.width,
+            height: self.height,
+            cm_per_px: self.cm_per_px,
+            car_frame: CAR_FRAME.to_string(),
+            slots,
+            lanes,
+        }
+    }
+}
+
+/// Widths of the drawn lines of [`SceneLayout::drawing`] (px).
+const DRAWN_LINE_PX: f64 = 5.0;
+const DRAWN_ENTRANCE_PX: f64 = 11.0;
+
+impl SceneLayout {
+    /// The slots and lanes drawn as an index mask (each line in its class, slots in
+    /// `slot_class` with a thicker entrance line), to colour with `formats::overlay`.
+    pub fn drawing(&self, slot_class: u8) -> GrayImage {
+        let mut lines: Vec<(Vec<Point>, f64, u8)> = Vec::new();
+        for slot in &self.slots {
+            let [a, b, c, d] = slot.corners;
+            lines.push((vec![b, c, d, a], DRAWN_LINE_PX, slot_class));
+            lines.push((vec![a, b], DRAWN_ENTRANCE_PX, slot_class));
+        }
+        lines.extend(self.lanes.iter().map(|lane| (lane.points.clone(), DRAWN_LINE_PX, lane.class_index)));
+        let bands: Vec<(Vec<Point>, u8)> =
+            lines.iter().filter_map(|(points, width, class)| lane_band(points, *width).map(|band| (band, *class))).collect();
+        rasterize(self.width, self.height, bands.iter().map(|(band, class)| (band.as_slice(), *class)))
+    }
+}
+
+/// One decimal is a millimetre at 1 cm per pixel: finer digits are noise.
+fn round(v: f64) -> f64 {
+    (v * 10.0).round() / 10.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A band `width` px wide along the polyline a-b, as a quadrilateral.
+    fn band(a: Point, b: Point, width: f64) -> Vec<Point> {
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let n = dx.hypot(dy);
+        let (nx, ny) = (-dy / n * width / 2.0, dx / n * width / 2.0);
+        vec![[a[0] + nx, a[1] + ny], [b[0] + nx, b[1] + ny], [b[0] - nx, b[1] - ny], [a[0] - nx, a[1] - ny]]
+    }
+
+    #[test]
+    fn a_painted_slot_row_and_a_dashed_lane_become_slots_and_one_lane() {
+        let classes = ClassTable::default();
+        let slot = classes.index_of("parking_slot").unwrap();
+        let dashed = classes.index_of("white_dashed").unwrap();
+        let mut regions: Vec<(Vec<Point>, u8)> = Vec::new();
+        // Four T-topped separators 250 px apart in the lower half, 450 px deep.
+        for k in 0..4 {
+            let x = 120.0 + 250.0 * k as f64;
+            regions.push((band([x, 540.0], [x, 990.0], 14.0), slot));
+            regions.push((band([x - 50.0, 540.0], [x + 50.0, 540.0], 14.0), slot));
+        }
+        // A dashed lane across the top: 100 px dashes, 80 px gaps (labelled as dashes only here).
+        for k in 0..5 {
+            let x = 20.0 + 180.0 * k as f64;
+            regions.push((band([x, 200.0], [x + 100.0, 203.0], 12.0), dashed));
+        }
+        let mask = rasterize(1000, 1000, regions.iter().map(|(p, c)| (p.as_slice(), *c)));
+        let layout = extract_layout(&mask, &classes, 1.0, &LayoutOptions::default());
+
+        assert_eq!(layout.slots.len(), 3, "{:?}", layout.slots);
+        for slot in &layout.slots {
+            assert!((slot.width() - 250.0).abs() < 4.0, "{slot:?}");
+            assert!((slot.depth() - 450.0).abs() < 15.0, "{slot:?}");
+            assert!(slot.entrance().iter().all(|p| (p[1] - 540.0).abs() < 10.0), "the entrance faces the car: {slot:?}");
+        }
+        assert_eq!(layout.lanes.len(), 1, "{:?}", layout.lanes);
+        let lane = &layout.lanes[0];
+        assert_eq!(lane.class_index, dashed);
+        assert!((lanes::length(&lane.points) - 820.0).abs() < 25.0, "{lane:?}");
+
+        let file = layout.to_file("scene.jpg", &classes);
+        assert_eq!((file.format.as_str(), file.slots.len(), file.lanes[0].class.as_str()), (LAYOUT_FORMAT, 3, "white_dashed"));
+        // The car frame: x right, y forward (up), from the image centre.
+        assert_eq!(layout.to_car_frame([500.0, 500.0]), [0.0, 0.0]);
+        assert_eq!(layout.to_car_frame([600.0, 300.0]), [100.0, 200.0]);
+        assert!(file.slots.iter().all(|s| s.entrance_cm.iter().all(|p| (p[1] + 40.0).abs() < 10.0)), "{:?}", file.slots);
+        let text = serde_json::to_string(&file).unwrap();
+        assert_eq!(serde_json::from_str::<LayoutFile>(&text).unwrap(), file);
+
+        // The drawing shows each slot's entrance line and the lane in their classes.
+        let drawing = layout.drawing(slot);
+        let entrance = layout.slots[0].entrance();
+        let middle = [(entrance[0][0] + entrance[1][0]) / 2.0, (entrance[0][1] + entrance[1][1]) / 2.0];
+        assert_eq!(drawing.get_pixel(middle[0] as u32, middle[1] as u32)[0], slot);
+        let lane_point = lane.points[1];
+        assert_eq!(drawing.get_pixel(lane_point[0] as u32, lane_point[1] as u32)[0], dashed);
+        assert_eq!(drawing.get_pixel(500, 700)[0], 0, "inside a slot is empty");
+    }
+
+    #[test]
+    fn scale_turns_ground_sizes_into_pixels_and_specks_are_ignored() {
+        let classes = ClassTable::default();
+        let solid = classes.index_of("white_solid").unwrap();
+        // At 2 cm per pixel a 300 px lane is 6 m long; a 6 x 6 px speck (144 cm²) is noise.
+        let regions = [(band([100.0, 50.0], [100.0, 350.0], 6.0), solid), (band([300.0, 200.0], [306.0, 200.0], 6.0), solid)];
+        let mask = rasterize(400, 400, regions.iter().map(|(p, c)| (p.as_slice(), *c)));
+        let layout = extract_layout(&mask, &classes, 2.0, &LayoutOptions::default());
+        assert_eq!(layout.lanes.len(), 1, "{:?}", layout.lanes);
+        let file = layout.to_file("s.png", &classes);
+        assert!((file.lanes[0].length_cm - 600.0).abs() < 20.0, "{:?}", file.lanes);
+        assert!(layout.slots.is_empty());
+    }
+}
