@@ -1,6 +1,6 @@
 //! The reviewer's features driven through the real app (egui_kittest): running
 //! the default model, overlay and error view, the per-image table, accepting
-//! labels, pre-labeling, compare view and report export, checked on disk.
+//! labels, pre-labeling, slots and lanes, compare view and report export, checked on disk.
 
 mod app_support;
 
@@ -10,6 +10,7 @@ use egui_kittest::kittest::Queryable;
 use psvmark::ClassTable;
 use psvmark::formats::label_file::ReviewStatus;
 use psvmark::formats::mask_png::read_mask;
+use psvmark::layout::{LayoutOptions, extract_layout};
 use psvmark::model::cache::PredictionCache;
 use psvmark::model::infer::FlipAveraging;
 use psvmark::assets::default_model_path;
@@ -178,6 +179,24 @@ fn prelabel_an_image_then_accept_one_region_and_all_with_undo() {
     assert!(saved(root, "synth_000001").regions.iter().all(|r| !is_machine_made(r)));
     key_with(&mut h, Modifiers::COMMAND, Key::Z);
     assert_eq!(machine(&h), labels.regions.len(), "accepting all is one undo step");
+}
+
+#[test]
+fn slots_and_lanes_of_a_prediction_are_found_and_drawn_on_request() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    fake_prediction(root, "synth_000000");
+    let mut h = review_harness(root);
+    click_label(&mut h, "Models");
+    assert!(!h.state().reviewer.has_layout("default", "synth_000000"));
+    click_label(&mut h, "Slots & lanes");
+    assert!(h.state().reviewer.style.show_layout);
+    assert!(h.state().reviewer.has_layout("default", "synth_000000"), "found when first drawn");
+    // What the app shows is the library's layout of that prediction.
+    let truth = read_mask(&root.join("masks/synth_000000.png")).unwrap();
+    let expected = extract_layout(&truth, &ClassTable::default(), 1.0, &LayoutOptions::default());
+    assert!(!expected.slots.is_empty() && !expected.lanes.is_empty(), "{expected:?}");
+    assert_eq!(*h.state_mut().prediction_layout("default").unwrap(), expected);
 }
 
 #[test]

@@ -50,6 +50,7 @@ impl PsvApp {
             painter.image(texture, image_rect, uv, Color32::WHITE);
         }
         let error_view = self.paint_prediction(ui.ctx(), &painter, image_rect);
+        self.paint_prediction_layout(&painter, image_rect);
         let Some(session) = self.session.as_ref() else { return };
         let Some(labels) = session.labels() else { return };
         if !error_view {

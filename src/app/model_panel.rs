@@ -106,6 +106,8 @@ impl PsvApp {
         ui.horizontal(|ui| {
             ui.checkbox(&mut style.show_overlay, "Overlay").on_hover_text("The chosen model's prediction over the image");
             ui.checkbox(&mut style.outline, "Outline only");
+            ui.checkbox(&mut style.show_layout, "Slots & lanes")
+                .on_hover_text("Parking slots (thick side: entrance) and lanes found in the prediction: skeleton, Hough lines, arrangement");
         });
         ui.add(egui::Slider::new(&mut style.opacity, 0.0..=1.0).text("opacity"));
         ui.horizontal_wrapped(|ui| {

@@ -6,7 +6,8 @@ use super::psv_app::PsvApp;
 use super::reviewer::{LayerStyle, Source};
 use crate::classes::{ClassTable, NUM_CLASSES};
 use crate::formats::overlay::{error_kind, palette};
-use egui::{Color32, ColorImage, Painter, Rect, TextureOptions, pos2};
+use crate::layout::PARKING_SLOT_CLASS;
+use egui::{Color32, ColorImage, Painter, Pos2, Rect, Shape, Stroke, TextureOptions, pos2};
 use image::GrayImage;
 use std::hash::{Hash, Hasher};
 
@@ -102,6 +103,34 @@ impl PsvApp {
         }
         self.paint_source(ctx, painter, image_rect, &Source::Model(model), "prediction-overlay");
         false
+    }
+
+    /// Draws the parking slots (entrance line thicker) and lanes found in the selected
+    /// model's prediction, in their class colours, when asked to.
+    pub(super) fn paint_prediction_layout(&mut self, painter: &Painter, image_rect: Rect) {
+        if !self.reviewer.style.show_layout {
+            return;
+        }
+        let Some(model) = self.reviewer.models.selected().map(|m| m.name.clone()) else { return };
+        let Some(layout) = self.prediction_layout(&model) else { return };
+        let Some(classes) = self.session.as_ref().map(|s| &s.classes) else { return };
+        let to_screen = |p: [f64; 2]| {
+            pos2(
+                image_rect.min.x + (p[0] / layout.width as f64) as f32 * image_rect.width(),
+                image_rect.min.y + (p[1] / layout.height as f64) as f32 * image_rect.height(),
+            )
+        };
+        let color = |class: Option<u8>| class.and_then(|c| classes.color(c)).map_or(Color32::WHITE, |[r, g, b]| Color32::from_rgb(r, g, b));
+        let slot_color = color(classes.index_of(PARKING_SLOT_CLASS));
+        for slot in &layout.slots {
+            let corners: Vec<Pos2> = slot.corners.iter().map(|&p| to_screen(p)).collect();
+            painter.add(Shape::closed_line(corners, Stroke::new(2.0, slot_color)));
+            painter.line_segment(slot.entrance().map(to_screen), Stroke::new(5.0, slot_color));
+        }
+        for lane in &layout.lanes {
+            let points = lane.points.iter().map(|&p| to_screen(p)).collect();
+            painter.add(Shape::line(points, Stroke::new(3.0, color(Some(lane.class_index)))));
+        }
     }
 }
 

@@ -8,6 +8,7 @@ use super::psv_app::PsvApp;
 use super::reviewer::Source;
 use crate::dataset::MaskFolder;
 use crate::formats::label_file::ReviewStatus;
+use crate::layout::{LayoutOptions, SceneLayout, default_cm_per_px, extract_layout};
 use crate::model::cache::PredictionCache;
 use crate::model::infer::FlipAveraging;
 use crate::prelabel::{PrelabelOptions, add_prelabels, ego_car_mask, prelabel_polygons};
@@ -115,7 +116,9 @@ impl PsvApp {
                 JobEvent::Progress { .. } => {}
                 JobEvent::Predicted { model, stem } => {
                     self.reviewer.caches.remove(&model);
-                    self.reviewer.predictions.remove(&(model, stem));
+                    let key = (model, stem);
+                    self.reviewer.predictions.remove(&key);
+                    self.reviewer.layouts.remove(&key);
                     self.reviewer.mask_generation += 1;
                 }
                 JobEvent::Scored { model, report } => match report {
@@ -169,6 +172,20 @@ impl PsvApp {
             self.reviewer.predictions.insert(key.clone(), loaded);
         }
         self.reviewer.predictions[&key].clone()
+    }
+
+    /// The parking slots and lanes in `model`'s prediction of the current image, found
+    /// once per prediction (about a tenth of a second for a 1000 x 1000 mask).
+    pub fn prediction_layout(&mut self, model: &str) -> Option<Arc<SceneLayout>> {
+        let mask = self.prediction(model)?;
+        let session = self.session.as_ref()?;
+        let key = (model.to_string(), session.entry().stem.clone());
+        let classes = &session.classes;
+        let layout = self.reviewer.layouts.entry(key).or_insert_with(|| {
+            let cm_per_px = default_cm_per_px(mask.width(), mask.height());
+            Arc::new(extract_layout(&mask, classes, cm_per_px, &LayoutOptions::default()))
+        });
+        Some(layout.clone())
     }
 
     /// The current labels as an index mask, rasterised again only after a change.

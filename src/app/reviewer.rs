@@ -7,6 +7,7 @@ use super::models::ModelList;
 use crate::classes::NUM_CLASSES;
 use crate::dataset::MaskFolder;
 use crate::formats::label_file::Region;
+use crate::layout::SceneLayout;
 use crate::model::cache::PredictionCache;
 use crate::model::infer::FlipAveraging;
 use crate::report::{ImageRow, Report};
@@ -27,11 +28,13 @@ pub struct LayerStyle {
     pub error_view: bool,
     /// The class of the error view; all marking classes when `None`.
     pub error_class: Option<u8>,
+    /// The parking slots and lanes found in the prediction (`layout`), drawn as lines.
+    pub show_layout: bool,
 }
 
 impl Default for LayerStyle {
     fn default() -> Self {
-        Self { show_overlay: false, opacity: 0.6, outline: false, hidden_classes: [false; NUM_CLASSES], error_view: false, error_class: None }
+        Self { show_overlay: false, opacity: 0.6, outline: false, hidden_classes: [false; NUM_CLASSES], error_view: false, error_class: None, show_layout: false }
     }
 }
 
@@ -171,6 +174,8 @@ pub struct Reviewer {
     pub(super) caches: HashMap<String, PredictionCache>,
     /// Loaded predictions by (model, stem); `None` = no fresh prediction.
     pub(super) predictions: HashMap<(String, String), Option<Arc<GrayImage>>>,
+    /// Slots and lanes of loaded predictions by (model, stem), found when first shown.
+    pub(super) layouts: HashMap<(String, String), Arc<SceneLayout>>,
     pub(super) label_mask: LabelMask,
     /// Bumped whenever loaded predictions are dropped, so textures made from them are remade.
     pub(super) mask_generation: u64,
@@ -197,6 +202,7 @@ impl Reviewer {
             export_dir: None,
             caches: HashMap::new(),
             predictions: HashMap::new(),
+            layouts: HashMap::new(),
             label_mask: LabelMask::default(),
             mask_generation: 0,
             textures: HashMap::new(),
@@ -213,11 +219,17 @@ impl Reviewer {
         self.textures.contains_key(purpose)
     }
 
+    /// Whether the slots and lanes of `model`'s prediction of `stem` have been found.
+    pub fn has_layout(&self, model: &str, stem: &str) -> bool {
+        self.layouts.contains_key(&(model.to_string(), stem.to_string()))
+    }
+
     /// Forgets every model's loaded predictions and scores (they were made another way).
     pub fn forget_predictions(&mut self) {
         self.reports.clear();
         self.caches.clear();
         self.predictions.clear();
+        self.layouts.clear();
         self.mask_generation += 1;
     }
 

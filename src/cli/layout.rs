@@ -10,7 +10,7 @@ use psvmark::formats::image_file::read_rgb;
 use psvmark::formats::mask_png::write_png;
 use psvmark::formats::overlay::{colorize, overlay};
 use psvmark::model::infer::Predictor;
-use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, extract_layout};
+use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, default_cm_per_px, extract_layout};
 use psvmark::model::predict_folder::predict_file;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -49,9 +49,6 @@ fn positive_finite(text: &str) -> Result<f64, String> {
     }
 }
 
-/// PSV images show about 10 m around the car (SPEC §2: 1000 px at 1 cm).
-const PSV_VIEW_CM: f64 = 1000.0;
-
 pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     let (source, items) = match (&args.images, &args.masks) {
         (Some(images), _) => model_source(&args, images)?,
@@ -69,7 +66,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     let (mut slots, mut lanes) = (0, 0);
     for (stem, image_path) in &items {
         let (mask, image) = source.read(stem, image_path.as_deref(), &classes)?;
-        let cm_per_px = args.cm_per_px.unwrap_or(PSV_VIEW_CM / mask.width().max(mask.height()) as f64);
+        let cm_per_px = args.cm_per_px.unwrap_or_else(|| default_cm_per_px(mask.width(), mask.height()));
         let layout = extract_layout(&mask, &classes, cm_per_px, &LayoutOptions::default());
         let image_name = image_path.as_ref().map_or(String::new(), |p| p.display().to_string());
         let json = serde_json::to_string_pretty(&layout.to_file(&image_name, &classes)).context("serialising the layout")?;
