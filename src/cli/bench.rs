@@ -10,6 +10,7 @@ use psvmark::ClassTable;
 use psvmark::dataset::{MaskFolder, MaskKind};
 use psvmark::formats::label_file::LabelFile;
 use psvmark::formats::mask_png::write_mask;
+use psvmark::layout::{LayoutOptions, default_cm_per_px, extract_layout};
 use psvmark::report::{self, ReportOptions};
 use psvmark::synth::dataset::{render_labelled, scene_seed};
 use rayon::prelude::*;
@@ -51,6 +52,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let raster_rate = labels.len() as f64 / start.elapsed().as_secs_f64();
     let regions: usize = labels.iter().map(|l| l.regions.len()).sum();
     println!("rasterizer: {raster_rate:.0} images/s ({regions} polygons, {:.1} per image)", regions as f64 / labels.len() as f64);
+    time_layout(&masks, &classes);
     drop(masks);
     drop(labels);
 
@@ -122,6 +124,19 @@ fn jittered(labels: &LabelFile, seed: u64) -> LabelFile {
         }
     }
     pred
+}
+
+/// Times `layout`'s slot and lane extraction on the label masks, one image at a time.
+fn time_layout(masks: &[image::GrayImage], classes: &ClassTable) {
+    let start = Instant::now();
+    let (mut slots, mut lanes) = (0, 0);
+    for mask in masks {
+        let layout = extract_layout(mask, classes, default_cm_per_px(mask.width(), mask.height()), &LayoutOptions::default());
+        slots += layout.slots.len();
+        lanes += layout.lanes.len();
+    }
+    let ms = start.elapsed().as_secs_f64() * 1000.0 / masks.len().max(1) as f64;
+    println!("layout (slots and lanes from a mask, 1 thread): {ms:.0} ms per image ({slots} slots, {lanes} lanes)");
 }
 
 fn replicate(from: &Path, to: &Path, ext: &str, times: usize) -> anyhow::Result<()> {
