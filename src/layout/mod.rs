@@ -18,7 +18,7 @@ use crate::geometry::raster::rasterize;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
 use lanes::{LaneOptions, chain_lanes};
-use segments::{SegmentOptions, find_segments};
+use segments::{Segment, SegmentOptions, find_segments};
 use serde::{Deserialize, Serialize};
 use slots::{SlotOptions, arrange_slots};
 
@@ -105,8 +105,7 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
     let slot_class = classes.index_of(PARKING_SLOT_CLASS);
     let mut layout = SceneLayout { width: mask.width(), height: mask.height(), cm_per_px, slots: Vec::new(), lanes: Vec::new() };
     for class in classes.markings() {
-        let area = class_area(mask, class.index, min_area);
-        let segments = find_segments(&skeleton::skeletonize(&area), &segment_options);
+        let segments = class_segments(mask, class.index, min_area, &segment_options);
         if Some(class.index) == slot_class {
             let slot_options = SlotOptions {
                 min_separator: px(options.min_separator_cm),
@@ -122,6 +121,32 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
         }
     }
     layout
+}
+
+/// The segments along the skeleton of `class`'s areas. The work is done on the class's
+/// bounding box only: most classes cover a small part of a PSV image, or none of it
+/// (`psvmark bench`: 25 ms per 1000 x 1000 mask instead of 95 ms with whole-image passes).
+fn class_segments(mask: &GrayImage, class: u8, min_area: usize, options: &SegmentOptions) -> Vec<Segment> {
+    let Some((x0, y0, x1, y1)) = bounding_box(mask, class) else { return Vec::new() };
+    // A pixel of margin, so the skeleton never touches the crop's border.
+    let (x0, y0, x1, y1) = (x0.saturating_sub(1), y0.saturating_sub(1), (x1 + 2).min(mask.width()), (y1 + 2).min(mask.height()));
+    let crop = image::imageops::crop_imm(mask, x0, y0, x1 - x0, y1 - y0).to_image();
+    let shift = |p: Point| [p[0] + x0 as f64, p[1] + y0 as f64];
+    find_segments(&skeleton::skeletonize(&class_area(&crop, class, min_area)), options)
+        .into_iter()
+        .map(|s| Segment { a: shift(s.a), b: shift(s.b) })
+        .collect()
+}
+
+/// The smallest box (x0, y0, x1, y1 inclusive) holding every pixel of `class`.
+fn bounding_box(mask: &GrayImage, class: u8) -> Option<(u32, u32, u32, u32)> {
+    let mut bbox: Option<(u32, u32, u32, u32)> = None;
+    for (y, row) in mask.as_raw().chunks_exact(mask.width() as usize).enumerate() {
+        let (Some(first), Some(last)) = (row.iter().position(|&v| v == class), row.iter().rposition(|&v| v == class)) else { continue };
+        let (first, last, y) = (first as u32, last as u32, y as u32);
+        bbox = Some(bbox.map_or((first, y, last, y), |(a, b, c, _)| (a.min(first), b, c.max(last), y)));
+    }
+    bbox
 }
 
 /// The pixels of `class` in `mask`, without its 8-connected areas of fewer than `min_area` pixels.
