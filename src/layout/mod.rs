@@ -299,7 +299,9 @@ mod tests {
         // A dashed lane across the top: 100 px dashes, 80 px gaps (labelled as dashes only here).
         for k in 0..5 {
             let x = 20.0 + 180.0 * k as f64;
-            regions.push((band([x, 200.0], [x + 100.0, 203.0], 12.0), dashed));
+            // On one straight line, rising 3 px per 100.
+            let y = |x: f64| 200.0 + 0.03 * x;
+            regions.push((band([x, y(x)], [x + 100.0, y(x + 100.0)], 12.0), dashed));
         }
         let mask = rasterize(1000, 1000, regions.iter().map(|(p, c)| (p.as_slice(), *c)));
         let layout = extract_layout(&mask, &classes, 1.0, &LayoutOptions::default());

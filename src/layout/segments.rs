@@ -54,24 +54,47 @@ pub struct SegmentOptions {
     pub merge_angle_deg: f64,
 }
 
+/// Hough rounds at most: each round looks again at the skeleton pixels no segment has
+/// claimed, since non-maximum suppression hides a weaker line close to a stronger one
+/// (the dashes of a slightly bent lane, a short line beside a long one).
+const MAX_ROUNDS: usize = 6;
+
 /// The segments along the skeleton pixels (non-zero) of `skeleton`, longest support first.
 pub fn find_segments(skeleton: &GrayImage, options: &SegmentOptions) -> Vec<Segment> {
     let points: Vec<Point> = skeleton.enumerate_pixels().filter(|(_, _, p)| p[0] != 0).map(|(x, y, _)| [x as f64, y as f64]).collect();
     let votes = (options.min_length * 0.6).max(2.0) as u32;
-    if points.len() < votes as usize {
+    let mut claimed = vec![false; points.len()];
+    let mut segments = Vec::new();
+    let mut remaining = skeleton.clone();
+    for _ in 0..MAX_ROUNDS {
+        let found = claim_segments(&remaining, &points, &mut claimed, votes, options);
+        if found.is_empty() {
+            break;
+        }
+        segments.extend(found);
+        for (p, _) in points.iter().zip(&claimed).filter(|(_, c)| **c) {
+            remaining.put_pixel(p[0] as u32, p[1] as u32, image::Luma([0]));
+        }
+    }
+    merge_similar(segments, options)
+}
+
+/// One Hough round over the unclaimed pixels (`remaining`): each line, most supported
+/// first, is cut into runs at gaps, and every run long and dense enough becomes a
+/// segment and claims its pixels.
+fn claim_segments(remaining: &GrayImage, points: &[Point], claimed: &mut [bool], votes: u32, options: &SegmentOptions) -> Vec<Segment> {
+    if claimed.iter().filter(|c| !**c).count() < votes as usize {
         return Vec::new();
     }
     let near = |line: &PolarLine, p: Point| {
         let (sin, cos) = (line.angle_in_degrees as f64).to_radians().sin_cos();
         (p[0] * cos + p[1] * sin - line.r as f64).abs() <= options.tolerance
     };
-    let mut lines: Vec<(usize, PolarLine)> = detect_lines(skeleton, LineDetectionOptions { vote_threshold: votes, suppression_radius: 4 })
+    let mut lines: Vec<(usize, PolarLine)> = detect_lines(remaining, LineDetectionOptions { vote_threshold: votes, suppression_radius: 4 })
         .into_iter()
-        .map(|line| (points.iter().filter(|&&p| near(&line, p)).count(), line))
+        .map(|line| ((0..points.len()).filter(|&i| !claimed[i] && near(&line, points[i])).count(), line))
         .collect();
-    // Lines with the most support claim their pixels first.
     lines.sort_by(|a, b| b.0.cmp(&a.0));
-    let mut claimed = vec![false; points.len()];
     let mut segments = Vec::new();
     for (_, line) in &lines {
         let members: Vec<usize> = (0..points.len()).filter(|&i| !claimed[i] && near(line, points[i])).collect();
@@ -83,8 +106,7 @@ pub fn find_segments(skeleton: &GrayImage, options: &SegmentOptions) -> Vec<Segm
         let mut ordered = members;
         ordered.sort_by(|&i, &j| along(points[i]).total_cmp(&along(points[j])));
         for run in ordered.chunk_by(|&i, &j| along(points[j]) - along(points[i]) <= options.max_gap) {
-            let run_points = || run.iter().map(|&i| points[i]);
-            let Some(segment) = fit_segment(run_points()) else { continue };
+            let Some(segment) = fit_segment(run.iter().map(|&i| points[i])) else { continue };
             // A run must be a line, not a few pixels crossing it.
             if segment.length() >= options.min_length && run.len() as f64 >= 0.5 * segment.length() {
                 run.iter().for_each(|&i| claimed[i] = true);
@@ -92,7 +114,7 @@ pub fn find_segments(skeleton: &GrayImage, options: &SegmentOptions) -> Vec<Segm
             }
         }
     }
-    merge_similar(segments, options)
+    segments
 }
 
 /// The total-least-squares segment through `points` (pixel centres), from end to end.
