@@ -10,7 +10,7 @@ use egui_kittest::kittest::Queryable;
 use psvmark::ClassTable;
 use psvmark::formats::label_file::ReviewStatus;
 use psvmark::formats::mask_png::read_mask;
-use psvmark::layout::{LayoutOptions, extract_layout};
+use psvmark::layout::{LayoutFile, LayoutOptions, extract_layout};
 use psvmark::model::cache::PredictionCache;
 use psvmark::model::infer::FlipAveraging;
 use psvmark::assets::default_model_path;
@@ -197,6 +197,12 @@ fn slots_and_lanes_of_a_prediction_are_found_and_drawn_on_request() {
     let expected = extract_layout(&truth, &ClassTable::default(), 1.0, &LayoutOptions::default());
     assert!(!expected.slots.is_empty() && !expected.lanes.is_empty(), "{expected:?}");
     assert_eq!(*h.state_mut().prediction_layout("default").unwrap(), expected);
+
+    click_label(&mut h, "Save slots & lanes");
+    let saved: LayoutFile = serde_json::from_str(&std::fs::read_to_string(root.join("layouts/default/synth_000000.json")).unwrap()).unwrap();
+    assert_eq!(saved.slots.len(), expected.slots.len());
+    assert_eq!(saved.lanes.len(), expected.lanes.len());
+    assert!(saved.image.ends_with("synth_000000.jpg"), "{}", saved.image);
 }
 
 #[test]

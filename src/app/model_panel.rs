@@ -130,6 +130,14 @@ impl PsvApp {
                     }
                 });
         });
+        if self.reviewer.style.show_layout
+            && ui.button("Save slots & lanes").on_hover_text("Writes them for this image to <dataset>/layouts/<model>/<stem>.json, as psvmark layout does").clicked()
+        {
+            self.message = Some(match self.export_prediction_layout() {
+                Ok(path) => format!("wrote {}", path.display()),
+                Err(error) => format!("not saved: {error}"),
+            });
+        }
     }
 
     fn compare_choice_ui(&mut self, ui: &mut Ui) {

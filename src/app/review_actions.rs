@@ -19,6 +19,9 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::SystemTime;
 
+/// Where the app saves slots and lanes, per model, inside the dataset folder.
+pub const LAYOUTS_DIR: &str = "layouts";
+
 /// The second label folder's key among the loaded masks (a model name, a file stem, has no `/`).
 const SECOND_LABELS_KEY: &str = "/second-labels";
 
@@ -282,6 +285,18 @@ impl PsvApp {
     /// panel scores (the model's fresh predictions, the chosen split and review status): the
     /// same bytes as `psvmark report --allow-missing [--status <status>]` on those masks.
     /// Returns the files written.
+    /// Writes the slots and lanes of the selected model's prediction of the current image
+    /// to `<dataset>/layouts/<model>/<stem>.json`, the file `psvmark layout` writes.
+    pub fn export_prediction_layout(&mut self) -> Result<PathBuf, String> {
+        let model = self.reviewer.models.selected().map(|m| m.name.clone()).ok_or("choose a model first")?;
+        let layout = self.prediction_layout(&model).ok_or_else(|| format!("{model} has no up-to-date prediction of this image: run it first"))?;
+        let session = self.session.as_ref().ok_or("open a dataset first")?;
+        let entry = session.entry();
+        let path = session.root().join(LAYOUTS_DIR).join(&model).join(format!("{}.json", entry.stem));
+        layout.save(&path, &entry.image_path.display().to_string(), &session.classes).map_err(|e| e.to_string())?;
+        Ok(path)
+    }
+
     pub fn export_report(&mut self, dir: &Path) -> Result<Vec<PathBuf>, String> {
         let model = self.selected_model_ref().ok_or("choose a model first")?;
         let session = self.session.as_mut().ok_or("open a dataset first")?;

@@ -3,7 +3,6 @@ use anyhow::Context;
 use clap::Args;
 use psvmark::ClassTable;
 use psvmark::assets::default_model_path;
-use psvmark::atomic::write_atomic;
 use image::{GrayImage, RgbImage};
 use psvmark::dataset::{Dataset, MaskFolder};
 use psvmark::formats::image_file::read_rgb;
@@ -69,8 +68,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         let cm_per_px = args.cm_per_px.unwrap_or_else(|| default_cm_per_px(mask.width(), mask.height()));
         let layout = extract_layout(&mask, &classes, cm_per_px, &LayoutOptions::default());
         let image_name = image_path.as_ref().map_or(String::new(), |p| p.display().to_string());
-        let json = serde_json::to_string_pretty(&layout.to_file(&image_name, &classes)).context("serialising the layout")?;
-        write_atomic(&args.out.join(format!("{stem}.json")), json.as_bytes())?;
+        layout.save(&args.out.join(format!("{stem}.json")), &image_name, &classes)?;
         if let Some(dir) = &overlays {
             let background = image.unwrap_or_else(|| colorize(&mask, &classes));
             let drawn = overlay(&background, &layout.drawing(slot_class), &classes, 1.0);

@@ -246,6 +246,14 @@ impl SceneLayout {
     }
 }
 
+impl SceneLayout {
+    /// Writes [`Self::to_file`] to `path` as pretty JSON, atomically.
+    pub fn save(&self, path: &std::path::Path, image: &str, classes: &ClassTable) -> crate::Result<()> {
+        let json = serde_json::to_string_pretty(&self.to_file(image, classes)).expect("a layout file is plain numbers and strings");
+        crate::atomic::write_atomic(path, json.as_bytes())
+    }
+}
+
 /// Widths of the drawn lines of [`SceneLayout::drawing`] (px).
 const DRAWN_LINE_PX: f64 = 5.0;
 const DRAWN_ENTRANCE_PX: f64 = 11.0;
