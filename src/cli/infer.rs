@@ -53,7 +53,7 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
 pub(super) fn load_for_images(inference: &InferenceArgs, model: &Path, input_scale: Option<f64>, first_image: &Path) -> anyhow::Result<Predictor> {
     let (predictor, info) = inference.load(model)?;
     if let Some(scale) = input_scale {
-        return Ok(predictor.with_input_scale(scale)?);
+        return predictor.with_input_scale(scale);
     }
     if let Some(hint) = input_scale_hint(first_image, info.config.input_scale) {
         eprintln!("{hint}");

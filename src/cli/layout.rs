@@ -88,7 +88,7 @@ type Items = Vec<(String, Option<PathBuf>)>;
 
 /// Where the masks come from: a model run on the images, or a folder of masks.
 enum MaskSource {
-    Model(Predictor),
+    Model(Box<Predictor>),
     Folder(MaskFolder),
 }
 
@@ -98,7 +98,7 @@ fn model_source(args: &LayoutArgs, images: &Path) -> anyhow::Result<(MaskSource,
     let Some((_, Some(first))) = items.first() else { anyhow::bail!("{}: no images (jpg or png) found", images.display()) };
     let model = args.model.clone().unwrap_or_else(default_model_path);
     let predictor = super::infer::load_for_images(&args.inference, &model, args.input_scale, first)?;
-    Ok((MaskSource::Model(predictor), items))
+    Ok((MaskSource::Model(Box::new(predictor)), items))
 }
 
 fn folder_source(masks: &Path) -> anyhow::Result<(MaskSource, Items)> {

@@ -94,7 +94,7 @@ fn claim_segments(remaining: &GrayImage, points: &[Point], claimed: &mut [bool],
         .into_iter()
         .map(|line| ((0..points.len()).filter(|&i| !claimed[i] && near(&line, points[i])).count(), line))
         .collect();
-    lines.sort_by(|a, b| b.0.cmp(&a.0));
+    lines.sort_by_key(|&(support, _)| std::cmp::Reverse(support));
     let mut segments = Vec::new();
     for (_, line) in &lines {
         let members: Vec<usize> = (0..points.len()).filter(|&i| !claimed[i] && near(line, points[i])).collect();

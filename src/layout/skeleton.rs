@@ -40,9 +40,9 @@ pub fn skeletonize(mask: &GrayImage) -> GrayImage {
                     let transitions = (0..8).filter(|&i| !p[i] && p[(i + 1) % 8]).count();
                     let (north, east, south, west) = (p[0], p[2], p[4], p[6]);
                     let side = if pass == 0 {
-                        !(north && east && south) && !(east && south && west)
+                        !(east && south && (north || west))
                     } else {
-                        !(north && east && west) && !(north && south && west)
+                        !(north && west && (east || south))
                     };
                     (2..=6).contains(&neighbours) && transitions == 1 && side
                 })
