@@ -5,6 +5,7 @@ use psvmark::ClassTable;
 use psvmark::dataset::Dataset;
 use psvmark::assets::default_model_path;
 use psvmark::model::infer::Predictor;
+use psvmark::model::weights::CheckpointInfo;
 use psvmark::model::predict_folder::predict_images;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -32,10 +33,11 @@ pub struct InferArgs {
 
 pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.unwrap_or_else(default_model_path);
+    let loaded = args.inference.load(&model)?;
     let dataset = Dataset::open(&args.images)?;
     anyhow::ensure!(!dataset.images.is_empty(), "{}: no images (jpg or png) found", args.images.display());
     let images: Vec<(String, PathBuf)> = dataset.images.into_iter().collect();
-    let predictor = load_for_images(&args.inference, &model, args.input_scale, &images[0].1)?;
+    let predictor = at_input_scale(loaded, args.input_scale, &images[0].1)?;
     let classes = ClassTable::for_dataset(&args.images)?;
     let overlays = args.overlay.then(|| args.out.join("overlays"));
     let bar = progress::bar(images.len(), "inferring");
@@ -48,10 +50,9 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The model to run on images like `first_image`: at `input_scale` when given, else at its
-/// own, with a note of the scale that would suit images that are not PSV-sized.
-pub(super) fn load_for_images(inference: &InferenceArgs, model: &Path, input_scale: Option<f64>, first_image: &Path) -> anyhow::Result<Predictor> {
-    let (predictor, info) = inference.load(model)?;
+/// The loaded model set to run on images like `first_image`: at `input_scale` when given,
+/// else at its own, with a note of the scale that would suit images that are not PSV-sized.
+pub(super) fn at_input_scale((predictor, info): (Predictor, CheckpointInfo), input_scale: Option<f64>, first_image: &Path) -> anyhow::Result<Predictor> {
     if let Some(scale) = input_scale {
         return predictor.with_input_scale(scale);
     }

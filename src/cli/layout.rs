@@ -93,11 +93,12 @@ enum MaskSource {
 }
 
 fn model_source(args: &LayoutArgs, images: &Path) -> anyhow::Result<(MaskSource, Items)> {
+    let model = args.model.clone().unwrap_or_else(default_model_path);
+    let loaded = args.inference.load(&model)?;
     let dataset = Dataset::open(images)?;
     let items: Items = dataset.images.into_iter().map(|(stem, path)| (stem, Some(path))).collect();
     let Some((_, Some(first))) = items.first() else { anyhow::bail!("{}: no images (jpg or png) found", images.display()) };
-    let model = args.model.clone().unwrap_or_else(default_model_path);
-    let predictor = super::infer::load_for_images(&args.inference, &model, args.input_scale, first)?;
+    let predictor = super::infer::at_input_scale(loaded, args.input_scale, first)?;
     Ok((MaskSource::Model(Box::new(predictor)), items))
 }
 
