@@ -136,6 +136,18 @@ fn layout_finds_slots_and_lanes_in_label_masks_and_names_bad_files() {
     }
     assert!(slots > 0 && lanes > 0, "{slots} slots, {lanes} lanes");
 
+    // Scored against the labels' own slots and lanes, on the dataset's test split (its
+    // splits apply to its masks/ folder too): a perfect score.
+    std::fs::write(data.join("splits/test.txt"), "synth_000001\nsynth_000004\n").unwrap();
+    let score = dir.path().join("score.json");
+    let stdout = stdout_of(psvmark().args(["layout", "--masks", data.join("masks").to_str().unwrap(), "--truth", data.to_str().unwrap(), "--split", "test"]).args(["--out", out.to_str().unwrap(), "--score-out", score.to_str().unwrap()]));
+    assert!(stdout.contains("| slots |") && stdout.contains("| white_dashed |"), "{stdout}");
+    let score = read_json(&score);
+    let test_stems = std::fs::read_to_string(data.join("splits/test.txt")).unwrap().lines().count();
+    assert_eq!(score["images"].as_u64(), Some(test_stems as u64));
+    assert_eq!(score["slots_matched"], score["slots_labelled"]);
+    assert_eq!(score["lane_labelled_found_cm"], score["lane_labelled_cm"]);
+
     let err = String::from_utf8(psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--cm-per-px", "NaN"]).output().unwrap().stderr).unwrap();
     assert!(err.contains("--cm-per-px"), "{err}");
     std::fs::remove_dir_all(data.join("labels")).unwrap();

@@ -9,7 +9,8 @@ use psvmark::formats::image_file::read_rgb;
 use psvmark::formats::mask_png::write_png;
 use psvmark::formats::overlay::{colorize, overlay};
 use psvmark::model::infer::Predictor;
-use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, default_cm_per_px, extract_layout};
+use psvmark::layout::score::LayoutScore;
+use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, SceneLayout, default_cm_per_px, extract_layout};
 use psvmark::model::predict_folder::predict_file;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -39,6 +40,15 @@ pub struct LayoutArgs {
     /// Override the model's input scale (images at another cm per pixel than 1)
     #[arg(long)]
     input_scale: Option<f64>,
+    /// Only the images of this split of a dataset folder (train, val, test or all)
+    #[arg(long)]
+    split: Option<String>,
+    /// Score the slots and lanes against those of these labels (a dataset folder, label files or masks)
+    #[arg(long)]
+    truth: Option<PathBuf>,
+    /// Write that score as JSON
+    #[arg(long, requires = "truth")]
+    score_out: Option<PathBuf>,
 }
 
 fn positive_finite(text: &str) -> Result<f64, String> {
@@ -49,13 +59,19 @@ fn positive_finite(text: &str) -> Result<f64, String> {
 }
 
 pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
-    let (source, items) = match (&args.images, &args.masks) {
+    let (source, mut items) = match (&args.images, &args.masks) {
         (Some(images), _) => model_source(&args, images)?,
         (None, Some(masks)) => folder_source(masks)?,
         (None, None) => unreachable!("clap requires --images or --masks"),
     };
     let input = args.images.as_ref().or(args.masks.as_ref()).expect("one of them is given");
+    if let Some(split) = &args.split {
+        let stems = Dataset::open(&dataset_root(input))?.split_or_default(split)?;
+        items.retain(|(stem, _)| stems.contains(stem));
+    }
     anyhow::ensure!(!items.is_empty(), "{}: no images or masks found", input.display());
+    let truth = args.truth.as_deref().map(MaskFolder::open).transpose()?;
+    let mut score = LayoutScore::default();
     let classes = ClassTable::for_dataset(input)?;
     let slot_class = classes
         .index_of(PARKING_SLOT_CLASS)
@@ -67,6 +83,10 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         let (mask, image) = source.read(stem, image_path.as_deref(), &classes)?;
         let cm_per_px = args.cm_per_px.unwrap_or_else(|| default_cm_per_px(mask.width(), mask.height()));
         let layout = extract_layout(&mask, &classes, cm_per_px, &LayoutOptions::default());
+        if let Some(truth) = &truth {
+            let labelled = labelled_layout(truth, stem, &mask, &classes, cm_per_px)?;
+            score.add(&labelled, &layout);
+        }
         let image_name = image_path.as_ref().map_or(String::new(), |p| p.display().to_string());
         layout.save(&args.out.join(format!("{stem}.json")), &image_name, &classes)?;
         if let Some(dir) = &overlays {
@@ -80,7 +100,68 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     }
     bar.finish_and_clear();
     println!("{} images: {slots} parking slots and {lanes} lanes, written to {}", items.len(), args.out.display());
+    if truth.is_some() {
+        print_score(&score, &classes);
+    }
+    if let Some(path) = &args.score_out {
+        let json = serde_json::to_string_pretty(&score).context("serialising the score")?;
+        psvmark::atomic::write_atomic(path, json.as_bytes())?;
+    }
     Ok(ExitCode::SUCCESS)
+}
+
+/// The dataset folder whose splits apply: `input`, or the dataset above it when `input` is
+/// a dataset's `masks/` or `labels/` folder.
+fn dataset_root(input: &Path) -> PathBuf {
+    let inside_dataset = input.file_name().is_some_and(|name| name == "masks" || name == "labels")
+        && input.parent().is_some_and(|parent| parent.join("images").is_dir());
+    match input.parent() {
+        Some(parent) if inside_dataset => parent.to_path_buf(),
+        _ => input.to_path_buf(),
+    }
+}
+
+/// The slots and lanes of `stem`'s labels in `truth`, which must be the size of `mask`.
+fn labelled_layout(truth: &MaskFolder, stem: &str, mask: &GrayImage, classes: &ClassTable, cm_per_px: f64) -> anyhow::Result<SceneLayout> {
+    anyhow::ensure!(truth.files.contains_key(stem), "{}: no labels for {stem}", truth.dir.display());
+    let labels = truth.load(stem, classes)?;
+    anyhow::ensure!(
+        labels.dimensions() == mask.dimensions(),
+        "{}: the labels of {stem} are {:?}, its mask {:?}",
+        truth.dir.display(),
+        labels.dimensions(),
+        mask.dimensions()
+    );
+    Ok(extract_layout(&labels, classes, cm_per_px, &LayoutOptions::default()))
+}
+
+fn print_score(score: &LayoutScore, classes: &ClassTable) {
+    let percent = psvmark::report::percent;
+    let cm = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.1}"));
+    println!("\nagainst the slots and lanes of the labels ({} images):\n", score.images);
+    println!("| slots | labels | found | matched | precision | recall | F1 | entrance error (cm) |\n|---|---:|---:|---:|---:|---:|---:|---:|");
+    println!(
+        "| | {} | {} | {} | {} | {} | {} | {} |",
+        score.slots_labelled,
+        score.slots_found,
+        score.slots_matched,
+        percent(score.slot_precision()),
+        percent(score.slot_recall()),
+        percent(score.slot_f1()),
+        cm(score.mean_entrance_error_cm())
+    );
+    println!("\n| lanes | labels (m) | found (m) | recall | precision |\n|---|---:|---:|---:|---:|");
+    for class in classes.markings().filter(|c| c.name != PARKING_SLOT_CLASS) {
+        let i = class.index as usize;
+        println!(
+            "| {} | {:.1} | {:.1} | {} | {} |",
+            class.name,
+            score.lane_labelled_cm[i] / 100.0,
+            score.lane_found_cm[i] / 100.0,
+            percent(score.lane_recall(class.index)),
+            percent(score.lane_precision(class.index))
+        );
+    }
 }
 
 /// Each image's stem and, when known, its image file.

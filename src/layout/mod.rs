@@ -7,6 +7,7 @@
 //! the image centre, x to the right, y forward (up in the image).
 
 pub mod lanes;
+pub mod score;
 pub mod segments;
 pub mod skeleton;
 pub mod slots;
