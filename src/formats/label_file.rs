@@ -16,7 +16,7 @@ use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use std::collections::HashSet;
-use std::path::{Path, PathBuf};
+use std::path::{Component, Path, PathBuf};
 
 pub const LABEL_FORMAT: &str = "psvmark.labels";
 pub const LABEL_VERSION: u32 = 1;
@@ -193,8 +193,20 @@ impl LabelFile {
     }
 
     /// The image this label belongs to, resolved against the label file's folder.
+    /// The image this file labels: `image` taken from the label file's folder, with each
+    /// `folder/..` step removed (`labels/../images/a.jpg` is `images/a.jpg`).
     pub fn image_path(&self, label_path: &Path) -> PathBuf {
-        label_path.parent().unwrap_or(Path::new(".")).join(&self.image)
+        let joined = label_path.parent().unwrap_or(Path::new(".")).join(&self.image);
+        let mut path = PathBuf::new();
+        for part in joined.components() {
+            match part {
+                Component::ParentDir if matches!(path.components().next_back(), Some(Component::Normal(_))) => {
+                    path.pop();
+                }
+                other => path.push(other),
+            }
+        }
+        path
     }
 
     /// An id no region uses: one past the largest, or the lowest free one when the
@@ -258,6 +270,15 @@ mod tests {
 
     fn parse(text: &str) -> Result<LabelFile> {
         LabelFile::parse(text, Path::new("labels/a.json"), &classes())
+    }
+
+    #[test]
+    fn image_path_is_taken_from_the_label_folder_without_dot_dot_steps() {
+        let label = LabelFile::new("../images/a.jpg", 10, 10);
+        assert_eq!(label.image_path(Path::new("data/labels/a.json")), Path::new("data/images/a.jpg"));
+        assert_eq!(label.image_path(Path::new("a.json")), Path::new("../images/a.jpg"));
+        let absolute = LabelFile::new("/srv/psv/a.jpg", 10, 10);
+        assert_eq!(absolute.image_path(Path::new("data/labels/a.json")), Path::new("/srv/psv/a.jpg"));
     }
 
     #[test]
