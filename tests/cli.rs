@@ -150,6 +150,13 @@ fn layout_finds_slots_and_lanes_in_label_masks_and_names_bad_files() {
 
     let err = String::from_utf8(psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--cm-per-px", "NaN"]).output().unwrap().stderr).unwrap();
     assert!(err.contains("--cm-per-px"), "{err}");
+    // Layout files never replace label files.
+    let label_before = std::fs::read(data.join("labels/synth_000000.json")).unwrap();
+    for (input, out) in [(data.clone(), data.join("labels")), (data.join("labels"), data.join("labels")), (data.join("masks"), data.join("labels"))] {
+        let err = String::from_utf8(psvmark().args(["layout", "--masks", input.to_str().unwrap(), "--out", out.to_str().unwrap()]).output().unwrap().stderr).unwrap();
+        assert!(err.contains("holds the inputs"), "{err}");
+    }
+    assert_eq!(std::fs::read(data.join("labels/synth_000000.json")).unwrap(), label_before);
     std::fs::remove_dir_all(data.join("labels")).unwrap();
     std::fs::write(data.join("masks/synth_000002.png"), b"\x89PNG broken").unwrap();
     let output = psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap()]).output().unwrap();

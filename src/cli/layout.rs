@@ -70,6 +70,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         items.retain(|(stem, _)| stems.contains(stem));
     }
     anyhow::ensure!(!items.is_empty(), "{}: no images or masks found", input.display());
+    refuse_input_folder(&args.out, [Some(input.as_path()), args.truth.as_deref()].into_iter().flatten())?;
     let truth = args.truth.as_deref().map(MaskFolder::open).transpose()?;
     let mut score = LayoutScore::default();
     let classes = ClassTable::for_dataset(input)?;
@@ -108,6 +109,20 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         psvmark::atomic::write_atomic(path, json.as_bytes())?;
     }
     Ok(ExitCode::SUCCESS)
+}
+
+/// Refuses an output folder that holds inputs: `<stem>.json` files written into a
+/// folder of polygon labels would replace them.
+fn refuse_input_folder<'a>(out: &Path, inputs: impl Iterator<Item = &'a Path>) -> anyhow::Result<()> {
+    let Ok(out) = out.canonicalize() else { return Ok(()) }; // not there yet: nothing to replace
+    for input in inputs {
+        let root = dataset_root(input);
+        let folders = [input.to_path_buf(), root.join("labels"), root.join("masks"), root.join("images")];
+        if folders.iter().filter_map(|f| f.canonicalize().ok()).any(|f| f == out) {
+            anyhow::bail!("{}: this folder holds the inputs (images, labels or masks); write the layout elsewhere", out.display());
+        }
+    }
+    Ok(())
 }
 
 /// The dataset folder whose splits apply: `input`, or the dataset above it when `input` is
