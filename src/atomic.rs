@@ -68,8 +68,9 @@ impl StagedFile {
     }
 }
 
-/// The permissions a file written to `path` gets, when they must be set.
-fn permissions_for(path: &Path) -> Option<std::fs::Permissions> {
+/// The permissions a file written to `path` gets, when they must be set: those of the
+/// file it replaces, or `rw-r--r--` for a new one.
+pub fn permissions_for(path: &Path) -> Option<std::fs::Permissions> {
     match std::fs::metadata(path) {
         Ok(existing) => Some(existing.permissions()),
         Err(_) => new_file_permissions(),

@@ -67,10 +67,17 @@ pub fn save_checkpoint(
         .metadata(KEY_METRICS, info.metrics_json.as_str());
     // `valid()` folds pending batch-norm running-statistic updates in; saving the training
     // module directly can write statistics one update old.
+    // burn's store saves atomically, but a new file keeps its scratch file's owner-only
+    // mode; give it the mode every other psvmark output gets.
+    let permissions = crate::atomic::permissions_for(path);
     model
         .valid()
         .save_into(&mut store)
-        .map_err(|error| anyhow::anyhow!("cannot save checkpoint {}: {error}", path.display()))
+        .map_err(|error| anyhow::anyhow!("cannot save checkpoint {}: {error}", path.display()))?;
+    if let Some(permissions) = permissions {
+        std::fs::set_permissions(path, permissions).with_context(|| format!("cannot set the permissions of {}", path.display()))?;
+    }
+    Ok(())
 }
 
 /// Reads only the metadata of a checkpoint.
@@ -189,6 +196,11 @@ mod tests {
     fn round_trip_keeps_weights_and_metadata() {
         let dir = tempfile::tempdir().unwrap();
         let (path, model) = saved(dir.path());
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            assert_eq!(std::fs::metadata(&path).unwrap().permissions().mode() & 0o777, 0o644, "readable like every other output");
+        }
         let device = Device::flex();
         let (loaded, loaded_info) = load_checkpoint(&path, &device).unwrap();
         assert_eq!(loaded_info, info());
