@@ -75,7 +75,7 @@ impl PsvApp {
                     }
                 })
                 .response
-                .on_hover_text("Average each prediction over flipped copies of the image: the mirror (default, as `psvmark infer`) costs 2 passes, all four flips 4 and about 0.5 mIoU points more");
+                .on_hover_text("Average each prediction over flipped copies of the image: the mirror (default, as `psvmark infer`) costs 2 passes, all four flips 4 and about 0.3-0.5 mIoU points more");
         });
         self.set_flip_averaging(flips);
         ui.horizontal(|ui| {
