@@ -245,21 +245,13 @@ impl SceneLayout {
             lanes,
         }
     }
-}
 
-impl SceneLayout {
     /// Writes [`Self::to_file`] to `path` as pretty JSON, atomically.
     pub fn save(&self, path: &std::path::Path, image: &str, classes: &ClassTable) -> crate::Result<()> {
         let json = serde_json::to_string_pretty(&self.to_file(image, classes)).expect("a layout file is plain numbers and strings");
         crate::atomic::write_atomic(path, json.as_bytes())
     }
-}
 
-/// Widths of the drawn lines of [`SceneLayout::drawing`] (px).
-const DRAWN_LINE_PX: f64 = 5.0;
-const DRAWN_ENTRANCE_PX: f64 = 11.0;
-
-impl SceneLayout {
     /// The slots and lanes drawn as an index mask (each line in its class, slots in
     /// `slot_class` with a thicker entrance line), to colour with `formats::overlay`.
     pub fn drawing(&self, slot_class: u8) -> GrayImage {
@@ -275,6 +267,10 @@ impl SceneLayout {
         rasterize(self.width, self.height, bands.iter().map(|(band, class)| (band.as_slice(), *class)))
     }
 }
+
+/// Widths of the drawn lines of [`SceneLayout::drawing`] (px).
+const DRAWN_LINE_PX: f64 = 5.0;
+const DRAWN_ENTRANCE_PX: f64 = 11.0;
 
 /// One decimal is a millimetre at 1 cm per pixel: finer digits are noise.
 fn round(v: f64) -> f64 {
