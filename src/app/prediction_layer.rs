@@ -3,6 +3,7 @@
 //! colours and the error classification are the library's (`formats::overlay`).
 
 use super::psv_app::PsvApp;
+use super::region_painter::class_color;
 use super::reviewer::{LayerStyle, Source};
 use crate::classes::{ClassTable, NUM_CLASSES};
 use crate::formats::overlay::{error_kind, palette};
@@ -120,8 +121,7 @@ impl PsvApp {
                 image_rect.min.y + (p[1] / layout.height as f64) as f32 * image_rect.height(),
             )
         };
-        let color = |class: Option<u8>| class.and_then(|c| classes.color(c)).map_or(Color32::WHITE, |[r, g, b]| Color32::from_rgb(r, g, b));
-        let slot_color = color(classes.index_of(PARKING_SLOT_CLASS));
+        let slot_color = classes.index_of(PARKING_SLOT_CLASS).map_or(Color32::WHITE, |class| class_color(classes, class));
         for slot in &layout.slots {
             let corners: Vec<Pos2> = slot.corners.iter().map(|&p| to_screen(p)).collect();
             painter.add(Shape::closed_line(corners, Stroke::new(2.0, slot_color)));
@@ -129,7 +129,7 @@ impl PsvApp {
         }
         for lane in &layout.lanes {
             let points = lane.points.iter().map(|&p| to_screen(p)).collect();
-            painter.add(Shape::line(points, Stroke::new(3.0, color(Some(lane.class_index)))));
+            painter.add(Shape::line(points, Stroke::new(3.0, class_color(classes, lane.class_index))));
         }
     }
 }

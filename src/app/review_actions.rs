@@ -178,7 +178,7 @@ impl PsvApp {
     }
 
     /// The parking slots and lanes in `model`'s prediction of the current image, found
-    /// once per prediction (about a tenth of a second for a 1000 x 1000 mask).
+    /// once per prediction (about 25 ms for a 1000 x 1000 mask).
     pub fn prediction_layout(&mut self, model: &str) -> Option<Arc<SceneLayout>> {
         let mask = self.prediction(model)?;
         let session = self.session.as_ref()?;

@@ -11,7 +11,8 @@ use psvmark::formats::overlay::{colorize, overlay};
 use psvmark::model::infer::Predictor;
 use psvmark::layout::score::LayoutScore;
 use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, SceneLayout, default_cm_per_px, extract_layout};
-use psvmark::model::predict_folder::predict_file;
+use psvmark::model::predict_folder::{predict_file, refuse_input_folder};
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -70,7 +71,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         items.retain(|(stem, _)| stems.contains(stem));
     }
     anyhow::ensure!(!items.is_empty(), "{}: no images or masks found", input.display());
-    refuse_input_folder(&args.out, [Some(input.as_path()), args.truth.as_deref()].into_iter().flatten())?;
+    refuse_input_folder(&args.out, &input_folders([Some(input.as_path()), args.truth.as_deref()].into_iter().flatten()))?;
     let truth = args.truth.as_deref().map(MaskFolder::open).transpose()?;
     let mut score = LayoutScore::default();
     let classes = ClassTable::for_dataset(input)?;
@@ -111,18 +112,17 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// Refuses an output folder that holds inputs: `<stem>.json` files written into a
+/// The folders layout files must never be written into (canonical): each input folder
+/// and its dataset's images, labels and masks, since `<stem>.json` files written into a
 /// folder of polygon labels would replace them.
-fn refuse_input_folder<'a>(out: &Path, inputs: impl Iterator<Item = &'a Path>) -> anyhow::Result<()> {
-    let Ok(out) = out.canonicalize() else { return Ok(()) }; // not there yet: nothing to replace
-    for input in inputs {
-        let root = dataset_root(input);
-        let folders = [input.to_path_buf(), root.join("labels"), root.join("masks"), root.join("images")];
-        if folders.iter().filter_map(|f| f.canonicalize().ok()).any(|f| f == out) {
-            anyhow::bail!("{}: this folder holds the inputs (images, labels or masks); write the layout elsewhere", out.display());
-        }
-    }
-    Ok(())
+fn input_folders<'a>(inputs: impl Iterator<Item = &'a Path>) -> BTreeSet<PathBuf> {
+    inputs
+        .flat_map(|input| {
+            let root = dataset_root(input);
+            [input.to_path_buf(), root.join("labels"), root.join("masks"), root.join("images")]
+        })
+        .filter_map(|folder| folder.canonicalize().ok())
+        .collect()
 }
 
 /// The dataset folder whose splits apply: `input`, or the dataset above it when `input` is

@@ -34,11 +34,12 @@ fn input_folders(images: &[(String, PathBuf)]) -> BTreeSet<PathBuf> {
     folders
 }
 
-/// Refuses `out` when it is one of `inputs`: its masks would replace what they are made from.
-fn refuse_input_folder(out: &Path, inputs: &BTreeSet<PathBuf>) -> anyhow::Result<()> {
+/// Refuses `out` when it is one of `inputs` (canonical folders): what is written there
+/// would replace what it is made from.
+pub fn refuse_input_folder(out: &Path, inputs: &BTreeSet<PathBuf>) -> anyhow::Result<()> {
     let Ok(out) = out.canonicalize() else { return Ok(()) }; // not there yet: nothing to replace
     if inputs.contains(&out) {
-        anyhow::bail!("{}: this folder holds the inputs (images or labels); write the predictions elsewhere", out.display());
+        anyhow::bail!("{}: this folder holds the inputs (images, labels or masks); write the outputs elsewhere", out.display());
     }
     Ok(())
 }
