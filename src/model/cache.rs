@@ -60,7 +60,7 @@ impl PredictionCache {
             Ok(text) => serde_json::from_str(&text).unwrap_or_default(),
             Err(_) => Stamps::default(),
         };
-        let stamp = format!("{} {}", fingerprint(model_path)?, flips.name());
+        let stamp = format!("{} {}", fingerprint(model_path)?, flips.cache_key());
         Ok(Self { dir, stamp, stamps })
     }
 
@@ -145,6 +145,12 @@ mod tests {
         assert!(reopen(FlipAveraging::Mirror).is_fresh("a"));
         assert!(!reopen(FlipAveraging::Off).is_fresh("a"));
         assert!(!reopen(FlipAveraging::AllFlips).is_fresh("a"));
+        // The stamp names the flips by their fixed key, not by the text the app shows, so
+        // existing caches survive a reworded menu; the keys are pinned here for that reason.
+        let keys = FlipAveraging::ALL.map(FlipAveraging::cache_key);
+        assert_eq!(keys, ["single", "mirror", "all-flips"]);
+        let stamps: Stamps = serde_json::from_str(&std::fs::read_to_string(cache.dir.join(STAMP_FILE)).unwrap()).unwrap();
+        assert!(stamps.masks["a"].ends_with(" mirror"), "{:?}", stamps.masks["a"]);
         std::fs::write(&model, b"weights v2").unwrap();
         let changed = reopen(FlipAveraging::Mirror);
         assert!(!changed.is_fresh("a"));

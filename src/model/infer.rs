@@ -101,12 +101,22 @@ pub enum FlipAveraging {
 impl FlipAveraging {
     pub const ALL: [FlipAveraging; 3] = [FlipAveraging::Off, FlipAveraging::Mirror, FlipAveraging::AllFlips];
 
-    /// Short name: a key in prediction-cache stamps, and what the app shows.
+    /// What the app shows.
     pub fn name(self) -> &'static str {
         match self {
             FlipAveraging::Off => "single pass",
             FlipAveraging::Mirror => "mirror",
             FlipAveraging::AllFlips => "all four flips",
+        }
+    }
+
+    /// Its key in prediction-cache stamps: fixed, so that rewording [`Self::name`] never makes
+    /// cached predictions stale.
+    pub fn cache_key(self) -> &'static str {
+        match self {
+            FlipAveraging::Off => "single",
+            FlipAveraging::Mirror => "mirror",
+            FlipAveraging::AllFlips => "all-flips",
         }
     }
 
