@@ -281,10 +281,6 @@ impl PsvApp {
         self.edit(now, |labels| review::set_review(labels, status, &reviewer, &comment, review::rfc3339(SystemTime::now())));
     }
 
-    /// Writes the selected model's report files into `dir`, scored on what the dataset
-    /// panel scores (the model's fresh predictions, the chosen split and review status): the
-    /// same bytes as `psvmark report --allow-missing [--status <status>]` on those masks.
-    /// Returns the files written.
     /// Writes the slots and lanes of the selected model's prediction of the current image
     /// to `<dataset>/layouts/<model>/<stem>.json`, the file `psvmark layout` writes.
     pub fn export_prediction_layout(&mut self) -> Result<PathBuf, String> {
@@ -297,6 +293,10 @@ impl PsvApp {
         Ok(path)
     }
 
+    /// Writes the selected model's report files into `dir`, scored on what the dataset
+    /// panel scores (the model's fresh predictions, the chosen split and review status): the
+    /// same bytes as `psvmark report --allow-missing [--status <status>]` on those masks.
+    /// Returns the files written.
     pub fn export_report(&mut self, dir: &Path) -> Result<Vec<PathBuf>, String> {
         let model = self.selected_model_ref().ok_or("choose a model first")?;
         let session = self.session.as_mut().ok_or("open a dataset first")?;
