@@ -148,7 +148,8 @@ mod tests {
         // The stamp names the flips by their fixed key, not by the text the app shows, so
         // existing caches survive a reworded menu; the keys are pinned here for that reason.
         let keys = FlipAveraging::ALL.map(FlipAveraging::cache_key);
-        assert_eq!(keys, ["single", "mirror", "all-flips"]);
+        assert_eq!(keys, ["off", "mirror", "all-flips"]);
+        assert_eq!(keys.map(|key| format!("\"{key}\"")), FlipAveraging::ALL.map(|flips| serde_json::to_string(&flips).unwrap()), "one name per choice, as in the settings");
         let stamps: Stamps = serde_json::from_str(&std::fs::read_to_string(cache.dir.join(STAMP_FILE)).unwrap()).unwrap();
         assert!(stamps.masks["a"].ends_with(" mirror"), "{:?}", stamps.masks["a"]);
         std::fs::write(&model, b"weights v2").unwrap();

@@ -110,11 +110,11 @@ impl FlipAveraging {
         }
     }
 
-    /// Its key in prediction-cache stamps: fixed, so that rewording [`Self::name`] never makes
-    /// cached predictions stale.
+    /// Its key in prediction-cache stamps: its serde name (as in the settings file), fixed,
+    /// so that rewording [`Self::name`] never makes cached predictions stale.
     pub fn cache_key(self) -> &'static str {
         match self {
-            FlipAveraging::Off => "single",
+            FlipAveraging::Off => "off",
             FlipAveraging::Mirror => "mirror",
             FlipAveraging::AllFlips => "all-flips",
         }
