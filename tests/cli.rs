@@ -157,11 +157,16 @@ fn layout_finds_slots_and_lanes_in_label_masks_and_names_bad_files() {
         assert!(err.contains("holds the inputs"), "{err}");
     }
     assert_eq!(std::fs::read(data.join("labels/synth_000000.json")).unwrap(), label_before);
+    // A broken mask is named and skipped; the other images' layouts are written.
     std::fs::remove_dir_all(data.join("labels")).unwrap();
     std::fs::write(data.join("masks/synth_000002.png"), b"\x89PNG broken").unwrap();
+    let out = dir.path().join("layout_with_a_broken_mask");
     let output = psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap()]).output().unwrap();
-    assert_eq!(output.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&output.stderr).contains("synth_000002.png"), "{output:?}");
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("skipped") && stderr.contains("synth_000002.png"), "{output:?}");
+    assert!(out.join("synth_000001.json").is_file() && out.join("synth_000003.json").is_file());
+    assert!(!out.join("synth_000002.json").exists());
 }
 
 #[test]

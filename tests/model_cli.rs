@@ -194,6 +194,25 @@ fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
     }
     assert!(!dir.path().join("r").exists(), "a refused run leaves no folder");
 
+    // A broken image is named: `infer` skips it and writes the others (exit code 1), `eval`
+    // writes no report, since a score without it would pass for the split's.
+    let broken = data.join("images/synth_000018.png");
+    let noise = image::RgbImage::from_fn(96, 96, |x, y| image::Rgb([(x * 37 % 256) as u8, (y * 91 % 256) as u8, ((x * y) % 251) as u8]));
+    noise.save(&broken).unwrap();
+    let bytes = std::fs::read(&broken).unwrap();
+    std::fs::write(&broken, &bytes[..bytes.len() / 2]).unwrap(); // the header survives, the pixels are cut off
+    std::fs::remove_file(data.join("images/synth_000018.jpg")).unwrap();
+    let pred = dir.path().join("pred_with_a_broken_image");
+    let output = psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&pred), "--no-mirror"]).output().unwrap();
+    assert_eq!(output.status.code(), Some(1), "{output:?}");
+    assert!(String::from_utf8_lossy(&output.stderr).contains("skipped") && String::from_utf8_lossy(&output.stderr).contains("synth_000018.png"), "{output:?}");
+    assert_eq!(std::fs::read_dir(&pred).unwrap().count(), 19);
+    assert!(!pred.join("synth_000018.png").exists());
+    let report = dir.path().join("e.json");
+    let err = stderr_of(psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--split", "all", "--no-mirror", "--out", arg(&report)]));
+    assert!(err.contains("synth_000018.png") && err.contains("no report written"), "{err}");
+    assert!(!report.exists());
+
     // An image of another size than its label is named before the model runs.
     let image = data.join("images/synth_000019.jpg");
     image::RgbImage::new(48, 80).save(&image).unwrap();

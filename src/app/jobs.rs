@@ -114,7 +114,7 @@ fn run(request: &JobRequest, cancel: &AtomicBool, events: &Sender<JobEvent>) -> 
         let mut cache = PredictionCache::open(&request.root, &model.name, &model.path, model.flips).map_err(|e| e.to_string())?;
         let total = images.len();
         let mut done = 0;
-        let predicted = cache
+        let outcome = cache
             .predict_missing(&predictor, images, &mut |stem, reused| {
                 done += 1;
                 if !reused {
@@ -124,7 +124,11 @@ fn run(request: &JobRequest, cancel: &AtomicBool, events: &Sender<JobEvent>) -> 
                 !cancel.load(Ordering::Relaxed)
             })
             .map_err(|e| format!("{e:#}"))?;
-        summary = format!("{}: {predicted} predicted, {} reused", model.name, done - predicted);
+        let attempted = outcome.written + outcome.skipped.len();
+        summary = format!("{}: {} predicted, {} reused", model.name, outcome.written, done - attempted);
+        if let Some(first) = outcome.skipped.first() {
+            summary.push_str(&format!(", {} unreadable and skipped ({first})", outcome.skipped.len()));
+        }
         if done < total {
             summary.push_str(&format!(", cancelled after {done} of {total}"));
         }

@@ -44,11 +44,16 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let temp = tempfile::tempdir()?;
     let pred_dir = args.pred_out.clone().unwrap_or_else(|| temp.path().to_path_buf());
     let bar = progress::bar(images.len(), "inferring");
-    predict_images(&predictor, &images, &pred_dir, None, &classes, &mut |_| {
+    let outcome = predict_images(&predictor, &images, &pred_dir, None, &classes, &mut |_| {
         bar.inc(1);
         true
     })?;
     bar.finish_and_clear();
+    // A score over fewer images than the split would pass for the split's score.
+    if !outcome.skipped.is_empty() {
+        let listed: Vec<String> = outcome.skipped.iter().map(|e| format!("\n  {e}")).collect();
+        anyhow::bail!("{} image(s) of the {} split could not be read; no report written:{}", outcome.skipped.len(), args.split, listed.concat());
+    }
 
     // Only the masks just written: a reused --pred-out may hold older ones.
     let mut predictions = MaskFolder::open_as(&pred_dir, MaskKind::IndexMasks)?;

@@ -41,13 +41,13 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let classes = ClassTable::for_dataset(&args.images)?;
     let overlays = args.overlay.then(|| args.out.join("overlays"));
     let bar = progress::bar(images.len(), "inferring");
-    let done = predict_images(&predictor, &images, &args.out, overlays.as_deref(), &classes, &mut |_| {
+    let outcome = predict_images(&predictor, &images, &args.out, overlays.as_deref(), &classes, &mut |_| {
         bar.inc(1);
         true
     })?;
     bar.finish_and_clear();
-    println!("wrote {done} masks to {}", args.out.display());
-    Ok(ExitCode::SUCCESS)
+    println!("wrote {} masks to {}", outcome.written, args.out.display());
+    Ok(progress::finish_batch(&outcome.skipped))
 }
 
 /// The loaded model set to run on images like `first_image`: at `input_scale` when given,

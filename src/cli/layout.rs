@@ -5,13 +5,12 @@ use psvmark::ClassTable;
 use psvmark::assets::default_model_path;
 use image::{GrayImage, RgbImage};
 use psvmark::dataset::{Dataset, MaskFolder};
-use psvmark::formats::image_file::read_rgb;
 use psvmark::formats::mask_png::write_png;
 use psvmark::formats::overlay::{colorize, overlay};
 use psvmark::model::infer::Predictor;
 use psvmark::layout::score::LayoutScore;
 use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, SceneLayout, default_cm_per_px, extract_layout};
-use psvmark::model::predict_folder::{predict_file, refuse_input_folder};
+use psvmark::model::predict_folder::{BatchOutcome, predict_image, refuse_input_folder};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -81,8 +80,10 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     let overlays = args.overlay.then(|| args.out.join("overlays"));
     let bar = progress::bar(items.len(), "finding slots and lanes");
     let (mut slots, mut lanes) = (0, 0);
+    let mut outcome = BatchOutcome::default();
     for (stem, image_path) in &items {
-        let (mask, image) = source.read(stem, image_path.as_deref(), &classes)?;
+        bar.inc(1);
+        let Some((mask, image)) = source.read(stem, image_path.as_deref(), args.overlay, &classes, &mut outcome)? else { continue };
         let cm_per_px = args.cm_per_px.unwrap_or_else(|| default_cm_per_px(mask.width(), mask.height()));
         let layout = extract_layout(&mask, &classes, cm_per_px, &LayoutOptions::default());
         if let Some(truth) = &truth {
@@ -98,10 +99,10 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         }
         slots += layout.slots.len();
         lanes += layout.lanes.len();
-        bar.inc(1);
+        outcome.written += 1;
     }
     bar.finish_and_clear();
-    println!("{} images: {slots} parking slots and {lanes} lanes, written to {}", items.len(), args.out.display());
+    println!("{} images: {slots} parking slots and {lanes} lanes, written to {}", outcome.written, args.out.display());
     if truth.is_some() {
         print_score(&score, &classes);
     }
@@ -109,7 +110,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         let json = serde_json::to_string_pretty(&score).context("serialising the score")?;
         psvmark::atomic::write_atomic(path, json.as_bytes())?;
     }
-    Ok(ExitCode::SUCCESS)
+    Ok(progress::finish_batch(&outcome.skipped))
 }
 
 /// The folders layout files must never be written into (canonical): each input folder
@@ -206,15 +207,36 @@ fn folder_source(masks: &Path) -> anyhow::Result<(MaskSource, Items)> {
 }
 
 impl MaskSource {
-    /// The mask of `stem` and, when there is one, its image (for the overlay).
-    fn read(&self, stem: &str, image: Option<&Path>, classes: &ClassTable) -> anyhow::Result<(GrayImage, Option<RgbImage>)> {
+    /// The mask of `stem` and its image when the model needs it or `for_overlay` asks for
+    /// it, or `None` with the unreadable file recorded in `outcome`. A failure that is not
+    /// about an input file (inference) is an error.
+    fn read(
+        &self,
+        stem: &str,
+        image: Option<&Path>,
+        for_overlay: bool,
+        classes: &ClassTable,
+        outcome: &mut BatchOutcome,
+    ) -> anyhow::Result<Option<(GrayImage, Option<RgbImage>)>> {
         match self {
             MaskSource::Model(predictor) => {
                 let path = image.expect("every image the model runs on has a path");
-                let (image, mask) = predict_file(predictor, path)?;
-                Ok((mask, Some(image)))
+                let Some(image) = outcome.read_image(path) else { return Ok(None) };
+                Ok(Some((predict_image(predictor, path, &image)?, Some(image))))
             }
-            MaskSource::Folder(folder) => Ok((folder.load(stem, classes)?, image.map(read_rgb).transpose()?)),
+            MaskSource::Folder(folder) => {
+                let mask = match folder.load(stem, classes) {
+                    Ok(mask) => mask,
+                    Err(unreadable) => {
+                        outcome.skipped.push(unreadable);
+                        return Ok(None);
+                    }
+                };
+                match image.filter(|_| for_overlay) {
+                    Some(path) => Ok(outcome.read_image(path).map(|image| (mask, Some(image)))),
+                    None => Ok(Some((mask, None))),
+                }
+            }
         }
     }
 }

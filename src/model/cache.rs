@@ -9,6 +9,7 @@
 //! they are overwritten when the model runs on that image again.
 
 use super::infer::{FlipAveraging, Predictor};
+use super::predict_folder::{BatchOutcome, predict_image};
 use crate::atomic::{create_dir, write_atomic};
 use crate::dataset::{MaskFolder, MaskKind};
 use crate::error::{Error, Result};
@@ -93,29 +94,30 @@ impl PredictionCache {
         MaskFolder { dir: self.dir.clone(), kind: MaskKind::IndexMasks, files }
     }
 
-    /// Predicts every image of `images` (stem, path) that has no fresh prediction;
-    /// `predictor` must run with the flips the cache was opened with.
-    /// `on_image(stem, reused)` runs after each image; returning `false` stops (cancel).
-    /// Returns how many images it predicted (reused ones not counted).
+    /// Predicts every image of `images` (stem, path) that has no fresh prediction,
+    /// skipping images that cannot be read; `predictor` must run with the flips the cache
+    /// was opened with. `on_image(stem, reused)` runs after each image; returning `false`
+    /// stops (cancel). The outcome counts the images predicted (reused ones not counted).
     pub fn predict_missing(
         &mut self,
         predictor: &Predictor,
         images: &[(String, PathBuf)],
         on_image: &mut dyn FnMut(&str, bool) -> bool,
-    ) -> anyhow::Result<usize> {
-        let mut predicted = 0;
+    ) -> anyhow::Result<BatchOutcome> {
+        let mut outcome = BatchOutcome::default();
         for (stem, path) in images {
             let reused = self.is_fresh(stem);
             if !reused {
-                let (_, mask) = super::predict_folder::predict_file(predictor, path)?;
-                self.store(stem, &mask)?;
-                predicted += 1;
+                if let Some(image) = outcome.read_image(path) {
+                    self.store(stem, &predict_image(predictor, path, &image)?)?;
+                    outcome.written += 1;
+                }
             }
             if !on_image(stem, reused) {
                 break;
             }
         }
-        Ok(predicted)
+        Ok(outcome)
     }
 }
 

@@ -11,11 +11,27 @@ use image::{GrayImage, RgbImage};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-/// Decodes the image at `path` and predicts its mask; errors name the file.
-pub fn predict_file(predictor: &Predictor, path: &Path) -> anyhow::Result<(RgbImage, GrayImage)> {
-    let image = read_rgb(path)?;
-    let mask = predictor.predict(&image).with_context(|| format!("{}: inference failed", path.display()))?;
-    Ok((image, mask))
+/// Predicts the mask of `image`, read from `path`; errors name the file.
+pub fn predict_image(predictor: &Predictor, path: &Path, image: &RgbImage) -> anyhow::Result<GrayImage> {
+    predictor.predict(image).with_context(|| format!("{}: inference failed", path.display()))
+}
+
+/// What a batch over many images did. An image that cannot be read is skipped and listed
+/// (its error names the file), so one broken file does not cost the rest of the batch;
+/// a failure that is not about one input file (inference, disk) stops it.
+#[derive(Debug, Default)]
+pub struct BatchOutcome {
+    /// Images predicted and written.
+    pub written: usize,
+    /// Images that could not be read, each with its error.
+    pub skipped: Vec<crate::Error>,
+}
+
+impl BatchOutcome {
+    /// The image at `path`, or `None` with the image recorded as skipped.
+    pub fn read_image(&mut self, path: &Path) -> Option<RgbImage> {
+        read_rgb(path).map_err(|unreadable| self.skipped.push(unreadable)).ok()
+    }
 }
 
 /// The folders masks must never be written into: each image folder (canonical), and the
@@ -45,8 +61,8 @@ pub fn refuse_input_folder(out: &Path, inputs: &BTreeSet<PathBuf>) -> anyhow::Re
 }
 
 /// Predicts every `(stem, image path)` into `out/<stem>.png`, and into
-/// `overlays/<stem>.png` when given. `on_image` runs after each image; returning
-/// `false` from `keep_going` stops early (cancel).
+/// `overlays/<stem>.png` when given, skipping images that cannot be read. `on_image`
+/// runs after each image; returning `false` stops early (cancel).
 pub fn predict_images(
     predictor: &Predictor,
     images: &[(String, PathBuf)],
@@ -54,7 +70,7 @@ pub fn predict_images(
     overlays: Option<&Path>,
     classes: &ClassTable,
     on_image: &mut dyn FnMut(&str) -> bool,
-) -> anyhow::Result<usize> {
+) -> anyhow::Result<BatchOutcome> {
     let inputs = input_folders(images);
     for dir in std::iter::once(out).chain(overlays) {
         refuse_input_folder(dir, &inputs)?;
@@ -63,18 +79,72 @@ pub fn predict_images(
     if let Some(dir) = overlays {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let mut done = 0;
+    let mut outcome = BatchOutcome::default();
     for (stem, path) in images {
-        let (image, mask) = predict_file(predictor, path)?;
-        write_mask(&out.join(format!("{stem}.png")), &mask)?;
-        if let Some(dir) = overlays {
-            let blended = overlay(&image, &mask, classes, 0.6);
-            write_png(&dir.join(format!("{stem}.png")), &image::DynamicImage::ImageRgb8(blended))?;
+        if let Some(image) = outcome.read_image(path) {
+            let mask = predict_image(predictor, path, &image)?;
+            write_mask(&out.join(format!("{stem}.png")), &mask)?;
+            if let Some(dir) = overlays {
+                let blended = overlay(&image, &mask, classes, 0.6);
+                write_png(&dir.join(format!("{stem}.png")), &image::DynamicImage::ImageRgb8(blended))?;
+            }
+            outcome.written += 1;
         }
-        done += 1;
         if !on_image(stem) {
             break;
         }
     }
-    Ok(done)
+    Ok(outcome)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::cache::PredictionCache;
+    use crate::model::config::ModelConfig;
+    use crate::model::infer::FlipAveraging;
+    use crate::model::network::SegmentationNet;
+    use burn::prelude::Device;
+
+    /// Two readable images around a broken one.
+    fn images_with_a_broken_one(dir: &Path) -> Vec<(String, PathBuf)> {
+        let images: Vec<(String, PathBuf)> = ["a", "broken", "c"].iter().map(|s| (s.to_string(), dir.join(format!("{s}.png")))).collect();
+        for (stem, path) in &images {
+            match stem.as_str() {
+                "broken" => std::fs::write(path, b"\x89PNG\r\n\x1a\n cut off").unwrap(),
+                _ => RgbImage::from_pixel(20, 12, image::Rgb([90, 90, 90])).save(path).unwrap(),
+            }
+        }
+        images
+    }
+
+    #[test]
+    fn a_broken_image_is_skipped_and_named_and_the_others_are_predicted() {
+        let dir = tempfile::tempdir().unwrap();
+        let images = images_with_a_broken_one(dir.path());
+        let device = Device::flex();
+        let config = ModelConfig { width: None, channels: Some([2, 2, 2, 2, 2]), input_scale: 1.0, ..Default::default() };
+        let predictor = Predictor::new(SegmentationNet::new(&config, &device), config, device);
+
+        let out = dir.path().join("pred");
+        let mut seen = Vec::new();
+        let outcome = predict_images(&predictor, &images, &out, Some(&out.join("overlays")), &ClassTable::default(), &mut |stem| {
+            seen.push(stem.to_string());
+            true
+        })
+        .unwrap();
+        assert_eq!(seen, ["a", "broken", "c"], "progress counts the skipped image too");
+        assert_eq!(outcome.written, 2);
+        assert_eq!(outcome.skipped.len(), 1);
+        assert!(outcome.skipped[0].to_string().starts_with(&images[1].1.display().to_string()), "{}", outcome.skipped[0]);
+        assert!(out.join("a.png").is_file() && out.join("c.png").is_file() && out.join("overlays/c.png").is_file());
+        assert!(!out.join("broken.png").exists());
+
+        let model = dir.path().join("m.safetensors");
+        std::fs::write(&model, b"stand-in model file: only its fingerprint is used").unwrap();
+        let mut cache = PredictionCache::open(dir.path(), "m", &model, FlipAveraging::Off).unwrap();
+        let outcome = cache.predict_missing(&predictor, &images, &mut |_, _| true).unwrap();
+        assert_eq!((outcome.written, outcome.skipped.len()), (2, 1));
+        assert!(cache.is_fresh("a") && cache.is_fresh("c") && !cache.is_fresh("broken"));
+    }
 }
