@@ -35,6 +35,9 @@ pub struct BenchModelArgs {
     batch: usize,
     #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(32..))]
     crop: u32,
+    /// Backends to time, comma-separated: flex, ndarray, or wgpu / cuda in a build with that feature
+    #[arg(long = "backend", value_delimiter = ',', default_value = "flex,ndarray")]
+    backends: Vec<Backend>,
 }
 
 fn median_ms(runs: usize, mut work: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
@@ -57,9 +60,12 @@ pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
     let image = read_rgb(path)?;
     let mask = psvmark::dataset::MaskFolder::open(&data)?.load(stem, &psvmark::ClassTable::for_dataset(&data)?)?;
     println!("model {} on {} ({}x{}), {} threads", model.display(), path.display(), image.width(), image.height(), rayon::current_num_threads());
-    for backend in [Backend::Flex, Backend::NdArray] {
+    for backend in args.backends {
+        // ndarray's transposed convolutions are ~200x slower: fewer runs, and a full-size
+        // training step would take minutes.
+        let slow = backend == Backend::NdArray;
         let (predictor, info) = Predictor::from_checkpoint(&model, backend.device())?;
-        let runs = if backend == Backend::Flex { args.runs } else { 2 };
+        let runs = if slow { 2 } else { args.runs };
         let inference = median_ms(runs, || predictor.predict(&image).map(drop))?;
         println!("{backend:?}: inference {}x{} incl. resize and upsample: {inference:.0} ms", image.width(), image.height());
         let predictor = predictor.with_flip_averaging(FlipAveraging::Mirror);
@@ -68,11 +74,10 @@ pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
         let predictor = predictor.with_flip_averaging(FlipAveraging::AllFlips);
         let all_flips = median_ms(runs, || predictor.predict(&image).map(drop))?;
         println!("{backend:?}: the same averaged over all four flips (--all-flips): {all_flips:.0} ms");
-        // ndarray's transposed convolutions are ~200x slower: a full-size step would take minutes.
-        let (batch, crop, runs) = if backend == Backend::Flex { (args.batch, args.crop, 3) } else { (1, 128, 1) };
+        let (batch, crop, runs) = if slow { (1, 128, 1) } else { (args.batch, args.crop, 3) };
         let step = train_step_ms(&info.config, backend, &image, &mask, batch, crop, runs)?;
         println!("{backend:?}: training step, batch {batch} of {crop}x{crop} crops: {step:.0} ms");
-        if backend == Backend::Flex {
+        if !slow {
             let small = train_step_ms(&info.config, backend, &image, &mask, 1, 128, 3)?;
             println!("{backend:?}: training step, batch 1 of 128x128 crops: {small:.0} ms");
         }
@@ -101,6 +106,7 @@ fn train_step_ms(
         let targets = label_targets(&labels, size, config.num_classes, &device)?;
         let (next, _) = train_step(model.take().expect("model is put back every step"), &mut optimizer, images_to_tensor(&inputs, &device), targets, 1e-4, Cost::default());
         model = Some(next);
-        Ok(())
+        // A GPU backend only queues the work; the time is what it takes to finish.
+        device.sync().context("waiting for the training step to finish")
     })
 }
