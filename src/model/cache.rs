@@ -107,11 +107,11 @@ impl PredictionCache {
         let mut outcome = BatchOutcome::default();
         for (stem, path) in images {
             let reused = self.is_fresh(stem);
-            if !reused {
-                if let Some(image) = outcome.read_image(path) {
-                    self.store(stem, &predict_image(predictor, path, &image)?)?;
-                    outcome.written += 1;
-                }
+            if !reused
+                && let Some(image) = outcome.read_image(path)
+            {
+                self.store(stem, &predict_image(predictor, path, &image)?)?;
+                outcome.written += 1;
             }
             if !on_image(stem, reused) {
                 break;
