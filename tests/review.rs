@@ -228,6 +228,23 @@ fn compare_labels_with_a_model_side_by_side_and_with_a_swipe() {
     assert!(h.state().reviewer.has_layer("compare-right"));
 }
 
+/// "Run on all images" with an image that cannot be read: the others are predicted, the
+/// broken one is named in the summary and left without a prediction.
+#[test]
+fn run_on_all_images_skips_an_unreadable_image_and_names_it() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    std::fs::write(root.join("images/synth_000009.jpg"), b"\xFF\xD8 not a JPEG").unwrap();
+    let mut h = review_harness(root);
+    click_label(&mut h, "Models");
+    click_label(&mut h, "Run on all images");
+    wait_for_job(&mut h);
+    let message = h.state().message.clone().unwrap_or_default();
+    assert!(message.contains("9 predicted, 0 reused, 1 unreadable and skipped") && message.contains("synth_000009.jpg"), "{message}");
+    let cache = default_cache(root, FlipAveraging::Mirror);
+    assert!(cache.is_fresh("synth_000008") && !cache.is_fresh("synth_000009"));
+}
+
 #[test]
 fn switching_the_test_time_flips_hides_predictions_made_the_other_way_and_is_remembered() {
     let dir = sample_dataset();
