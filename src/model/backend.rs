@@ -1,7 +1,7 @@
 //! Run-time backend choice (SPEC §5: flex by default, ndarray selectable, GPU backends
 //! behind the cargo features `wgpu` and `cuda`).
 
-use burn::prelude::Device;
+use burn::prelude::{Device, Tensor};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub enum Backend {
@@ -31,6 +31,26 @@ impl Backend {
             Backend::Cuda => Device::cuda(0),
         }
     }
+}
+
+/// Length of the row [`check_long_reductions`] sums: more than 65 532 lines of 4 values, and
+/// not a multiple of 4.
+const LONG_ROW: usize = 300_001;
+
+/// Checks that `device` sums a long row correctly. On some adapters burn 0.22's wgpu
+/// reductions along an axis stop after 65 532 lines (measured on lavapipe: a row of 300 001
+/// ones sums to 262 128), and batch norm's training statistics are such reductions (over
+/// batch x height x width, 500 000 values per channel for two whole images). Training checks
+/// first rather than learn from wrong statistics; it costs well under a millisecond.
+pub fn check_long_reductions(device: &Device) -> anyhow::Result<()> {
+    let sum = Tensor::<2>::ones([1, LONG_ROW], device).sum_dim(1).into_scalar::<f64>();
+    anyhow::ensure!(
+        sum == LONG_ROW as f64,
+        "this device sums a row of {LONG_ROW} ones to {sum}: its reductions over long rows are wrong \
+         (burn 0.22's wgpu backend does this on some adapters), so batch-norm statistics would be too; \
+         train with --backend flex, or cuda"
+    );
+    Ok(())
 }
 
 impl std::str::FromStr for Backend {
@@ -69,5 +89,13 @@ mod tests {
         assert!("tpu".parse::<Backend>().unwrap_err().to_string().contains("unknown backend"));
         #[cfg(not(feature = "cuda"))]
         assert!("cuda".parse::<Backend>().unwrap_err().to_string().contains("--features cuda"));
+    }
+
+    #[test]
+    fn the_cpu_backends_sum_long_rows_correctly() {
+        for backend in [Backend::Flex, Backend::NdArray] {
+            check_long_reductions(&backend.device()).unwrap();
+            check_long_reductions(&backend.device().autodiff()).unwrap();
+        }
     }
 }

@@ -188,6 +188,7 @@ pub fn train(
     }
 
     let base_device = options.backend.device();
+    super::backend::check_long_reductions(&base_device)?;
     base_device.seed(options.seed);
     let device = base_device.clone().autodiff();
     let mut model = SegmentationNet::new(config, &device);
