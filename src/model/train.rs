@@ -182,13 +182,14 @@ pub fn train(
     ensure!(!train.is_empty(), "the training set is empty");
     ensure!(options.batch_size > 0, "batch_size must be at least 1");
     ensure!(options.epochs > 0, "the number of epochs must be at least 1");
+    // Before any data is read: a device that is refused needs no validation samples.
+    let base_device = options.backend.device();
+    super::backend::check_long_reductions(&base_device)?;
     // A broken validation sample would otherwise surface only after a whole epoch.
     for index in 0..val.len() {
         load_sample(val, index, "validation")?;
     }
 
-    let base_device = options.backend.device();
-    super::backend::check_long_reductions(&base_device)?;
     base_device.seed(options.seed);
     let device = base_device.clone().autodiff();
     let mut model = SegmentationNet::new(config, &device);
