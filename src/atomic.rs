@@ -45,6 +45,11 @@ impl StagedFile {
             _ => Path::new("."),
         };
         create_dir(dir)?;
+        // Checked before anything is written: a rename over a folder fails only at commit,
+        // after the other files of an all-or-nothing set were already replaced.
+        if path.is_dir() {
+            return Err(Error::invalid(path, "is a folder, not a file"));
+        }
         let mut temp = tempfile::Builder::new()
             .prefix(".psvmark-")
             .suffix(".tmp")
@@ -137,6 +142,14 @@ mod tests {
         assert!(result.unwrap_err().to_string().contains("report.json"));
         assert_eq!(std::fs::read(&first).unwrap(), b"old");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+
+        // A destination that is a folder fails before any file is replaced.
+        let folder = dir.path().join("report.html");
+        std::fs::create_dir(&folder).unwrap();
+        let message = write_all_atomic(&[(&first, b"new"), (&folder, b"html")]).unwrap_err().to_string();
+        assert!(message.contains("report.html") && message.contains("is a folder"), "{message}");
+        assert_eq!(std::fs::read(&first).unwrap(), b"old");
+        std::fs::remove_dir(&folder).unwrap();
 
         let second = dir.path().join("report.csv");
         write_all_atomic(&[(&first, b"new"), (&second, b"csv")]).unwrap();

@@ -47,8 +47,7 @@ impl ClassTable {
     }
 
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
-        let table: ClassTable = serde_json::from_str(text)
-            .map_err(|e| Error::Json { path: path.to_path_buf(), error: e })?;
+        let table: ClassTable = crate::formats::parse_json(text, path)?;
         table.validate(path)?;
         Ok(table)
     }

@@ -8,6 +8,7 @@ use crate::dataset::{IMAGE_EXTENSIONS, MaskFolder, MaskKind, files_by_stem};
 use crate::error::{Error, Result};
 use crate::formats::coco::{self, CocoImage};
 use crate::formats::label_file::LabelFile;
+use crate::formats::image_file::read_rgb;
 use crate::formats::overlay::{colorize, overlay};
 use crate::formats::{labelme, mask_png};
 use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
@@ -30,7 +31,7 @@ pub enum TargetFormat {
     Masks,
     Coco,
     /// Colour PNGs: the image with the labels blended in the class colours
-    /// (on black when the image is not found).
+    /// (on black when the labels name no image that exists).
     Overlay,
 }
 
@@ -40,15 +41,28 @@ pub struct LabelledImage {
     pub stem: String,
     pub labels: LabelFile,
     pub image: Option<PathBuf>,
+    /// The file the labels were read from, for messages.
+    pub source: PathBuf,
+}
+
+impl LabelledImage {
+    /// The image's file name: the found file's, else the one the source named.
+    fn image_name(&self) -> String {
+        let named = Path::new(&self.labels.image);
+        self.image.as_deref().unwrap_or(named).file_name().map_or_else(|| format!("{}.png", self.stem), |n| n.to_string_lossy().into_owned())
+    }
+
+    /// Labels must have their image's size: a mask or overlay of another size is wrong.
+    fn check_image_size(&self) -> Result<()> {
+        let Some(image) = &self.image else { return Ok(()) };
+        let (width, height) = image::image_dimensions(image).map_err(|e| Error::image(image, e))?;
+        self.labels.check_image_size(&self.source, width, height)
+    }
 }
 
 /// An image named `stem` in the first of `dirs` that has one (never `except`, the mask itself).
 fn find_image(stem: &str, dirs: &[PathBuf], except: &Path) -> Option<PathBuf> {
     dirs.iter().filter(|d| d.is_dir()).find_map(|d| files_by_stem(d, &IMAGE_EXTENSIONS).ok()?.remove(stem).filter(|p| p != except))
-}
-
-fn image_name(path: &Option<PathBuf>, stem: &str) -> String {
-    path.as_ref().and_then(|p| p.file_name()).map_or_else(|| format!("{stem}.png"), |n| n.to_string_lossy().into_owned())
 }
 
 pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polygonize_options: &PolygonizeOptions) -> Result<Vec<LabelledImage>> {
@@ -62,7 +76,7 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polyg
             for (stem, path) in &folder.files {
                 let labels = LabelFile::load(path, classes)?;
                 let image = Some(labels.image_path(path)).filter(|p| p.is_file());
-                items.push(LabelledImage { stem: stem.clone(), labels, image });
+                items.push(LabelledImage { stem: stem.clone(), labels, image, source: path.clone() });
             }
         }
         SourceFormat::Labelme => {
@@ -70,7 +84,7 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polyg
                 let file = labelme::read(&path)?;
                 let image = Some(dir.join(&file.image_path)).filter(|p| p.is_file());
                 let labels = labelme::to_label_file(&file, file.image_path.clone(), &path, classes)?;
-                items.push(LabelledImage { stem, labels, image });
+                items.push(LabelledImage { stem, labels, image, source: path });
             }
         }
         SourceFormat::Masks => {
@@ -79,23 +93,26 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polyg
             for (stem, path) in &folder.files {
                 let mask = mask_png::read_mask(path)?;
                 let image = find_image(stem, &image_dirs, path);
-                let mut labels = LabelFile::new(image_name(&image, stem), mask.width(), mask.height());
+                let labels = LabelFile::new(String::new(), mask.width(), mask.height());
+                let mut item = LabelledImage { stem: stem.clone(), labels, image, source: path.clone() };
                 for polygon in polygonize(&mask, polygonize_options) {
-                    labels.push_region(classes.name(polygon.class_index), polygon.points);
+                    item.labels.push_region(classes.name(polygon.class_index), polygon.points);
                 }
-                items.push(LabelledImage { stem: stem.clone(), labels, image });
+                item.labels.image = item.image_name();
+                items.push(item);
             }
         }
     }
     if items.is_empty() {
         return Err(Error::invalid(dir, format!("no {format:?} labels found")));
     }
+    items.iter().try_for_each(LabelledImage::check_image_size)?;
     Ok(items)
 }
 
 /// Copies the image into `dir` (when known and not already there); returns its file name.
 fn copy_image(item: &LabelledImage, dir: &Path) -> Result<String> {
-    let name = image_name(&item.image, &item.stem);
+    let name = item.image_name();
     if let Some(source) = &item.image {
         let target = dir.join(&name);
         if !target.exists() {
@@ -105,6 +122,15 @@ fn copy_image(item: &LabelledImage, dir: &Path) -> Result<String> {
         }
     }
     Ok(name)
+}
+
+/// The folders `write_target` writes files into that may already hold some: where
+/// images are copied, only missing ones are written, so those folders are left out.
+pub fn output_folders(format: TargetFormat, out: &Path) -> Vec<PathBuf> {
+    match format {
+        TargetFormat::Psvmark => vec![out.join("labels")],
+        TargetFormat::Labelme | TargetFormat::Masks | TargetFormat::Overlay | TargetFormat::Coco => vec![out.to_path_buf()],
+    }
 }
 
 /// Writes `items` in `format` under `out`; returns the number of files written.
@@ -135,7 +161,8 @@ pub fn write_target(format: TargetFormat, items: &[LabelledImage], out: &Path, c
         TargetFormat::Overlay => {
             for item in items {
                 let mask = item.labels.to_mask(classes);
-                let image = item.image.as_ref().and_then(|p| image::open(p).ok()).map(|i| i.to_rgb8()).filter(|i| i.dimensions() == mask.dimensions());
+                // Sizes were checked when the labels were read.
+                let image = item.image.as_deref().map(read_rgb).transpose()?;
                 let colours = match image {
                     Some(image) => overlay(&image, &mask, classes, OVERLAY_OPACITY),
                     None => colorize(&mask, classes),

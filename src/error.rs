@@ -8,12 +8,14 @@ use std::path::{Path, PathBuf};
 pub enum Error {
     #[error("{}: {error}", path.display())]
     Io { path: PathBuf, error: std::io::Error },
-    #[error("{}: invalid JSON: {error}", path.display())]
+    #[error("{}: {}: {error}", path.display(), if error.is_data() { "does not fit the format" } else { "invalid JSON" })]
     Json { path: PathBuf, error: serde_json::Error },
     #[error("{}: {problem}", path.display())]
     Invalid { path: PathBuf, problem: String },
-    #[error("{}: region {region}: {problem}", path.display())]
-    InvalidRegion { path: PathBuf, region: usize, problem: String },
+    /// A problem with one element of a file's list of regions (`regions` of a psvmark
+    /// label file, `shapes` of a LabelMe one), named as the JSON has it: `regions[3] (id 7)`.
+    #[error("{}: {list}[{index}]{}: {problem}", path.display(), id.map_or(String::new(), |id| format!(" (id {id})")))]
+    InvalidRegion { path: PathBuf, list: &'static str, index: usize, id: Option<u64>, problem: String },
     #[error("{}: cannot decode image: {error}", path.display())]
     Image { path: PathBuf, error: image::ImageError },
 }

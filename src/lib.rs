@@ -17,6 +17,7 @@ pub mod geometry;
 pub mod layout;
 pub mod metrics;
 pub mod model;
+pub mod output_guard;
 pub mod prelabel;
 pub mod report;
 pub mod review;

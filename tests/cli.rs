@@ -103,6 +103,47 @@ fn report_files_are_written_all_or_nothing() {
     assert!(String::from_utf8_lossy(&output.stderr).contains("r.json"), "{output:?}");
     assert_eq!(std::fs::read_to_string(&json).unwrap(), "earlier report");
     assert!(!dir.path().join("r.csv").exists());
+
+    // An HTML path that is a folder is found before any file is replaced.
+    let folder_html = dir.path().join("page.html");
+    std::fs::create_dir(&folder_html).unwrap();
+    let output = psvmark()
+        .args(["report", "--labels", data.to_str().unwrap(), "--pred", data.join("masks").to_str().unwrap()])
+        .args(["--out", json.to_str().unwrap(), "--html", folder_html.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("page.html: is a folder"), "{output:?}");
+    assert_eq!(std::fs::read_to_string(&json).unwrap(), "earlier report");
+}
+
+#[test]
+fn report_and_convert_never_write_into_the_folders_they_read() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 3, 1, 128);
+    let label = data.join("labels/synth_000000.json");
+    let original = std::fs::read(&label).unwrap();
+    let refused = |args: &[&str]| {
+        let output = psvmark().args(args).output().unwrap();
+        assert_eq!(output.status.code(), Some(2), "{args:?}");
+        let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
+        assert!(stderr.contains("holds the inputs"), "{args:?}: {stderr}");
+    };
+    let (data_arg, masks_arg) = (data.to_str().unwrap(), data.join("masks"));
+    refused(&["report", "--labels", data_arg, "--pred", masks_arg.to_str().unwrap(), "--out", label.to_str().unwrap()]);
+    refused(&["report", "--labels", data_arg, "--pred", masks_arg.to_str().unwrap(), "--out", data.join("masks/r.json").to_str().unwrap()]);
+    // Traced masks would replace the hand-made polygons; psvmark to psvmark would rewrite them.
+    refused(&["convert", "--from", "masks", "--to", "psvmark", "--in", masks_arg.to_str().unwrap(), "--out", data_arg]);
+    refused(&["convert", "--from", "psvmark", "--to", "psvmark", "--in", data_arg, "--out", data_arg]);
+    refused(&["convert", "--from", "psvmark", "--to", "masks", "--in", data_arg, "--out", masks_arg.to_str().unwrap()]);
+    assert_eq!(std::fs::read(&label).unwrap(), original);
+    assert!(!data.join("masks/r.json").exists());
+
+    // Next to the folders, or into a dataset folder that has no labels yet, is fine.
+    psvmark().args(["report", "--labels", data_arg, "--pred", masks_arg.to_str().unwrap(), "--out", data.join("r.json").to_str().unwrap()]).assert().success();
+    std::fs::remove_dir_all(data.join("labels")).unwrap();
+    psvmark().args(["convert", "--from", "masks", "--to", "psvmark", "--in", masks_arg.to_str().unwrap(), "--out", data_arg]).assert().success();
+    assert!(label.is_file());
 }
 
 #[test]
@@ -359,4 +400,36 @@ fn labelme_and_coco_round_trip() {
     assert_eq!(c["images"].as_array().unwrap().len(), 3);
     assert_eq!(c["categories"].as_array().unwrap().len(), 5);
     assert!(c["annotations"].as_array().unwrap().iter().all(|a| a["iscrowd"] == 0 && a["area"].as_u64().unwrap() > 0));
+}
+
+#[test]
+fn convert_refuses_labels_of_another_size_and_names_images_that_are_not_there() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 3, 12, 128);
+    let label = data.join("labels/synth_000001.json");
+    let original = std::fs::read_to_string(&label).unwrap();
+    std::fs::write(&label, original.replacen("\"width\": 128", "\"width\": 300", 1)).unwrap();
+    for to in ["masks", "overlay", "labelme"] {
+        let output = psvmark().args(["convert", "--from", "psvmark", "--to", to, "--in", data.to_str().unwrap(), "--out", dir.path().join(to).to_str().unwrap()]).output().unwrap();
+        assert_eq!(output.status.code(), Some(2), "{to}");
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(stderr.contains("synth_000001.json: label says 300x128 but the image"), "{to}: {stderr}");
+    }
+    std::fs::write(&label, &original).unwrap();
+
+    // An image that is gone: the outputs keep the name the labels give, and a note says so.
+    std::fs::remove_file(data.join("images/synth_000002.jpg")).unwrap();
+    let out = dir.path().join("again");
+    let output = psvmark().args(["convert", "--from", "psvmark", "--to", "psvmark", "--in", data.to_str().unwrap(), "--out", out.to_str().unwrap()]).output().unwrap();
+    assert!(output.status.success(), "{output:?}");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("1 of 3 label files name an image that is not there") && stderr.contains("synth_000002.json"), "{stderr}");
+    assert!(String::from_utf8_lossy(&output.stdout).contains("from psvmark to psvmark"), "{output:?}");
+    assert_eq!(read_json(&out.join("labels/synth_000002.json"))["image"], "../images/synth_000002.jpg");
+
+    // An image that is there but cannot be read is an error, not an overlay on black.
+    std::fs::write(data.join("images/synth_000000.jpg"), b"not a jpeg").unwrap();
+    let output = psvmark().args(["convert", "--from", "psvmark", "--to", "overlay", "--in", data.to_str().unwrap(), "--out", dir.path().join("ov").to_str().unwrap()]).output().unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&output.stderr).contains("synth_000000.jpg"), "{output:?}");
 }

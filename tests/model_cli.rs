@@ -102,6 +102,20 @@ fn train_infer_eval_resume_end_to_end() {
     let miou = |json: &Value| json["summary"]["miou"].as_f64().unwrap();
     assert!((miou(&wide_json) - miou(&json)).abs() < 0.01, "{} vs {}", miou(&wide_json), miou(&json));
 
+    // half precision halves the file; eval reads it and scores as the f32 model does
+    let half = dir.path().join("half.safetensors");
+    let out = psvmark().args(["precision", "--model", arg(&model), "--out", arg(&half)]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("in F16"), "{}", String::from_utf8_lossy(&out.stdout));
+    // (a tiny model: the metadata is much of the file, so only smaller is checked here)
+    assert!(std::fs::metadata(&half).unwrap().len() < std::fs::metadata(&model).unwrap().len());
+    let half_report = dir.path().join("half.json");
+    psvmark().args(["eval", "--model", arg(&half), "--data", arg(&data), "--out", arg(&half_report)]).assert().success();
+    let half_json: Value = serde_json::from_str(&std::fs::read_to_string(&half_report).unwrap()).unwrap();
+    assert!((miou(&half_json) - miou(&json)).abs() < 0.01, "{} vs {}", miou(&half_json), miou(&json));
+    let err = stderr_of(psvmark().args(["precision", "--model", arg(&data.join("splits/val.txt")), "--out", arg(&half)]));
+    assert!(err.contains("val.txt") && err.contains("safetensors"), "{err}");
+
     // averaging two snapshots of the run gives a checkpoint that eval takes
     let mean = dir.path().join("mean.safetensors");
     let out = psvmark().args(["average", arg(&run.join("best.safetensors")), arg(&model), "--out", arg(&mean)]).output().unwrap();

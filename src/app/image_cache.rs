@@ -21,10 +21,9 @@ pub struct ImageCache {
 }
 
 pub fn decode(path: &Path) -> Decoded {
-    let image = image::open(path).map_err(|e| crate::Error::image(path, e).to_string())?;
-    let rgba = image.to_rgba8();
-    let size = [rgba.width() as usize, rgba.height() as usize];
-    Ok(Arc::new(ColorImage::from_rgba_unmultiplied(size, rgba.as_raw())))
+    let rgb = crate::formats::image_file::read_rgb(path).map_err(|e| e.to_string())?;
+    let size = [rgb.width() as usize, rgb.height() as usize];
+    Ok(Arc::new(ColorImage::from_rgb(size, rgb.as_raw())))
 }
 
 impl Default for ImageCache {

@@ -1,7 +1,8 @@
-use clap::Args;
+use clap::{Args, ValueEnum};
 use psvmark::ClassTable;
-use psvmark::convert::{self, SourceFormat, TargetFormat};
+use psvmark::convert::{self, LabelledImage, SourceFormat, TargetFormat};
 use psvmark::geometry::polygonize::PolygonizeOptions;
+use psvmark::output_guard::{input_folders, refuse_input_folder};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -31,8 +32,28 @@ pub fn run(args: ConvertArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.tolerance.is_finite() && args.tolerance >= 0.0, "--tolerance must be a number of pixels >= 0, not {}", args.tolerance);
     let classes = ClassTable::for_dataset(&args.input)?;
     let options = PolygonizeOptions { tolerance: args.tolerance, min_area: args.min_area };
+    let inputs = input_folders([args.input.as_path()]);
+    for folder in convert::output_folders(args.to, &args.out) {
+        refuse_input_folder(&folder, &inputs)?;
+    }
     let items = convert::read_source(args.from, &args.input, &classes, &options)?;
+    let without_image: Vec<&LabelledImage> = items.iter().filter(|item| item.image.is_none()).collect();
+    if let Some(first) = without_image.first() {
+        eprintln!(
+            "note: {} of {} label files name an image that is not there (first: {} names `{}`); it is not copied{}",
+            without_image.len(),
+            items.len(),
+            first.source.display(),
+            first.labels.image,
+            if args.to == TargetFormat::Overlay { " and the labels are drawn on black" } else { "" }
+        );
+    }
     let written = convert::write_target(args.to, &items, &args.out, &classes)?;
-    println!("converted {} images from {:?} to {:?}: {} file(s) in {}", items.len(), args.from, args.to, written, args.out.display());
+    println!("converted {} images from {} to {}: {} file(s) in {}", items.len(), value_name(&args.from), value_name(&args.to), written, args.out.display());
     Ok(ExitCode::SUCCESS)
+}
+
+/// A format as the command line spells it (`labelme`, not `Labelme`).
+fn value_name(value: &impl ValueEnum) -> String {
+    value.to_possible_value().map_or_else(String::new, |possible| possible.get_name().to_string())
 }

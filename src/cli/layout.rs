@@ -10,8 +10,8 @@ use psvmark::formats::overlay::{colorize, overlay};
 use psvmark::model::infer::Predictor;
 use psvmark::layout::score::LayoutScore;
 use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, SceneLayout, default_cm_per_px, extract_layout};
-use psvmark::model::predict_folder::{BatchOutcome, predict_image, refuse_input_folder};
-use std::collections::BTreeSet;
+use psvmark::model::predict_folder::{BatchOutcome, predict_image};
+use psvmark::output_guard::{dataset_root, input_folders, refuse_input_folder};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -116,27 +116,6 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
 /// The folders layout files must never be written into (canonical): each input folder
 /// and its dataset's images, labels and masks, since `<stem>.json` files written into a
 /// folder of polygon labels would replace them.
-fn input_folders<'a>(inputs: impl Iterator<Item = &'a Path>) -> BTreeSet<PathBuf> {
-    inputs
-        .flat_map(|input| {
-            let root = dataset_root(input);
-            [input.to_path_buf(), root.join("labels"), root.join("masks"), root.join("images")]
-        })
-        .filter_map(|folder| folder.canonicalize().ok())
-        .collect()
-}
-
-/// The dataset folder whose splits apply: `input`, or the dataset above it when `input` is
-/// a dataset's `masks/` or `labels/` folder.
-fn dataset_root(input: &Path) -> PathBuf {
-    let inside_dataset = input.file_name().is_some_and(|name| name == "masks" || name == "labels")
-        && input.parent().is_some_and(|parent| parent.join("images").is_dir());
-    match input.parent() {
-        Some(parent) if inside_dataset => parent.to_path_buf(),
-        _ => input.to_path_buf(),
-    }
-}
-
 /// The slots and lanes of `stem`'s labels in `truth`, which must be the size of `mask`.
 fn labelled_layout(truth: &MaskFolder, stem: &str, mask: &GrayImage, classes: &ClassTable, cm_per_px: f64) -> anyhow::Result<SceneLayout> {
     anyhow::ensure!(truth.files.contains_key(stem), "{}: no labels for {stem}", truth.dir.display());

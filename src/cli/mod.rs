@@ -12,6 +12,7 @@ mod eval;
 mod infer;
 mod inference;
 mod layout;
+mod precision;
 mod progress;
 mod report;
 mod synth;
@@ -53,6 +54,8 @@ enum Command {
     Widen(widen::WidenArgs),
     /// Average the weights of checkpoints of one run (stochastic weight averaging), then calibrate the mean
     Average(average::AverageArgs),
+    /// Rewrite a checkpoint with its weights in f16 (half the file size, for shipping) or back in f32
+    Precision(precision::PrecisionArgs),
     /// Train the paper's comparison family with one short budget and print Table I-III style results
     Ablate(ablate::AblateArgs),
     /// Benchmark the report pipeline and the rasterizer on synthetic data
@@ -83,6 +86,7 @@ pub fn run() -> ExitCode {
         Command::Calibrate(args) => calibrate::run(args),
         Command::Widen(args) => widen::run(args),
         Command::Average(args) => average::run(args),
+        Command::Precision(args) => precision::run(args),
         Command::Ablate(args) => ablate::run(args),
         Command::Bench(args) => bench::run(args),
         Command::BenchModel(args) => bench_model::run(args),

@@ -5,7 +5,37 @@ use image::RgbImage;
 use std::path::Path;
 
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
-    Ok(image::open(path).map_err(|e| Error::image(path, e))?.to_rgb8())
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let format = image::guess_format(&bytes).map_err(|e| Error::image(path, e))?;
+    // The JPEG decoder fills a cut-off file's missing rows in silently.
+    if format == image::ImageFormat::Jpeg && !jpeg_is_complete(&bytes) {
+        return Err(Error::invalid(path, "truncated JPEG: its image data ends without an end-of-image marker"));
+    }
+    Ok(image::load_from_memory_with_format(&bytes, format).map_err(|e| Error::image(path, e))?.to_rgb8())
+}
+
+/// Whether a JPEG's first scan is followed by an end-of-image marker (FF D9). The segments
+/// before the scan are skipped by their lengths, since an EXIF thumbnail inside one has
+/// markers of its own; inside scan data an FF byte is always followed by 00 or a restart
+/// marker, so FF D9 there is the real end. Data after the marker (camera trailers) is allowed.
+fn jpeg_is_complete(bytes: &[u8]) -> bool {
+    const START_OF_SCAN: u8 = 0xDA;
+    const END_OF_IMAGE: u8 = 0xD9;
+    let mut at = 2; // past the start-of-image marker
+    loop {
+        // Markers may be padded with extra FF bytes.
+        while bytes.get(at) == Some(&0xFF) && bytes.get(at + 1) == Some(&0xFF) {
+            at += 1;
+        }
+        let (Some(&0xFF), Some(&marker)) = (bytes.get(at), bytes.get(at + 1)) else { return false };
+        let (Some(&high), Some(&low)) = (bytes.get(at + 2), bytes.get(at + 3)) else { return false };
+        let segment = 2 + usize::from(u16::from_be_bytes([high, low]));
+        if marker == START_OF_SCAN {
+            let scan = bytes.get(at + segment..).unwrap_or_default();
+            return scan.windows(2).any(|pair| pair == [0xFF, END_OF_IMAGE]);
+        }
+        at += segment;
+    }
 }
 
 #[cfg(test)]
@@ -23,5 +53,26 @@ mod tests {
         std::fs::write(&broken, b"\xFF\xD8 not really").unwrap();
         let err = read_rgb(&broken).unwrap_err().to_string();
         assert!(err.starts_with(&format!("{}: cannot decode image", broken.display())), "{err}");
+    }
+
+    #[test]
+    fn a_cut_off_jpeg_is_refused_and_a_trailer_after_the_end_is_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.jpg");
+        let image = RgbImage::from_fn(64, 48, |x, y| image::Rgb([(x * 4) as u8, (y * 5) as u8, 90]));
+        image.save(&path).unwrap();
+        let whole = std::fs::read(&path).unwrap();
+        assert_eq!(read_rgb(&path).unwrap().dimensions(), (64, 48));
+
+        std::fs::write(&path, [whole.as_slice(), b"camera trailer"].concat()).unwrap();
+        assert_eq!(read_rgb(&path).unwrap().dimensions(), (64, 48));
+
+        for cut in [whole.len() - 2, whole.len() / 2, 30] {
+            std::fs::write(&path, &whole[..cut]).unwrap();
+            let err = read_rgb(&path).unwrap_err().to_string();
+            assert!(err.contains("a.jpg") && err.contains("truncated JPEG"), "cut at {cut}: {err}");
+        }
+        std::fs::write(&path, b"").unwrap();
+        assert!(read_rgb(&path).unwrap_err().to_string().contains("a.jpg"));
     }
 }

@@ -49,6 +49,7 @@ pub struct LabelFile {
 pub struct Region {
     pub id: u64,
     pub class: String,
+    #[serde(deserialize_with = "points_of_two_numbers")]
     pub points: Vec<Point>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub note: Option<String>,
@@ -100,6 +101,20 @@ pub struct Review {
     pub extra: Map<String, Value>,
 }
 
+/// Points as `[x, y]` pairs. Read as lists first: serde_json reports a three-number point
+/// read straight into `[f64; 2]` as "trailing characters", as if the JSON were broken.
+fn points_of_two_numbers<'de, D: serde::Deserializer<'de>>(deserializer: D) -> Result<Vec<Point>, D::Error> {
+    let lists = Vec::<Vec<f64>>::deserialize(deserializer)?;
+    lists
+        .into_iter()
+        .enumerate()
+        .map(|(index, list)| match list[..] {
+            [x, y] => Ok([x, y]),
+            _ => Err(serde::de::Error::custom(format!("point {index} has {} numbers, expected 2 (x, y)", list.len()))),
+        })
+        .collect()
+}
+
 fn is_false(b: &bool) -> bool {
     !*b
 }
@@ -126,8 +141,7 @@ impl LabelFile {
     }
 
     pub fn parse(text: &str, path: &Path, classes: &ClassTable) -> Result<Self> {
-        let file: LabelFile = serde_json::from_str(text)
-            .map_err(|e| Error::Json { path: path.to_path_buf(), error: e })?;
+        let file: LabelFile = crate::formats::parse_json(text, path)?;
         file.validate(path, classes)?;
         Ok(file)
     }
@@ -153,7 +167,7 @@ impl LabelFile {
         }
         let mut ids = HashSet::new();
         for (index, region) in self.regions.iter().enumerate() {
-            let bad = |problem: String| Error::InvalidRegion { path: path.to_path_buf(), region: index, problem };
+            let bad = |problem: String| Error::InvalidRegion { path: path.to_path_buf(), list: "regions", index, id: Some(region.id), problem };
             match classes.index_of(&region.class) {
                 None | Some(0) => {
                     let known = classes.markings().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ");
@@ -312,6 +326,23 @@ mod tests {
     }
 
     #[test]
+    fn saving_again_keeps_every_digit_and_a_byte_order_mark_is_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.json");
+        let mut f = sample();
+        // Values whose shortest decimal form serde_json's fast float parser reads one unit off.
+        f.regions[0].points[0] = [191.04237403202202, 0.1 + 0.2];
+        f.save(&path).unwrap();
+        let first = std::fs::read_to_string(&path).unwrap();
+        LabelFile::load(&path, &classes()).unwrap().save(&path).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), first);
+        assert_eq!(LabelFile::load(&path, &classes()).unwrap().regions[0].points[0], [191.04237403202202, 0.1 + 0.2]);
+
+        std::fs::write(&path, format!("\u{feff}{first}")).unwrap();
+        assert_eq!(LabelFile::load(&path, &classes()).unwrap(), LabelFile::parse(&first, &path, &classes()).unwrap());
+    }
+
+    #[test]
     fn keeps_unknown_keys_at_every_level() {
         let text = r#"{"format":"psvmark.labels","version":1,"image":"a.png","width":4,"height":4,
             "project":{"site":"B2"},
@@ -331,15 +362,19 @@ mod tests {
             format!(r#"{{"format":"psvmark.labels","version":1,"image":"a.png","width":4,"height":4,"regions":[{regions}]}}"#)
         };
         let cases = [
-            (base(r#"{"id":1,"class":"white_solid","points":[[0,0],[1,1]]}"#), "region 0: polygon has 2 points"),
-            (base(r#"{"id":1,"class":"zebra","points":[[0,0],[1,1],[2,0]]}"#), "region 0: unknown class `zebra`"),
+            (base(r#"{"id":1,"class":"white_solid","points":[[0,0],[1,1]]}"#), "regions[0] (id 1): polygon has 2 points"),
+            (base(r#"{"id":1,"class":"zebra","points":[[0,0],[1,1],[2,0]]}"#), "regions[0] (id 1): unknown class `zebra`"),
             (base(r#"{"id":1,"class":"background","points":[[0,0],[1,1],[2,0]]}"#), "unknown class `background`"),
             (
                 base(r#"{"id":1,"class":"white_solid","points":[[0,0],[1,1],[2,0]]},{"id":1,"class":"white_solid","points":[[0,0],[1,1],[2,0]]}"#),
-                "region 1: duplicate region id 1",
+                "regions[1] (id 1): duplicate region id 1",
             ),
-            (base(r#"{"id":1,"class":"white_solid","points":[[0,0],[1,null],[2,0]]}"#), "invalid JSON"),
+            (base(r#"{"id":1,"class":"white_solid","points":[[0,0],[1,null],[2,0]]}"#), "does not fit the format"),
+            (base(r#"{"id":1,"class":"white_solid","points":[[0,0],[1,2,3],[2,0]]}"#), "does not fit the format: point 1 has 3 numbers, expected 2"),
+            (base("").replace(r#""width":4"#, r#""width":"4""#), "does not fit the format: invalid type"),
+            ("[]".to_string(), "does not fit the format"),
             ("{\"format\":".to_string(), "invalid JSON"),
+            ("{\"format\" \"x\"}".to_string(), "invalid JSON"),
             (base("").replace("\"version\":1", "\"version\":9"), "version 9 is not supported"),
             (base("").replace("psvmark.labels", "labelme"), "`format` is `labelme`"),
             (base("").replace("\"width\":4", "\"width\":4294967295"), "image size 4294967295x4 is larger than psvmark handles"),
@@ -365,7 +400,7 @@ mod tests {
         let mut f = sample();
         f.regions[1].points[2] = [f64::NAN, 3.0];
         let err = f.validate(Path::new("x.json"), &classes()).unwrap_err().to_string();
-        assert!(err.contains("region 1: point 2 is not a finite number"), "{err}");
+        assert!(err.contains("regions[1] (id 2): point 2 is not a finite number"), "{err}");
     }
 
     #[test]

@@ -47,7 +47,7 @@ fn polygon() -> String {
 
 pub fn read(path: &Path) -> Result<LabelMeFile> {
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-    serde_json::from_str(&text).map_err(|e| Error::Json { path: path.to_path_buf(), error: e })
+    super::parse_json(&text, path)
 }
 
 pub fn write(path: &Path, file: &LabelMeFile) -> Result<()> {
@@ -64,19 +64,25 @@ pub fn to_label_file(labelme: &LabelMeFile, image: String, path: &Path, classes:
     for (index, shape) in labelme.shapes.iter().enumerate() {
         let points = match shape.shape_type.as_str() {
             "polygon" => shape.points.clone(),
-            "rectangle" if shape.points.len() == 2 => {
-                let ([x0, y0], [x1, y1]) = (shape.points[0], shape.points[1]);
-                vec![[x0, y0], [x1, y0], [x1, y1], [x0, y1]]
-            }
-            other => {
-                return Err(Error::InvalidRegion { path: path.to_path_buf(), region: index, problem: format!("shape_type `{other}` cannot become a region (polygon and rectangle can)") });
-            }
+            "rectangle" => match shape.points[..] {
+                [[x0, y0], [x1, y1]] => vec![[x0, y0], [x1, y0], [x1, y1], [x0, y1]],
+                _ => return Err(shape_error(path, index, format!("a rectangle needs 2 corner points, this one has {}", shape.points.len()))),
+            },
+            other => return Err(shape_error(path, index, format!("shape_type `{other}` cannot become a region (polygon and rectangle can)"))),
         };
         file.push_region(shape.label.clone(), points);
         file.regions.last_mut().expect("just pushed").note = shape.description.clone().filter(|d| !d.is_empty());
     }
-    file.validate(path, classes)?;
+    // The regions are the shapes in order: name a problem by its place in `shapes`.
+    file.validate(path, classes).map_err(|error| match error {
+        Error::InvalidRegion { index, problem, .. } => shape_error(path, index, problem),
+        other => other,
+    })?;
     Ok(file)
+}
+
+fn shape_error(path: &Path, index: usize, problem: String) -> Error {
+    Error::InvalidRegion { path: path.to_path_buf(), list: "shapes", index, id: None, problem }
 }
 
 /// psvmark -> LabelMe; `image_path` is relative to the LabelMe file.
@@ -135,13 +141,17 @@ mod tests {
             "imagePath":"a.jpg","imageData":null,"imageHeight":10,"imageWidth":10}"#;
         let lm: LabelMeFile = serde_json::from_str(text).unwrap();
         let err = to_label_file(&lm, "a.jpg".into(), Path::new("a.json"), &classes).unwrap_err().to_string();
-        assert!(err.contains("a.json: region 1: shape_type `point`"), "{err}");
+        assert!(err.contains("a.json: shapes[1]: shape_type `point`"), "{err}");
         let mut only_rect = lm.clone();
         only_rect.shapes.truncate(1);
         let f = to_label_file(&only_rect, "a.jpg".into(), Path::new("a.json"), &classes).unwrap();
         assert_eq!(f.regions[0].points, vec![[1.0, 2.0], [5.0, 2.0], [5.0, 8.0], [1.0, 8.0]]);
+        let mut one_corner = only_rect.clone();
+        one_corner.shapes[0].points.truncate(1);
+        let err = to_label_file(&one_corner, "a.jpg".into(), Path::new("a.json"), &classes).unwrap_err().to_string();
+        assert!(err.contains("shapes[0]: a rectangle needs 2 corner points, this one has 1"), "{err}");
         only_rect.shapes[0].label = "cat".into();
         let err = to_label_file(&only_rect, "a.jpg".into(), Path::new("a.json"), &classes).unwrap_err().to_string();
-        assert!(err.contains("unknown class `cat`"), "{err}");
+        assert!(err.contains("shapes[0]: unknown class `cat`"), "{err}");
     }
 }

@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, ensure};
 use serde_json::{Value, json};
 
-use super::{config::ModelConfig, tensor_file::TensorFile, weights::KEY_METRICS};
+use super::{config::ModelConfig, precision::Precision, tensor_file::TensorFile, weights::KEY_METRICS};
 
 /// Writes the element-wise mean of the checkpoints `inputs` (at least two, one config) to
 /// `output`, atomically. The metadata is the first input's, except the metrics: they list
@@ -58,7 +58,7 @@ pub fn average_checkpoints(inputs: &[PathBuf], output: &Path) -> anyhow::Result<
         metrics["calibration"] = calibration;
     }
     mean.metadata.insert(KEY_METRICS.to_string(), metrics.to_string());
-    mean.write(output)
+    mean.write(output, Precision::F32)
 }
 
 #[cfg(test)]

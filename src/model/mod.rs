@@ -10,6 +10,7 @@ pub mod data;
 pub mod infer;
 pub mod loss;
 pub mod network;
+pub mod precision;
 pub mod predict_folder;
 pub mod tensor_file;
 pub mod train;

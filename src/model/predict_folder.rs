@@ -6,6 +6,7 @@ use crate::classes::ClassTable;
 use crate::formats::image_file::read_rgb;
 use crate::formats::mask_png::{write_mask, write_png};
 use crate::formats::overlay::overlay;
+use crate::output_guard::{input_folders, refuse_input_folder};
 use anyhow::Context;
 use image::{GrayImage, RgbImage};
 use std::collections::BTreeSet;
@@ -34,32 +35,6 @@ impl BatchOutcome {
     }
 }
 
-/// The folders masks must never be written into: each image folder (canonical), and the
-/// `labels/` and `masks/` beside a dataset's `images/` (the ground truth).
-fn input_folders(images: &[(String, PathBuf)]) -> BTreeSet<PathBuf> {
-    let image_folders: BTreeSet<PathBuf> = images.iter().filter_map(|(_, image)| image.parent()).map(Path::to_path_buf).collect();
-    let mut folders = BTreeSet::new();
-    for folder in image_folders.iter().filter_map(|folder| folder.canonicalize().ok()) {
-        if folder.file_name().is_some_and(|name| name == "images")
-            && let Some(root) = folder.parent()
-        {
-            folders.extend(["labels", "masks"].map(|sub| root.join(sub)));
-        }
-        folders.insert(folder);
-    }
-    folders
-}
-
-/// Refuses `out` when it is one of `inputs` (canonical folders): what is written there
-/// would replace what it is made from.
-pub fn refuse_input_folder(out: &Path, inputs: &BTreeSet<PathBuf>) -> anyhow::Result<()> {
-    let Ok(out) = out.canonicalize() else { return Ok(()) }; // not there yet: nothing to replace
-    if inputs.contains(&out) {
-        anyhow::bail!("{}: this folder holds the inputs (images, labels or masks); write the outputs elsewhere", out.display());
-    }
-    Ok(())
-}
-
 /// Predicts every `(stem, image path)` into `out/<stem>.png`, and into
 /// `overlays/<stem>.png` when given, skipping images that cannot be read. `on_image`
 /// runs after each image; returning `false` stops early (cancel).
@@ -71,7 +46,8 @@ pub fn predict_images(
     classes: &ClassTable,
     on_image: &mut dyn FnMut(&str) -> bool,
 ) -> anyhow::Result<BatchOutcome> {
-    let inputs = input_folders(images);
+    let image_folders: BTreeSet<&Path> = images.iter().filter_map(|(_, image)| image.parent()).collect();
+    let inputs = input_folders(image_folders);
     for dir in std::iter::once(out).chain(overlays) {
         refuse_input_folder(dir, &inputs)?;
     }

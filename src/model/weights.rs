@@ -2,7 +2,8 @@
 //! and training metrics.
 //!
 //! Tensor names are the module paths of [`SegmentationNet`] in PyTorch style (batch-norm
-//! `gamma`/`beta` written as `weight`/`bias`), all f32, for example:
+//! `gamma`/`beta` written as `weight`/`bias`), all f32 (or all f16 after `psvmark half`,
+//! widened to f32 as they are read), for example:
 //! `enc.0.conv1.conv.weight [8, 3, 3, 3]`, `enc.0.conv1.bn.{weight,bias,running_mean,running_var}`,
 //! `vh.vertical.0.conv.weight [c, c, k, 1]`, `vh.horizontal.0.conv.weight [c, c, 1, k]`,
 //! `vh.plain.*` (conv+ only), `up.{0-4}.{weight,bias}` (transposed convs, coarsest first),
@@ -23,7 +24,7 @@ use burn::{
 };
 use safetensors::SafeTensors;
 
-use super::{config::ModelConfig, network::SegmentationNet};
+use super::{config::ModelConfig, network::SegmentationNet, precision::widen_to_f32};
 use crate::classes::NUM_CLASSES;
 
 /// Identifies a psvmark checkpoint and its layout version.
@@ -104,7 +105,9 @@ pub(super) fn load_checkpoint_bytes(
     let load = || -> anyhow::Result<_> {
         let info = parse_info(&bytes)?;
         let mut model = SegmentationNet::new(&info.config, device);
-        let mut store = SafetensorsStore::from_bytes(Some(bytes.clone()))
+        let widened = widen_to_f32(path, &bytes)?;
+        refuse_non_finite(&widened)?;
+        let mut store = SafetensorsStore::from_bytes(Some(widened.into_owned()))
             .with_from_adapter(PyTorchToBurnAdapter)
             .allow_partial(true);
         let result = model
@@ -120,6 +123,17 @@ pub(super) fn load_checkpoint_bytes(
         Ok((model, info))
     };
     load().with_context(|| format!("cannot load checkpoint {}", path.display()))
+}
+
+/// A NaN or infinite weight makes every prediction background and every training step
+/// NaN; such a file is refused by name rather than loaded.
+fn refuse_non_finite(bytes: &[u8]) -> anyhow::Result<()> {
+    let parsed = SafeTensors::deserialize(bytes).map_err(|error| anyhow::anyhow!("not a complete safetensors file ({error:?})"))?;
+    for (name, view) in parsed.iter() {
+        let finite = view.data().chunks_exact(4).all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite());
+        ensure!(finite, "tensor {name} holds NaN or infinite values (saved from a run that diverged?)");
+    }
+    Ok(())
 }
 
 /// The first three items and how many more: a wrong config mismatches every tensor.
@@ -295,6 +309,22 @@ mod tests {
         );
         assert!(message.len() < 1000 && message.contains("more"), "a short message: {message}");
         assert!(load_checkpoint(&own, &Device::flex()).is_ok());
+    }
+
+    #[test]
+    fn a_checkpoint_with_a_nan_weight_is_refused_by_name() {
+        let dir = tempfile::tempdir().unwrap();
+        let (path, _) = saved(dir.path());
+        let bytes = std::fs::read(&path).unwrap();
+        let parsed = SafeTensors::deserialize(&bytes).unwrap();
+        let view = parsed.tensor("fuse.weight").unwrap();
+        // The tensor's data is a slice of the file: poison its first value in place.
+        let offset = view.data().as_ptr() as usize - bytes.as_ptr() as usize;
+        let mut poisoned = bytes.clone();
+        poisoned[offset..offset + 4].copy_from_slice(&f32::NAN.to_le_bytes());
+        std::fs::write(&path, poisoned).unwrap();
+        let message = format!("{:#}", load_checkpoint(&path, &Device::flex()).unwrap_err());
+        assert!(message.contains("model.safetensors") && message.contains("fuse.weight") && message.contains("NaN"), "{message}");
     }
 
     #[test]

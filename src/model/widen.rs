@@ -15,6 +15,7 @@ use anyhow::ensure;
 
 use super::{
     config::{ModelConfig, VhCombine},
+    precision::Precision,
     tensor_file::{Array, TensorFile},
     weights::KEY_CONFIG,
 };
@@ -100,7 +101,7 @@ pub fn widen_checkpoint(input: &Path, output: &Path, seed: u64) -> anyhow::Resul
     for (name, array) in &mut file.tensors {
         *array = widen_tensor(name, array, &mut rng);
     }
-    file.write(output)?;
+    file.write(output, Precision::F32)?;
     Ok(config)
 }
 

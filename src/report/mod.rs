@@ -241,6 +241,10 @@ pub fn write_files(
     predictions: &MaskFolder,
     classes: &ClassTable,
 ) -> crate::Result<()> {
+    let inputs = crate::output_guard::input_folders([labels.dir.as_path(), predictions.dir.as_path()]);
+    for path in [files.json, files.csv, files.markdown, files.html].into_iter().flatten() {
+        crate::output_guard::refuse_file_in_input_folder(path, &inputs)?;
+    }
     let html = files.html.map(|path| {
         let thumbnails: Vec<Thumbnail> = report
             .images
