@@ -208,6 +208,12 @@ fn layout_finds_slots_and_lanes_in_label_masks_and_names_bad_files() {
     assert!(stderr.contains("skipped") && stderr.contains("synth_000002.png"), "{output:?}");
     assert!(out.join("synth_000001.json").is_file() && out.join("synth_000003.json").is_file());
     assert!(!out.join("synth_000002.json").exists());
+    // So is a mask of another size than its image.
+    write_mask(&data.join("masks/synth_000003.png"), &image::GrayImage::new(64, 64)).unwrap();
+    let output = psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap()]).output().unwrap();
+    assert_eq!(output.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("synth_000003.png: is 64x64 but its image"), "{output:?}");
 }
 
 #[test]
@@ -262,7 +268,7 @@ fn report_fails_on_missing_mismatched_or_broken_files_unless_allowed() {
     assert_eq!(failed.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&failed.stderr);
     assert!(stderr.contains("synth_000003: no prediction"), "{stderr}");
-    assert!(stderr.contains("synth_000002: prediction") && stderr.contains("is 64x64 but the label is 128x128"), "{stderr}");
+    assert!(stderr.contains("synth_000002: prediction") && stderr.contains("is 64x64 but the label ") && stderr.contains("synth_000002.json is 128x128"), "{stderr}");
     assert!(stderr.contains("extra.png has no label"), "{stderr}");
     assert!(!out.exists(), "no report is written when files are missing");
 

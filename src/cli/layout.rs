@@ -211,6 +211,23 @@ impl MaskSource {
                         return Ok(None);
                     }
                 };
+                // Labels of another size than their image describe another picture: their
+                // slots would be drawn and measured in the wrong place.
+                if let Some(path) = image {
+                    match image::image_dimensions(path) {
+                        Ok(size) if size != mask.dimensions() => {
+                            let (width, height) = mask.dimensions();
+                            let problem = format!("is {width}x{height} but its image {} is {}x{}", path.display(), size.0, size.1);
+                            outcome.skipped.push(psvmark::Error::invalid(&folder.files[stem], problem));
+                            return Ok(None);
+                        }
+                        Ok(_) => {}
+                        Err(unreadable) => {
+                            outcome.skipped.push(psvmark::Error::image(path, unreadable));
+                            return Ok(None);
+                        }
+                    }
+                }
                 match image.filter(|_| for_overlay) {
                     Some(path) => Ok(outcome.read_image(path).map(|image| (mask, Some(image)))),
                     None => Ok(Some((mask, None))),

@@ -77,7 +77,8 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
     let status = args.status.map_or(String::new(), |status| format!(" with review status {status:?}"));
     anyhow::ensure!(
         report.summary.images > 0,
-        "no image was scored: {} labelled image(s){status} and {} skipped; nothing written",
+        "no image was scored: {} has {} labelled image(s){status} and {} were skipped; nothing written",
+        args.labels.display(),
         labels.files.len(),
         report.skipped.len()
     );

@@ -1,11 +1,12 @@
 use super::progress;
+use anyhow::Context;
 use clap::Args;
 use psvmark::ClassTable;
 use psvmark::model::backend::Backend;
 use psvmark::model::config::ModelConfig;
 use psvmark::model::data::DatasetSamples;
 use psvmark::model::loss::{Cost, LossKind};
-use psvmark::model::train::{LrSchedule, SampleSource, TrainEvent, TrainOptions, train};
+use psvmark::model::train::{LrSchedule, SampleSource, TrainEvent, TrainOptions, check_trainable, train};
 use psvmark::report::percent;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -70,6 +71,7 @@ fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
 
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let config = ModelConfig::from_json_file(&args.config)?;
+    check_trainable(&config).with_context(|| format!("{}", args.config.display()))?;
     let classes = ClassTable::for_dataset(&args.data)?;
     let train_set = DatasetSamples::split(&args.data, "train", &classes)?;
     let val_set = DatasetSamples::split(&args.data, "val", &classes)?;

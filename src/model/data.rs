@@ -63,16 +63,17 @@ impl SampleSource for DatasetSamples {
     fn load(&self, index: usize) -> anyhow::Result<(RgbImage, GrayImage)> {
         let sample = &self.items[index];
         let image = read_rgb(&sample.image)?;
-        let mask = match &sample.truth {
-            Truth::Polygons(path) => LabelFile::load(path, &self.classes)?.to_mask(&self.classes),
-            Truth::IndexMask(path) => read_mask(path)?,
+        let (mask, truth_path) = match &sample.truth {
+            Truth::Polygons(path) => (LabelFile::load(path, &self.classes)?.to_mask(&self.classes), path),
+            Truth::IndexMask(path) => (read_mask(path)?, path),
         };
         ensure!(
             image.dimensions() == mask.dimensions(),
-            "{}: image is {}x{} but its label is {}x{}",
+            "{}: image is {}x{} but its truth {} is {}x{}",
             sample.image.display(),
             image.width(),
             image.height(),
+            truth_path.display(),
             mask.width(),
             mask.height()
         );

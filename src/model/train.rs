@@ -167,6 +167,17 @@ struct ResumeState {
     best_miou: Option<f64>,
 }
 
+/// Whether `train` can train a model of `config`: a valid config predicting the PSV classes.
+pub fn check_trainable(config: &ModelConfig) -> anyhow::Result<()> {
+    config.validate()?;
+    ensure!(
+        config.num_classes == NUM_CLASSES,
+        "num_classes is {}, training needs {NUM_CLASSES} (the PSV class table)",
+        config.num_classes
+    );
+    Ok(())
+}
+
 pub fn train(
     config: &ModelConfig,
     options: &TrainOptions,
@@ -174,11 +185,7 @@ pub fn train(
     val: &dyn SampleSource,
     on_event: &mut dyn FnMut(TrainEvent),
 ) -> anyhow::Result<TrainSummary> {
-    config.validate()?;
-    ensure!(
-        config.num_classes == NUM_CLASSES,
-        "training needs num_classes = {NUM_CLASSES} (the PSV class table)"
-    );
+    check_trainable(config)?;
     ensure!(!train.is_empty(), "the training set is empty");
     ensure!(options.batch_size > 0, "batch_size must be at least 1");
     ensure!(options.epochs > 0, "the number of epochs must be at least 1");

@@ -15,6 +15,7 @@
 //! `psvmark.class_table` and `psvmark.metrics` (JSON strings given by the caller), plus burn's
 //! own `format`, `producer` and `version`.
 
+use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, bail, ensure};
@@ -107,6 +108,7 @@ pub(super) fn load_checkpoint_bytes(
         let mut model = SegmentationNet::new(&info.config, device);
         let widened = widen_to_f32(path, &bytes)?;
         refuse_non_finite(&widened)?;
+        check_tensors_match(&tensor_shapes(&widened)?, &tensor_shapes(&checkpoint_bytes(&model)?)?)?;
         let mut store = SafetensorsStore::from_bytes(Some(widened.into_owned()))
             .with_from_adapter(PyTorchToBurnAdapter)
             .allow_partial(true);
@@ -114,12 +116,6 @@ pub(super) fn load_checkpoint_bytes(
             .load_from(&mut store)
             .map_err(|error| anyhow::anyhow!("{error}"))?;
         ensure!(result.errors.is_empty(), "bad tensors: {}", first_few(&result.errors));
-        ensure!(
-            result.missing.is_empty() && result.unused.is_empty(),
-            "tensors do not match its model config: missing {}, unexpected {}",
-            first_few(&result.missing.iter().map(|(name, _)| name).collect::<Vec<_>>()),
-            first_few(&result.unused),
-        );
         Ok((model, info))
     };
     load().with_context(|| format!("cannot load checkpoint {}", path.display()))
@@ -136,9 +132,48 @@ fn refuse_non_finite(bytes: &[u8]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `model`'s tensors as a checkpoint file holds them (PyTorch-style names), without metadata.
+fn checkpoint_bytes(model: &SegmentationNet) -> anyhow::Result<Vec<u8>> {
+    let mut store = SafetensorsStore::from_bytes(None).with_to_adapter(BurnToPyTorchAdapter);
+    model.save_into(&mut store).map_err(|error| anyhow::anyhow!("{error}"))?;
+    store.get_bytes().map_err(|error| anyhow::anyhow!("{error}"))
+}
+
+/// Each tensor's shape by name.
+fn tensor_shapes(bytes: &[u8]) -> anyhow::Result<BTreeMap<String, Vec<usize>>> {
+    let parsed = SafeTensors::deserialize(bytes).map_err(|error| anyhow::anyhow!("not a complete safetensors file ({error:?})"))?;
+    Ok(parsed.iter().map(|(name, view)| (name.to_string(), view.shape().to_vec())).collect())
+}
+
+/// The file's tensors must be the config's, by name and shape: checked before burn loads
+/// them, so that a mismatch reads in the names a PyTorch user sees in the file.
+fn check_tensors_match(file: &BTreeMap<String, Vec<usize>>, config: &BTreeMap<String, Vec<usize>>) -> anyhow::Result<()> {
+    let missing: Vec<&String> = config.keys().filter(|name| !file.contains_key(*name)).collect();
+    let unexpected: Vec<&String> = file.keys().filter(|name| !config.contains_key(*name)).collect();
+    let reshaped: Vec<String> = file
+        .iter()
+        .filter_map(|(name, shape)| {
+            let wanted = config.get(name)?;
+            (wanted != shape).then(|| format!("{name} is {shape:?}, the config makes it {wanted:?}"))
+        })
+        .collect();
+    let mut problems = Vec::new();
+    if !missing.is_empty() {
+        problems.push(format!("missing {}", first_few(&missing)));
+    }
+    if !unexpected.is_empty() {
+        problems.push(format!("unexpected {}", first_few(&unexpected)));
+    }
+    if !reshaped.is_empty() {
+        problems.push(first_few(&reshaped));
+    }
+    ensure!(problems.is_empty(), "tensors do not match its model config: {}", problems.join("; "));
+    Ok(())
+}
+
 /// The first three items and how many more: a wrong config mismatches every tensor.
-fn first_few<T: std::fmt::Debug>(items: &[T]) -> String {
-    let shown: Vec<String> = items.iter().take(3).map(|item| format!("{item:?}")).collect();
+fn first_few<T: std::fmt::Display>(items: &[T]) -> String {
+    let shown: Vec<String> = items.iter().take(3).map(|item| item.to_string()).collect();
     match items.len() {
         0 => "none".to_string(),
         n if n > 3 => format!("{} and {} more", shown.join(", "), n - 3),
@@ -309,6 +344,32 @@ mod tests {
         );
         assert!(message.len() < 1000 && message.contains("more"), "a short message: {message}");
         assert!(load_checkpoint(&own, &Device::flex()).is_ok());
+    }
+
+    #[test]
+    fn a_tensor_of_another_shape_or_name_is_named_as_the_file_names_it() {
+        let dir = tempfile::tempdir().unwrap();
+        let (path, _) = saved(dir.path());
+        let bytes = std::fs::read(&path).unwrap();
+        let parsed = SafeTensors::deserialize(&bytes).unwrap();
+        let (_, header) = SafeTensors::read_metadata(&bytes).unwrap();
+        let mut tensors: Vec<(String, Vec<usize>, Vec<u8>)> =
+            parsed.iter().map(|(name, view)| (name.to_string(), view.shape().to_vec(), view.data().to_vec())).collect();
+        let rewrite = |tensors: &[(String, Vec<usize>, Vec<u8>)]| {
+            let views = tensors.iter().map(|(name, shape, data)| (name.clone(), safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), data).unwrap()));
+            std::fs::write(&path, safetensors::serialize(views, header.metadata().clone()).unwrap()).unwrap();
+            format!("{:#}", load_checkpoint(&path, &Device::flex()).unwrap_err())
+        };
+        let fuse = tensors.iter().position(|(name, ..)| name == "fuse.weight").unwrap();
+        let shape = tensors[fuse].1.clone();
+        tensors[fuse].1 = vec![shape.iter().product::<usize>(), 1, 1, 1];
+        let message = rewrite(&tensors);
+        assert!(message.contains(&format!("fuse.weight is [{}, 1, 1, 1], the config makes it {shape:?}", shape.iter().product::<usize>())), "{message}");
+        tensors[fuse].1 = shape;
+        let bias = tensors.iter().position(|(name, ..)| name == "enc.0.conv1.bn.bias").unwrap();
+        tensors[bias].0 = "enc.0.conv1.bn.beta".into();
+        let message = rewrite(&tensors);
+        assert!(message.contains("missing enc.0.conv1.bn.bias; unexpected enc.0.conv1.bn.beta"), "{message}");
     }
 
     #[test]

@@ -160,10 +160,11 @@ fn score_image(
     let pred = predictions.load(stem, classes).map_err(|e| e.to_string())?;
     if label.dimensions() != pred.dimensions() {
         return Err(format!(
-            "prediction {} is {}x{} but the label is {}x{} (predictions are never resized)",
+            "prediction {} is {}x{} but the label {} is {}x{} (predictions are never resized)",
             predictions.files[stem].display(),
             pred.width(),
             pred.height(),
+            labels.files[stem].display(),
             label.width(),
             label.height()
         ));
