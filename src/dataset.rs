@@ -7,7 +7,7 @@ use crate::error::{Error, Result};
 use crate::formats::label_file::{LabelFile, ReviewStatus};
 use crate::formats::mask_png::read_mask;
 use image::GrayImage;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 pub const IMAGE_EXTENSIONS: [&str; 3] = ["png", "jpg", "jpeg"];
@@ -80,19 +80,36 @@ impl Dataset {
     }
 
     /// Stems of a split from `splits/<name>.txt`, or `None` when the file is absent.
+    /// A stem in two of train, val and test is an error: a score on it would measure
+    /// what the model was trained on or chosen by.
     pub fn split(&self, name: &str) -> Result<Option<Vec<String>>> {
-        let path = self.root.join("splits").join(format!("{name}.txt"));
-        if !path.exists() {
-            return Ok(None);
-        }
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
-        let stems: Vec<String> = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect();
+        let Some((path, stems)) = self.split_file(name)? else { return Ok(None) };
         let missing: Vec<&str> = stems.iter().filter(|s| !self.images.contains_key(*s)).map(String::as_str).collect();
         if let Some(first) = missing.first() {
             let more = if missing.len() > 1 { format!(" and {} more", missing.len() - 1) } else { String::new() };
             return Err(Error::invalid(&path, format!("lists `{first}`{more}, with no image in images/")));
         }
+        if SPLITS.contains(&name) {
+            for other in SPLITS.iter().filter(|other| **other != name) {
+                let Some((other_path, other_stems)) = self.split_file(other)? else { continue };
+                let other_stems: BTreeSet<&String> = other_stems.iter().collect();
+                if let Some(shared) = stems.iter().find(|stem| other_stems.contains(stem)) {
+                    return Err(Error::invalid(&path, format!("lists `{shared}`, which {} lists too; a scene belongs to one split", other_path.display())));
+                }
+            }
+        }
         Ok(Some(stems))
+    }
+
+    /// The stems `splits/<name>.txt` lists and its path, or `None` when it is absent.
+    fn split_file(&self, name: &str) -> Result<Option<(PathBuf, Vec<String>)>> {
+        let path = self.root.join("splits").join(format!("{name}.txt"));
+        if !path.exists() {
+            return Ok(None);
+        }
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let stems = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect();
+        Ok(Some((path, stems)))
     }
 
     /// Stems of `name` from `splits/`, each with an image, or the paper's 6:1:3 split of the
@@ -277,5 +294,16 @@ mod tests {
         std::fs::write(dir.path().join("splits/test.txt"), "a\nghost\nb\nghost2\n").unwrap();
         let error = Dataset::open(dir.path()).unwrap().split("test").unwrap_err().to_string();
         assert!(error.contains("test.txt: lists `ghost` and 1 more, with no image"), "{error}");
+
+        // A scene in two splits is refused from either side.
+        std::fs::write(dir.path().join("splits/test.txt"), "b\n").unwrap();
+        std::fs::write(dir.path().join("splits/val.txt"), "a\nb\n").unwrap();
+        let dataset = Dataset::open(dir.path()).unwrap();
+        for (split, other) in [("test", "val.txt"), ("val", "test.txt")] {
+            let error = dataset.split(split).unwrap_err().to_string();
+            assert!(error.contains(&format!("{split}.txt: lists `b`, which")) && error.contains(other), "{error}");
+        }
+        std::fs::write(dir.path().join("splits/val.txt"), "a\n").unwrap();
+        assert_eq!(Dataset::open(dir.path()).unwrap().split("val").unwrap(), Some(vec!["a".to_string()]));
     }
 }

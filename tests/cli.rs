@@ -180,6 +180,8 @@ fn layout_finds_slots_and_lanes_in_label_masks_and_names_bad_files() {
     // Scored against the labels' own slots and lanes, on the dataset's test split (its
     // splits apply to its masks/ folder too): a perfect score.
     std::fs::write(data.join("splits/test.txt"), "synth_000001\nsynth_000004\n").unwrap();
+    std::fs::write(data.join("splits/train.txt"), "synth_000000\nsynth_000002\nsynth_000003\n").unwrap();
+    std::fs::write(data.join("splits/val.txt"), "synth_000005\n").unwrap();
     let score = dir.path().join("score.json");
     let stdout = stdout_of(psvmark().args(["layout", "--masks", data.join("masks").to_str().unwrap(), "--truth", data.to_str().unwrap(), "--split", "test"]).args(["--out", out.to_str().unwrap(), "--score-out", score.to_str().unwrap()]));
     assert!(stdout.contains("| slots |") && stdout.contains("| white_dashed |"), "{stdout}");

@@ -139,6 +139,8 @@ fn train_infer_eval_resume_end_to_end() {
     psvmark().args(["eval", "--model", arg(&calibrated), "--data", arg(&data), "--out", arg(&report)]).assert().success();
     let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&dir.path().join("nowhere")), "--out", arg(&calibrated)]));
     assert!(err.contains("nowhere"), "{err}");
+    let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(dir.path())]));
+    assert!(err.contains("is a folder"), "{err}");
 }
 
 #[test]
@@ -207,6 +209,17 @@ fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
         assert!(err.contains(flag), "{err}");
     }
     assert!(!dir.path().join("r").exists(), "a refused run leaves no folder");
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r")), "--resume"]));
+    assert!(err.contains("nothing to resume"), "{err}");
+    assert!(!dir.path().join("r").exists(), "nor does a resume of nothing");
+    // A broken training label is found before the first step, not when the epoch reaches it.
+    let label = data.join("labels/synth_000001.json");
+    let original = std::fs::read(&label).unwrap();
+    std::fs::write(&label, b"{\"format\": ").unwrap();
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r")), "--max-steps", "1"]));
+    assert!(err.contains("training sample") && err.contains("synth_000001.json: invalid JSON"), "{err}");
+    assert!(!dir.path().join("r").exists());
+    std::fs::write(&label, original).unwrap();
 
     // A broken image is named: `infer` skips it and writes the others (exit code 1), `eval`
     // writes no report, since a score without it would pass for the split's.
@@ -223,7 +236,9 @@ fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
     assert_eq!(std::fs::read_dir(&pred).unwrap().count(), 19);
     assert!(!pred.join("synth_000018.png").exists());
     let report = dir.path().join("e.json");
-    let err = stderr_of(psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--split", "all", "--no-mirror", "--out", arg(&report)]));
+    let output = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--split", "all", "--no-mirror", "--out", arg(&report)]).output().unwrap();
+    assert_eq!(output.status.code(), Some(1), "an unreadable input file, as in report: {output:?}");
+    let err = String::from_utf8_lossy(&output.stderr);
     assert!(err.contains("synth_000018.png") && err.contains("no report written"), "{err}");
     assert!(!report.exists());
 

@@ -30,6 +30,8 @@ pub struct CalibrateArgs {
 }
 
 pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
+    // Found now rather than when the checkpoint is written, after the whole sweep.
+    anyhow::ensure!(!args.out.is_dir(), "{}: is a folder; --out names the checkpoint file to write", args.out.display());
     let model_path = args.model.clone().unwrap_or_else(default_model_path);
     let device = args.inference.backend.device();
     let (model, info) = load_checkpoint(&model_path, &device)?;

@@ -52,7 +52,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     // A score over fewer images than the split would pass for the split's score.
     if !outcome.skipped.is_empty() {
         let listed: Vec<String> = outcome.skipped.iter().map(|e| format!("\n  {e}")).collect();
-        anyhow::bail!("{} image(s) of the {} split could not be read; no report written:{}", outcome.skipped.len(), args.split, listed.concat());
+        eprintln!("error: {} image(s) of the {} split could not be read; no report written:{}", outcome.skipped.len(), args.split, listed.concat());
+        return Ok(ExitCode::from(1));
     }
 
     // Only the masks just written: a reused --pred-out may hold older ones.

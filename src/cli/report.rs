@@ -74,7 +74,7 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
     for skipped in &report.skipped {
         eprintln!("skipped {}: {}", skipped.stem, skipped.problem);
     }
-    let status = args.status.map_or(String::new(), |status| format!(" with review status {status:?}"));
+    let status = args.status.map_or(String::new(), |status| format!(" with review status {}", status.name()));
     anyhow::ensure!(
         report.summary.images > 0,
         "no image was scored: {} has {} labelled image(s){status} and {} were skipped; nothing written",

@@ -74,15 +74,24 @@ pub enum ReviewStatus {
     Rejected,
 }
 
+impl ReviewStatus {
+    /// The status as label files and the command line spell it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Unreviewed => "unreviewed",
+            Self::Accepted => "accepted",
+            Self::Rejected => "rejected",
+        }
+    }
+}
+
 impl std::str::FromStr for ReviewStatus {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "unreviewed" => Ok(Self::Unreviewed),
-            "accepted" => Ok(Self::Accepted),
-            "rejected" => Ok(Self::Rejected),
-            other => Err(format!("unknown review status `{other}` (expected unreviewed, accepted or rejected)")),
-        }
+        [Self::Unreviewed, Self::Accepted, Self::Rejected]
+            .into_iter()
+            .find(|status| status.name() == s)
+            .ok_or_else(|| format!("unknown review status `{s}` (expected unreviewed, accepted or rejected)"))
     }
 }
 

@@ -20,7 +20,20 @@ pub fn read_mask(path: &Path) -> Result<GrayImage> {
     let mut reader = decoder.read_info().map_err(undecodable)?;
     let (color, depth) = reader.output_color_type();
     if !matches!(color, png::ColorType::Grayscale | png::ColorType::Indexed) || depth != png::BitDepth::Eight {
-        return Err(Error::invalid(path, format!("expected an 8-bit single-channel index mask, found {color:?} at {depth:?} bits")));
+        let channels = match color {
+            png::ColorType::Grayscale | png::ColorType::Indexed => "single-channel",
+            png::ColorType::GrayscaleAlpha => "grey + alpha",
+            png::ColorType::Rgb => "RGB",
+            png::ColorType::Rgba => "RGBA",
+        };
+        let bits = match depth {
+            png::BitDepth::One => 1,
+            png::BitDepth::Two => 2,
+            png::BitDepth::Four => 4,
+            png::BitDepth::Eight => 8,
+            png::BitDepth::Sixteen => 16,
+        };
+        return Err(Error::invalid(path, format!("expected an 8-bit single-channel index mask, found {bits}-bit {channels}")));
     }
     let size = reader.output_buffer_size().ok_or_else(|| Error::invalid(path, "image too large"))?;
     let mut buffer = vec![0; size];
@@ -70,7 +83,7 @@ mod tests {
 
         let rgb = dir.path().join("rgb.png");
         write_png(&rgb, &DynamicImage::new_rgb8(2, 2)).unwrap();
-        assert!(read_mask(&rgb).unwrap_err().to_string().contains("8-bit single-channel"));
+        assert!(read_mask(&rgb).unwrap_err().to_string().contains("8-bit single-channel index mask, found 8-bit RGB"));
 
         let truncated = dir.path().join("truncated.png");
         write_mask(&path, &GrayImage::new(64, 64)).unwrap();

@@ -192,9 +192,12 @@ pub fn train(
     // Before any data is read: a device that is refused needs no validation samples.
     let base_device = options.backend.device();
     super::backend::check_long_reductions(&base_device)?;
-    // A broken validation sample would otherwise surface only after a whole epoch.
-    for index in 0..val.len() {
-        load_sample(val, index, "validation")?;
+    // A broken sample would otherwise surface mid-epoch (training) or after a whole epoch
+    // (validation), hours into a run. Reading them all costs about as much as a few steps.
+    for (source, role) in [(train, "training"), (val, "validation")] {
+        for index in 0..source.len() {
+            load_sample(source, index, role)?;
+        }
     }
 
     base_device.seed(options.seed);
@@ -205,9 +208,12 @@ pub fn train(
         ensure!(info.config == *config, "{}: its model config differs from the one being trained", path.display());
         model = initial;
     }
-    // Created once the inputs are known to be good, so a failed start leaves no empty run.
-    std::fs::create_dir_all(resume_dir(&options.out_dir))
-        .with_context(|| format!("cannot create output folder {}", options.out_dir.display()))?;
+    // Created once the inputs are known to be good, so a failed start leaves no empty run;
+    // a resumed run has it already (and without it there is nothing to resume).
+    if !options.resume {
+        std::fs::create_dir_all(resume_dir(&options.out_dir))
+            .with_context(|| format!("cannot create output folder {}", options.out_dir.display()))?;
+    }
     let mut optimizer = AdamConfig::new().init();
     let mut summary = TrainSummary {
         epochs_completed: 0,
