@@ -86,7 +86,7 @@ mod tests {
 
     #[test]
     fn f16_round_trip_is_within_its_rounding_and_f32_is_exact() {
-        let values = [0.0, 1.0, -2.5, 1e-3, 3.14159, 1e-6, 60000.0];
+        let values = [0.0, 1.0, -2.5, 1e-3, 2.71, 1e-6, 60000.0];
         let exact = decode(Dtype::F32, &Precision::F32.encode("t", &values).unwrap()).unwrap();
         assert_eq!(exact, values);
         let halved = decode(Dtype::F16, &Precision::F16.encode("t", &values).unwrap()).unwrap();
