@@ -4,7 +4,6 @@
 //! f16 file is widened to f32 as it is read, so precision only affects the file.
 
 use std::borrow::Cow;
-use std::path::Path;
 
 use anyhow::{bail, ensure};
 use half::{bf16, f16};
@@ -54,19 +53,18 @@ pub fn decode(dtype: Dtype, data: &[u8]) -> Option<Vec<f32>> {
 }
 
 /// A safetensors file with every half-precision tensor widened to f32 and its metadata
-/// kept; a file that is all f32 is returned as it is, without a copy.
-pub fn widen_to_f32<'a>(path: &Path, bytes: &'a [u8]) -> anyhow::Result<Cow<'a, [u8]>> {
-    let parsed = SafeTensors::deserialize(bytes)
-        .map_err(|error| anyhow::anyhow!("{}: not a complete safetensors file ({error:?})", path.display()))?;
+/// kept; a file that is all f32 is returned as it is, without a copy. Errors do not name
+/// the file: the caller's context does.
+pub fn widen_to_f32(bytes: &[u8]) -> anyhow::Result<Cow<'_, [u8]>> {
+    let parsed = SafeTensors::deserialize(bytes).map_err(|error| anyhow::anyhow!("not a complete safetensors file ({error:?})"))?;
     if parsed.iter().all(|(_, view)| view.dtype() == Dtype::F32) {
         return Ok(Cow::Borrowed(bytes));
     }
-    let (_, header) = SafeTensors::read_metadata(bytes)
-        .map_err(|error| anyhow::anyhow!("{}: unreadable header ({error:?})", path.display()))?;
+    let (_, header) = SafeTensors::read_metadata(bytes).map_err(|error| anyhow::anyhow!("unreadable header ({error:?})"))?;
     let mut widened = Vec::new();
     for (name, view) in parsed.iter() {
         let Some(values) = decode(view.dtype(), view.data()) else {
-            bail!("{}: tensor {name} is {:?}; a checkpoint holds f32 or f16 tensors", path.display(), view.dtype());
+            bail!("tensor {name} is {:?}; a checkpoint holds f32 or f16 tensors", view.dtype());
         };
         widened.push((name, view.shape().to_vec(), Precision::F32.encode(name, &values)?));
     }
@@ -74,9 +72,8 @@ pub fn widen_to_f32<'a>(path: &Path, bytes: &'a [u8]) -> anyhow::Result<Cow<'a, 
         .iter()
         .map(|(name, shape, data)| Ok((*name, TensorView::new(Dtype::F32, shape.clone(), data)?)))
         .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()
-        .map_err(|error| anyhow::anyhow!("{}: {error:?}", path.display()))?;
-    let serialized = safetensors::serialize(views, header.metadata().clone())
-        .map_err(|error| anyhow::anyhow!("{}: {error:?}", path.display()))?;
+        .map_err(|error| anyhow::anyhow!("{error:?}"))?;
+    let serialized = safetensors::serialize(views, header.metadata().clone()).map_err(|error| anyhow::anyhow!("{error:?}"))?;
     Ok(Cow::Owned(serialized))
 }
 
@@ -121,12 +118,11 @@ mod tests {
 
     #[test]
     fn widening_keeps_f32_files_as_they_are_and_converts_f16_ones() {
-        let path = Path::new("model.safetensors");
         let f32_file = file(Dtype::F32, &Precision::F32.encode("w", &[0.5, 2.0]).unwrap());
-        assert!(matches!(widen_to_f32(path, &f32_file).unwrap(), Cow::Borrowed(_)));
+        assert!(matches!(widen_to_f32(&f32_file).unwrap(), Cow::Borrowed(_)));
 
         let f16_file = file(Dtype::F16, &Precision::F16.encode("w", &[0.5, 2.0]).unwrap());
-        let widened = widen_to_f32(path, &f16_file).unwrap();
+        let widened = widen_to_f32(&f16_file).unwrap();
         let parsed = SafeTensors::deserialize(&widened).unwrap();
         let view = parsed.tensor("w").unwrap();
         assert_eq!(view.dtype(), Dtype::F32);
@@ -135,7 +131,7 @@ mod tests {
         assert_eq!(header.metadata().as_ref().unwrap()["psvmark.format"], "x", "metadata kept");
 
         let int_file = file(Dtype::I32, &[0; 8]);
-        let message = widen_to_f32(path, &int_file).map(|_| ()).unwrap_err().to_string();
-        assert!(message.contains("model.safetensors") && message.contains("I32"), "{message}");
+        let message = widen_to_f32(&int_file).map(|_| ()).unwrap_err().to_string();
+        assert!(message.contains("tensor w is I32"), "{message}");
     }
 }

@@ -106,7 +106,7 @@ pub(super) fn load_checkpoint_bytes(
     let load = || -> anyhow::Result<_> {
         let info = parse_info(&bytes)?;
         let mut model = SegmentationNet::new(&info.config, device);
-        let widened = widen_to_f32(path, &bytes)?;
+        let widened = widen_to_f32(&bytes)?;
         refuse_non_finite(&widened)?;
         check_tensors_match(&tensor_shapes(&widened)?, &tensor_shapes(&checkpoint_bytes(&model)?)?)?;
         let mut store = SafetensorsStore::from_bytes(Some(widened.into_owned()))
