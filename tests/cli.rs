@@ -325,6 +325,15 @@ fn report_can_restrict_itself_to_accepted_images() {
     let report = read_json(&out);
     assert_eq!(report["summary"]["images"], 1);
     assert_eq!(report["images"][0]["stem"], "synth_000001");
+    // An image that is not scored needs no prediction.
+    let predictions = dir.path().join("some_predictions");
+    std::fs::create_dir(&predictions).unwrap();
+    std::fs::copy(data.join("masks/synth_000001.png"), predictions.join("synth_000001.png")).unwrap();
+    psvmark()
+        .args(["report", "--labels", data.to_str().unwrap(), "--pred", predictions.to_str().unwrap(), "--out", out.to_str().unwrap(), "--status", "accepted"])
+        .assert()
+        .success();
+    assert_eq!(read_json(&out)["skipped"].as_array().map_or(0, Vec::len), 0);
 }
 
 /// IoU of every connected region of `original` against the same pixels in `back`.

@@ -219,6 +219,9 @@ fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
     let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r")), "--max-steps", "1"]));
     assert!(err.contains("training sample") && err.contains("synth_000001.json: invalid JSON"), "{err}");
     assert!(!dir.path().join("r").exists());
+    let output = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--split", "all", "--no-mirror", "--out", arg(&dir.path().join("e.json"))]).output().unwrap();
+    assert_eq!(output.status.code(), Some(1), "a label that cannot be read cannot be scored: {output:?}");
+    assert!(String::from_utf8_lossy(&output.stderr).contains("synth_000001.json: invalid JSON"), "{output:?}");
     std::fs::write(&label, original).unwrap();
 
     // A broken image is named: `infer` skips it and writes the others (exit code 1), `eval`
@@ -277,4 +280,23 @@ fn shipped_config_file_matches_the_default_model() {
     let info = psvmark::model::weights::read_checkpoint_info(&model).unwrap();
     let shipped = psvmark::model::config::ModelConfig::from_json_file(model.with_extension("json")).unwrap();
     assert_eq!(info.config, shipped, "assets/models/default.json is the default model's config");
+}
+
+#[test]
+fn ablate_trains_the_family_and_prints_the_papers_tables_from_any_folder() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, _) = setup(dir.path());
+    let out = dir.path().join("ablation");
+    // From another working folder: the default base config is built in, not a relative path.
+    let output = psvmark()
+        .current_dir(dir.path())
+        .args(["ablate", "--data", arg(&data), "--out", arg(&out), "--steps", "1", "--batch", "1", "--crop", "64", "--test-images", "2"])
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{output:?}");
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    for row in ["v3h3", "v11h11", "conv+", "concat", "FCN", "FCCN", "HFCN"] {
+        assert!(stdout.contains(&format!("| {row} |")), "{row} missing from {stdout}");
+    }
+    assert!(out.join("ablation.md").is_file());
 }

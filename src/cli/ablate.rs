@@ -22,14 +22,17 @@ pub struct AblateArgs {
     /// Run folder (one sub-folder per variant) and ablation.md
     #[arg(long)]
     out: PathBuf,
-    /// Base config the variants are derived from (width, input scale)
-    #[arg(long, default_value = "configs/compact.json")]
-    config: PathBuf,
+    /// Base config the variants are derived from (width, input scale); default: the
+    /// compact net of configs/compact.json, built in so the command runs from any folder
+    #[arg(long)]
+    config: Option<PathBuf>,
     /// Optimisation steps per variant (the fixed budget)
     #[arg(long, default_value_t = 300)]
     steps: usize,
+    /// Batch size of every variant's training
     #[arg(long, default_value_t = 4)]
     batch: usize,
+    /// Learning rate of every variant's training (constant)
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
     /// Training crop at full resolution
@@ -63,8 +66,14 @@ fn variants(base: &ModelConfig) -> (Vec<Variant>, Vec<Vec<String>>) {
     (all, vec![table_i, table_ii, table_iii])
 }
 
+/// The compact net (width 0.125), the default base of the ablation.
+const COMPACT_CONFIG: &str = include_str!("../../configs/compact.json");
+
 pub fn run(args: AblateArgs) -> anyhow::Result<ExitCode> {
-    let base = ModelConfig::from_json_file(&args.config)?;
+    let base = match &args.config {
+        Some(path) => ModelConfig::from_json_file(path)?,
+        None => ModelConfig::from_json_str(COMPACT_CONFIG)?,
+    };
     let classes = ClassTable::for_dataset(&args.data)?;
     let dataset = Dataset::open(&args.data)?;
     let train_set = DatasetSamples::new(&dataset, &dataset.split_or_default("train")?, &classes)?;

@@ -30,9 +30,10 @@ pub struct BenchModelArgs {
     /// Timed runs per measurement (median reported, after one warm-up)
     #[arg(long, default_value_t = 5, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     runs: usize,
-    /// Training-step batch size and crop (full-resolution pixels)
+    /// Training-step batch size
     #[arg(long, default_value_t = 4, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
     batch: usize,
+    /// Training-step crop side (full-resolution pixels)
     #[arg(long, default_value_t = 512, value_parser = clap::value_parser!(u32).range(32..))]
     crop: u32,
     /// Backends to time, comma-separated: flex, ndarray, or wgpu / cuda in a build with that feature

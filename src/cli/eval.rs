@@ -39,7 +39,11 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
 
     let mut labels = MaskFolder::open(&args.data)?;
     labels.files.retain(|stem, _| stems.contains(stem));
-    check_image_sizes(&images, &labels, &classes)?;
+    // A label that cannot be read, or is not its image's size, cannot be scored: exit code 1.
+    if let Err(unscorable) = check_image_sizes(&images, &labels, &classes) {
+        eprintln!("error: {unscorable:#}");
+        return Ok(ExitCode::from(1));
+    }
 
     let temp = tempfile::tempdir()?;
     let pred_dir = args.pred_out.clone().unwrap_or_else(|| temp.path().to_path_buf());
@@ -59,7 +63,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     // Only the masks just written: a reused --pred-out may hold older ones.
     let mut predictions = MaskFolder::open_as(&pred_dir, MaskKind::IndexMasks)?;
     predictions.files.retain(|stem, _| stems.contains(stem));
-    let report = report::evaluate(&labels, &predictions, &classes, &ReportOptions::default(), &|| {})?;
+    let report = match super::report::scored_or_listed(report::evaluate(&labels, &predictions, &classes, &ReportOptions::default(), &|| {}))? {
+        Ok(report) => report,
+        Err(code) => return Ok(code),
+    };
     report::write_files(&report, &args.outputs.files(), &labels, &predictions, &classes)?;
     let name = model.file_stem().unwrap_or_default().to_string_lossy().into_owned();
     println!("{} images of the {} split of {}:\n", report.summary.images, args.split, args.data.display());

@@ -15,8 +15,8 @@ pub struct InferenceArgs {
     /// Run each image once instead of averaging its logits with its mirror image's (half the time)
     #[arg(long, conflicts_with = "all_flips")]
     pub no_mirror: bool,
-    /// Average the logits over all four flips (mirrored, upside down, both): about 0.3-0.5
-    /// mIoU points more than the mirror alone, twice its time
+    /// Average the logits over all four flips (mirrored, upside down, both): a quarter to
+    /// half an mIoU point more than the mirror alone (default model: +0.28), twice its time
     #[arg(long)]
     pub all_flips: bool,
 }

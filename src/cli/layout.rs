@@ -46,7 +46,8 @@ pub struct LayoutArgs {
     /// Score the slots and lanes against those of these labels (a dataset folder, label files or masks)
     #[arg(long)]
     truth: Option<PathBuf>,
-    /// Write that score as JSON
+    /// Write that score as JSON: the counts behind it (slots labelled, found and matched,
+    /// entrance errors, lane lengths in cm per class), from which the table is computed
     #[arg(long, requires = "truth")]
     score_out: Option<PathBuf>,
 }

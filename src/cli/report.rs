@@ -4,7 +4,7 @@ use clap::Args;
 use psvmark::ClassTable;
 use psvmark::dataset::MaskFolder;
 use psvmark::formats::label_file::ReviewStatus;
-use psvmark::report::{self, ReportError, ReportFiles, ReportOptions};
+use psvmark::report::{self, Report, ReportError, ReportFiles, ReportOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -63,13 +63,9 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
     let options = ReportOptions { allow_missing: args.allow_missing, status: args.status };
     let result = report::evaluate(&labels, &predictions, &classes, &options, &|| bar.inc(1));
     bar.finish_and_clear();
-    let report = match result {
+    let report = match scored_or_listed(result)? {
         Ok(report) => report,
-        Err(ReportError::Problems(problems)) => {
-            eprintln!("error: {}", ReportError::Problems(problems));
-            return Ok(ExitCode::from(1));
-        }
-        Err(ReportError::Input(e)) => return Err(e.into()),
+        Err(code) => return Ok(code),
     };
     for skipped in &report.skipped {
         eprintln!("skipped {}: {}", skipped.stem, skipped.problem);
@@ -92,4 +88,17 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
         report::percent(s.mean_pixel_accuracy)
     );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The report, or exit code 1 once the files that could not be scored are listed on
+/// stderr; an error that is not about one file stays an error.
+pub fn scored_or_listed(result: Result<Report, ReportError>) -> anyhow::Result<Result<Report, ExitCode>> {
+    match result {
+        Ok(report) => Ok(Ok(report)),
+        Err(problems @ ReportError::Problems(_)) => {
+            eprintln!("error: {problems}");
+            Ok(Err(ExitCode::from(1)))
+        }
+        Err(ReportError::Input(error)) => Err(error.into()),
+    }
 }

@@ -58,6 +58,7 @@ pub struct TrainArgs {
     /// Weight λ of each of the five pre-output costs in Eq. 1 (paper: 1.0)
     #[arg(long, default_value_t = Cost::default().pre_output_weight)]
     pre_output_weight: f32,
+    /// Seed of the weight initialisation, the sample order and the augmentation
     #[arg(long, default_value_t = TrainOptions::default().seed)]
     seed: u64,
     /// Cap on steps per epoch (quick experiments)

@@ -71,6 +71,10 @@ pub fn save_checkpoint(
     // module directly can write statistics one update old.
     // burn's store saves atomically, but a new file keeps its scratch file's owner-only
     // mode; give it the mode every other psvmark output gets.
+    // Like every other output, a missing folder is created (burn's store does not).
+    if let Some(folder) = path.parent().filter(|folder| !folder.as_os_str().is_empty()) {
+        crate::atomic::create_dir(folder)?;
+    }
     let permissions = crate::atomic::permissions_for(path);
     model
         .valid()
@@ -244,7 +248,7 @@ mod tests {
     #[test]
     fn round_trip_keeps_weights_and_metadata() {
         let dir = tempfile::tempdir().unwrap();
-        let (path, model) = saved(dir.path());
+        let (path, model) = saved(&dir.path().join("a folder not made yet"));
         #[cfg(unix)]
         {
             use std::os::unix::fs::PermissionsExt;

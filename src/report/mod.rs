@@ -10,7 +10,7 @@ mod markdown;
 
 use crate::classes::{ClassTable, NUM_CLASSES};
 use crate::dataset::MaskFolder;
-use crate::formats::label_file::ReviewStatus;
+use crate::formats::label_file::{LabelFile, ReviewStatus};
 use crate::metrics::ConfusionMatrix;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -101,17 +101,26 @@ pub fn evaluate(
     options: &ReportOptions,
     on_image: &(dyn Fn() + Sync),
 ) -> Result<Report, ReportError> {
+    if options.status.is_some() && labels.kind != crate::dataset::MaskKind::Polygons {
+        return Err(crate::error::Error::invalid(&labels.dir, "--status needs polygon label files (index masks carry no review status)").into());
+    }
+    // Labels of another review status are left out before predictions are matched: an
+    // image that is not scored needs no prediction. A label that cannot be read stays in,
+    // so that its error is reported.
+    let selected: Vec<&String> = labels
+        .files
+        .par_iter()
+        .filter(|(_, path)| options.status.is_none_or(|wanted| LabelFile::load(path, classes).map_or(true, |file| file.review.status == wanted)))
+        .map(|(stem, _)| stem)
+        .collect();
     let mut problems = Vec::new();
-    for stem in labels.files.keys().filter(|s| !predictions.files.contains_key(*s)) {
-        problems.push(Problem { stem: stem.clone(), problem: format!("no prediction in {}", predictions.dir.display()) });
+    for stem in selected.iter().filter(|s| !predictions.files.contains_key(**s)) {
+        problems.push(Problem { stem: stem.to_string(), problem: format!("no prediction in {}", predictions.dir.display()) });
     }
     for (stem, path) in predictions.files.iter().filter(|(s, _)| !labels.files.contains_key(*s)) {
         problems.push(Problem { stem: stem.clone(), problem: format!("{} has no label in {}", path.display(), labels.dir.display()) });
     }
-    let matched: Vec<&String> = labels.files.keys().filter(|s| predictions.files.contains_key(*s)).collect();
-    if options.status.is_some() && labels.kind != crate::dataset::MaskKind::Polygons {
-        return Err(crate::error::Error::invalid(&labels.dir, "--status needs polygon label files (index masks carry no review status)").into());
-    }
+    let matched: Vec<&String> = selected.into_iter().filter(|s| predictions.files.contains_key(*s)).collect();
 
     let scored: Vec<Result<Option<(ImageRow, ConfusionMatrix)>, Problem>> = matched
         .par_iter()
