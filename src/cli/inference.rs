@@ -1,6 +1,5 @@
 //! Options shared by the commands that run a model: backend and flip averaging.
 
-use anyhow::Context;
 use clap::Args;
 use psvmark::model::backend::Backend;
 use psvmark::model::infer::{FlipAveraging, Predictor};
@@ -31,8 +30,8 @@ impl InferenceArgs {
     }
 
     pub fn load(&self, model: &Path) -> anyhow::Result<(Predictor, CheckpointInfo)> {
-        let (predictor, info) = Predictor::from_checkpoint(model, self.backend.device())
-            .with_context(|| format!("loading model {}", model.display()))?;
+        // Its errors name the checkpoint already.
+        let (predictor, info) = Predictor::from_checkpoint(model, self.backend.device())?;
         Ok((predictor.with_flip_averaging(self.flip_averaging()), info))
     }
 }
