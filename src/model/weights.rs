@@ -2,7 +2,7 @@
 //! and training metrics.
 //!
 //! Tensor names are the module paths of [`SegmentationNet`] in PyTorch style (batch-norm
-//! `gamma`/`beta` written as `weight`/`bias`), all f32 (or all f16 after `psvmark half`,
+//! `gamma`/`beta` written as `weight`/`bias`), all f32 (or all f16 after `psvmark precision`,
 //! widened to f32 as they are read), for example:
 //! `enc.0.conv1.conv.weight [8, 3, 3, 3]`, `enc.0.conv1.bn.{weight,bias,running_mean,running_var}`,
 //! `vh.vertical.0.conv.weight [c, c, k, 1]`, `vh.horizontal.0.conv.weight [c, c, 1, k]`,
@@ -67,14 +67,14 @@ pub fn save_checkpoint(
         .metadata(KEY_CONFIG, serde_json::to_string(&info.config)?)
         .metadata(KEY_CLASSES, info.class_table_json.as_str())
         .metadata(KEY_METRICS, info.metrics_json.as_str());
-    // `valid()` folds pending batch-norm running-statistic updates in; saving the training
-    // module directly can write statistics one update old.
-    // burn's store saves atomically, but a new file keeps its scratch file's owner-only
-    // mode; give it the mode every other psvmark output gets.
     // Like every other output, a missing folder is created (burn's store does not).
     if let Some(folder) = path.parent().filter(|folder| !folder.as_os_str().is_empty()) {
         crate::atomic::create_dir(folder)?;
     }
+    // `valid()` folds pending batch-norm running-statistic updates in; saving the training
+    // module directly can write statistics one update old.
+    // burn's store saves atomically, but a new file keeps its scratch file's owner-only
+    // mode; give it the mode every other psvmark output gets.
     let permissions = crate::atomic::permissions_for(path);
     model
         .valid()
