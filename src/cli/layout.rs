@@ -114,9 +114,6 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     Ok(progress::finish_batch(&outcome.skipped))
 }
 
-/// The folders layout files must never be written into (canonical): each input folder
-/// and its dataset's images, labels and masks, since `<stem>.json` files written into a
-/// folder of polygon labels would replace them.
 /// The slots and lanes of `stem`'s labels in `truth`, which must be the size of `mask`.
 fn labelled_layout(truth: &MaskFolder, stem: &str, mask: &GrayImage, classes: &ClassTable, cm_per_px: f64) -> anyhow::Result<SceneLayout> {
     anyhow::ensure!(truth.files.contains_key(stem), "{}: no labels for {stem}", truth.dir.display());

@@ -1,5 +1,5 @@
 //! A checkpoint's tensors as plain f32 arrays, for the commands that rewrite weights
-//! tensor by tensor (`widen`, `average`, `half`).
+//! tensor by tensor (`widen`, `average`, `precision`).
 
 use std::{collections::HashMap, path::Path};
 
