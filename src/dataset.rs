@@ -4,7 +4,7 @@
 use crate::atomic::{create_dir, write_atomic};
 use crate::classes::ClassTable;
 use crate::error::{Error, Result};
-use crate::formats::label_file::{LabelFile, ReviewStatus};
+use crate::formats::label_file::LabelFile;
 use crate::formats::mask_png::read_mask;
 use image::GrayImage;
 use std::collections::{BTreeMap, BTreeSet};
@@ -209,18 +209,10 @@ impl MaskFolder {
 
     /// The index mask of `stem`, rasterised at the label's own size for polygon files.
     pub fn load(&self, stem: &str, classes: &ClassTable) -> Result<GrayImage> {
-        Ok(self.load_with_status(stem, classes)?.0)
-    }
-
-    /// The mask of `stem` and its review status (polygon labels only), from one read of the file.
-    pub fn load_with_status(&self, stem: &str, classes: &ClassTable) -> Result<(GrayImage, Option<ReviewStatus>)> {
         let path = &self.files[stem];
         match self.kind {
-            MaskKind::Polygons => {
-                let label = LabelFile::load(path, classes)?;
-                Ok((label.to_mask(classes), Some(label.review.status)))
-            }
-            MaskKind::IndexMasks => Ok((read_mask(path)?, None)),
+            MaskKind::Polygons => Ok(LabelFile::load(path, classes)?.to_mask(classes)),
+            MaskKind::IndexMasks => read_mask(path),
         }
     }
 

@@ -122,10 +122,10 @@ pub fn evaluate(
     }
     let matched: Vec<&String> = selected.into_iter().filter(|s| predictions.files.contains_key(*s)).collect();
 
-    let scored: Vec<Result<Option<(ImageRow, ConfusionMatrix)>, Problem>> = matched
+    let scored: Vec<Result<(ImageRow, ConfusionMatrix), Problem>> = matched
         .par_iter()
         .map(|stem| {
-            let result = score_image(stem, labels, predictions, classes, options);
+            let result = score_image(stem, labels, predictions, classes);
             on_image();
             result.map_err(|problem| Problem { stem: stem.to_string(), problem })
         })
@@ -135,11 +135,10 @@ pub fn evaluate(
     let mut images = Vec::new();
     for result in scored {
         match result {
-            Ok(Some((row, matrix))) => {
+            Ok((row, matrix)) => {
                 total.merge(&matrix);
                 images.push(row);
             }
-            Ok(None) => {}
             Err(problem) => problems.push(problem),
         }
     }
@@ -160,12 +159,8 @@ fn score_image(
     labels: &MaskFolder,
     predictions: &MaskFolder,
     classes: &ClassTable,
-    options: &ReportOptions,
-) -> Result<Option<(ImageRow, ConfusionMatrix)>, String> {
-    let (label, status) = labels.load_with_status(stem, classes).map_err(|e| e.to_string())?;
-    if options.status.is_some_and(|wanted| status != Some(wanted)) {
-        return Ok(None);
-    }
+) -> Result<(ImageRow, ConfusionMatrix), String> {
+    let label = labels.load(stem, classes).map_err(|e| e.to_string())?;
     let pred = predictions.load(stem, classes).map_err(|e| e.to_string())?;
     if label.dimensions() != pred.dimensions() {
         return Err(format!(
@@ -181,7 +176,7 @@ fn score_image(
     let mut matrix = ConfusionMatrix::new();
     matrix.add_masks(label.as_raw(), pred.as_raw()).map_err(|e| e.to_string())?;
     let row = ImageRow { stem: stem.to_string(), pixel_accuracy: matrix.pixel_accuracy(), miou: matrix.miou(), iou: matrix.iou() };
-    Ok(Some((row, matrix)))
+    Ok((row, matrix))
 }
 
 pub fn build_report(total: &ConfusionMatrix, images: Vec<ImageRow>, skipped: Vec<Problem>, classes: &ClassTable) -> Report {
