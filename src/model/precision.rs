@@ -4,6 +4,7 @@
 //! f16 file is widened to f32 as it is read, so precision only affects the file.
 
 use std::borrow::Cow;
+use std::collections::HashMap;
 
 use anyhow::{bail, ensure};
 use half::{bf16, f16};
@@ -21,6 +22,14 @@ impl Precision {
         match self {
             Precision::F32 => Dtype::F32,
             Precision::F16 => Dtype::F16,
+        }
+    }
+
+    /// `value` as this precision stores it.
+    pub fn rounded(self, value: f32) -> f32 {
+        match self {
+            Precision::F32 => value,
+            Precision::F16 => f16::from_f32(value).to_f32(),
         }
     }
 
@@ -42,10 +51,15 @@ impl Precision {
     }
 }
 
+/// The values of a little-endian f32 tensor.
+pub fn f32_values(data: &[u8]) -> impl Iterator<Item = f32> + '_ {
+    data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+}
+
 /// The values of a float tensor (f32, f16 or bf16) as f32; `None` for other dtypes.
 pub fn decode(dtype: Dtype, data: &[u8]) -> Option<Vec<f32>> {
     match dtype {
-        Dtype::F32 => Some(data.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()),
+        Dtype::F32 => Some(f32_values(data).collect()),
         Dtype::F16 => Some(data.chunks_exact(2).map(|b| f16::from_le_bytes([b[0], b[1]]).to_f32()).collect()),
         Dtype::BF16 => Some(data.chunks_exact(2).map(|b| bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect()),
         _ => None,
@@ -66,15 +80,28 @@ pub fn widen_to_f32(bytes: &[u8]) -> anyhow::Result<Cow<'_, [u8]>> {
         let Some(values) = decode(view.dtype(), view.data()) else {
             bail!("tensor {name} is {:?}; a checkpoint holds f32 or f16 tensors", view.dtype());
         };
-        widened.push((name, view.shape().to_vec(), Precision::F32.encode(name, &values)?));
+        widened.push((name, view.shape().to_vec(), values));
     }
-    let views = widened
+    let tensors = widened.iter().map(|(name, shape, values)| (*name, shape.as_slice(), values.as_slice()));
+    Ok(Cow::Owned(serialize(tensors, Precision::F32, header.metadata().clone())?))
+}
+
+/// A safetensors file of named tensors (name, shape, f32 values) stored in `precision`.
+pub fn serialize<'a>(
+    tensors: impl IntoIterator<Item = (&'a str, &'a [usize], &'a [f32])>,
+    precision: Precision,
+    metadata: Option<HashMap<String, String>>,
+) -> anyhow::Result<Vec<u8>> {
+    let encoded = tensors
+        .into_iter()
+        .map(|(name, shape, values)| Ok((name, shape, precision.encode(name, values)?)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let views = encoded
         .iter()
-        .map(|(name, shape, data)| Ok((*name, TensorView::new(Dtype::F32, shape.clone(), data)?)))
+        .map(|(name, shape, data)| Ok((*name, TensorView::new(precision.dtype(), shape.to_vec(), data)?)))
         .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()
         .map_err(|error| anyhow::anyhow!("{error:?}"))?;
-    let serialized = safetensors::serialize(views, header.metadata().clone()).map_err(|error| anyhow::anyhow!("{error:?}"))?;
-    Ok(Cow::Owned(serialized))
+    safetensors::serialize(views, metadata).map_err(|error| anyhow::anyhow!("{error:?}"))
 }
 
 #[cfg(test)]

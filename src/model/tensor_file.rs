@@ -5,7 +5,7 @@ use std::{collections::HashMap, path::Path};
 
 use anyhow::{Context, bail};
 use half::f16;
-use safetensors::{SafeTensors, tensor::TensorView};
+use safetensors::SafeTensors;
 
 use super::{
     backend::Backend,
@@ -55,21 +55,9 @@ impl TensorFile {
 
     /// Writes the file atomically, its tensors in `precision`.
     pub fn write(&self, path: &Path, precision: Precision) -> anyhow::Result<()> {
-        let data = self
-            .tensors
-            .iter()
-            .map(|(name, array)| precision.encode(name, &array.values))
-            .collect::<anyhow::Result<Vec<_>>>()
+        let tensors = self.tensors.iter().map(|(name, array)| (name.as_str(), array.shape.as_slice(), array.values.as_slice()));
+        let serialized = precision::serialize(tensors, precision, Some(self.metadata.clone()))
             .with_context(|| format!("cannot write {}", path.display()))?;
-        let views = self
-            .tensors
-            .iter()
-            .zip(&data)
-            .map(|((name, array), data)| Ok((name.as_str(), TensorView::new(precision.dtype(), array.shape.clone(), data)?)))
-            .collect::<Result<Vec<_>, safetensors::SafeTensorError>>()
-            .map_err(|error| anyhow::anyhow!("{}: {error:?}", path.display()))?;
-        let serialized = safetensors::serialize(views, Some(self.metadata.clone()))
-            .map_err(|error| anyhow::anyhow!("{}: {error:?}", path.display()))?;
         crate::atomic::write_atomic(path, &serialized)?;
         Ok(())
     }
@@ -91,18 +79,13 @@ pub struct PrecisionChange {
 pub fn rewrite_in_precision(input: &Path, output: &Path, precision: Precision) -> anyhow::Result<PrecisionChange> {
     let (_, file) = TensorFile::read_checkpoint(input)?;
     let bytes_before = std::fs::metadata(input).with_context(|| format!("cannot read {}", input.display()))?.len();
-    let mut largest_relative_change = 0f32;
-    for (name, array) in &file.tensors {
-        let stored = precision.encode(name, &array.values).with_context(|| format!("cannot store {} in {precision:?}", input.display()))?;
-        let rounded = precision::decode(precision.dtype(), &stored).expect("a float precision");
-        largest_relative_change = array
-            .values
-            .iter()
-            .zip(&rounded)
-            .map(|(a, b)| (a - b).abs() / a.abs().max(f16::MIN_POSITIVE.to_f32()))
-            .fold(largest_relative_change, f32::max);
-    }
     file.write(output, precision)?;
+    let largest_relative_change = file
+        .tensors
+        .iter()
+        .flat_map(|(_, array)| &array.values)
+        .map(|&value| (value - precision.rounded(value)).abs() / value.abs().max(f16::MIN_POSITIVE.to_f32()))
+        .fold(0f32, f32::max);
     let bytes_after = std::fs::metadata(output).with_context(|| format!("cannot read {}", output.display()))?.len();
     Ok(PrecisionChange { tensors: file.tensors.len(), bytes_before, bytes_after, largest_relative_change })
 }

@@ -25,7 +25,7 @@ use burn::{
 };
 use safetensors::SafeTensors;
 
-use super::{config::ModelConfig, network::SegmentationNet, precision::widen_to_f32};
+use super::{config::ModelConfig, network::SegmentationNet, precision::{f32_values, widen_to_f32}};
 use crate::classes::NUM_CLASSES;
 
 /// Identifies a psvmark checkpoint and its layout version.
@@ -111,8 +111,9 @@ pub(super) fn load_checkpoint_bytes(
         let info = parse_info(&bytes)?;
         let mut model = SegmentationNet::new(&info.config, device);
         let widened = widen_to_f32(&bytes)?;
-        refuse_non_finite(&widened)?;
-        check_tensors_match(&tensor_shapes(&widened)?, &tensor_shapes(&checkpoint_bytes(&model)?)?)?;
+        let file = deserialize(&widened)?;
+        refuse_non_finite(&file)?;
+        check_tensors_match(&tensor_shapes(&file), &tensor_shapes(&deserialize(&checkpoint_bytes(&model)?)?))?;
         let mut store = SafetensorsStore::from_bytes(Some(widened.into_owned()))
             .with_from_adapter(PyTorchToBurnAdapter)
             .allow_partial(true);
@@ -127,11 +128,10 @@ pub(super) fn load_checkpoint_bytes(
 
 /// A NaN or infinite weight makes every prediction background and every training step
 /// NaN; such a file is refused by name rather than loaded.
-fn refuse_non_finite(bytes: &[u8]) -> anyhow::Result<()> {
-    let parsed = SafeTensors::deserialize(bytes).map_err(|error| anyhow::anyhow!("not a complete safetensors file ({error:?})"))?;
-    for (name, view) in parsed.iter() {
-        let finite = view.data().chunks_exact(4).all(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]).is_finite());
-        ensure!(finite, "tensor {name} holds NaN or infinite values (saved from a run that diverged?)");
+/// The tensors of `file`, which [`widen_to_f32`] has made all f32.
+fn refuse_non_finite(file: &SafeTensors) -> anyhow::Result<()> {
+    for (name, view) in file.iter() {
+        ensure!(f32_values(view.data()).all(f32::is_finite), "tensor {name} holds NaN or infinite values (saved from a run that diverged?)");
     }
     Ok(())
 }
@@ -143,10 +143,13 @@ fn checkpoint_bytes(model: &SegmentationNet) -> anyhow::Result<Vec<u8>> {
     store.get_bytes().map_err(|error| anyhow::anyhow!("{error}"))
 }
 
+fn deserialize(bytes: &[u8]) -> anyhow::Result<SafeTensors<'_>> {
+    SafeTensors::deserialize(bytes).map_err(|error| anyhow::anyhow!("not a complete safetensors file ({error:?})"))
+}
+
 /// Each tensor's shape by name.
-fn tensor_shapes(bytes: &[u8]) -> anyhow::Result<BTreeMap<String, Vec<usize>>> {
-    let parsed = SafeTensors::deserialize(bytes).map_err(|error| anyhow::anyhow!("not a complete safetensors file ({error:?})"))?;
-    Ok(parsed.iter().map(|(name, view)| (name.to_string(), view.shape().to_vec())).collect())
+fn tensor_shapes(file: &SafeTensors) -> BTreeMap<String, Vec<usize>> {
+    file.iter().map(|(name, view)| (name.to_string(), view.shape().to_vec())).collect()
 }
 
 /// The file's tensors must be the config's, by name and shape: checked before burn loads
