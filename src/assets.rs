@@ -1,4 +1,4 @@
-//! Where the bundled files (the default model, the sample dataset) are found at run time,
+//! Where the bundled files (the default model, the default rig, the sample dataset) are found at run time,
 //! so a binary copied or installed away from the source tree still finds them.
 
 use std::path::{Path, PathBuf};
@@ -9,6 +9,11 @@ pub const ASSETS_ENV: &str = "PSVMARK_ASSETS";
 /// The bundled default model.
 pub fn default_model_path() -> PathBuf {
     bundled("models/default.safetensors")
+}
+
+/// The bundled virtual camera rig (`synth --rig` without a path).
+pub fn default_rig_path() -> PathBuf {
+    bundled("rigs/default.rig.json")
 }
 
 /// The bundled sample dataset.

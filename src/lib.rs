@@ -21,6 +21,7 @@ pub mod output_guard;
 pub mod prelabel;
 pub mod report;
 pub mod review;
+pub mod rig;
 pub mod rng;
 pub mod synth;
 

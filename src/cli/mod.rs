@@ -6,6 +6,7 @@ mod app;
 mod average;
 mod bench;
 mod bench_model;
+mod bench_stitch;
 mod calibrate;
 mod convert;
 mod eval;
@@ -15,6 +16,8 @@ mod layout;
 mod precision;
 mod progress;
 mod report;
+mod rig;
+mod stitch;
 mod synth;
 mod train;
 mod widen;
@@ -56,10 +59,16 @@ enum Command {
     Average(average::AverageArgs),
     /// Rewrite a checkpoint with its weights in f16 (half the file size, for shipping) or back in f32
     Precision(precision::PrecisionArgs),
+    /// Camera rigs: import OpenCV calibrations, calibrate ground homographies, show, write the virtual rig
+    Rig(rig::RigArgs),
+    /// Stitch four fisheye camera frames (or a sequence of them) into PSV top views through a rig
+    Stitch(stitch::StitchArgs),
     /// Train the paper's comparison family with one short budget and print Table I-III style results
     Ablate(ablate::AblateArgs),
     /// Benchmark the report pipeline and the rasterizer on synthetic data
     Bench(bench::BenchArgs),
+    /// Benchmark stitching the real four-camera rig against OpenCV in Python
+    BenchStitch(bench_stitch::BenchStitchArgs),
     /// Benchmark a model: inference on one 1000x1000 image and a training step, per backend
     BenchModel(bench_model::BenchModelArgs),
 }
@@ -87,8 +96,11 @@ pub fn run() -> ExitCode {
         Command::Widen(args) => widen::run(args),
         Command::Average(args) => average::run(args),
         Command::Precision(args) => precision::run(args),
+        Command::Rig(args) => rig::run(args),
+        Command::Stitch(args) => stitch::run(args),
         Command::Ablate(args) => ablate::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::BenchStitch(args) => bench_stitch::run(args),
         Command::BenchModel(args) => bench_model::run(args),
     })
 }

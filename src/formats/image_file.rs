@@ -4,6 +4,24 @@ use crate::error::{Error, Result};
 use image::RgbImage;
 use std::path::Path;
 
+/// JPEG quality of every JPEG psvmark writes (synthetic scenes, stitched views), like the
+/// cameras' own output; 92 keeps paint edges crisp.
+pub const JPEG_QUALITY: u8 = 92;
+
+/// Writes an RGB image as JPEG (`.jpg`, `.jpeg`) or PNG (anything else), atomically.
+pub fn write_rgb(path: &Path, image: &RgbImage) -> Result<()> {
+    let is_jpeg = path.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("jpg") || e.eq_ignore_ascii_case("jpeg"));
+    if !is_jpeg {
+        return crate::formats::mask_png::write_png(path, &image::DynamicImage::ImageRgb8(image.clone()));
+    }
+    // Encoded in memory so that a failed write surfaces (see `mask_png::write_png`).
+    let mut jpeg = Vec::new();
+    image
+        .write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, JPEG_QUALITY))
+        .map_err(|e| Error::invalid(path, format!("cannot encode JPEG: {e}")))?;
+    crate::atomic::write_atomic(path, &jpeg)
+}
+
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let format = image::guess_format(&bytes).map_err(|e| Error::image(path, e))?;
