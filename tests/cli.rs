@@ -59,6 +59,30 @@ fn synth_writes_a_deterministic_dataset_folder() {
 }
 
 #[test]
+fn synth_through_the_bundled_rig_writes_the_same_folder_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rig");
+    // `--rig` without a value: the bundled virtual rig.
+    psvmark().args(["synth", "--out", out.to_str().unwrap(), "--count", "2", "--seed", "4", "--size", "200", "--rig"]).assert().success();
+    for sub in ["images", "labels", "masks"] {
+        assert_eq!(std::fs::read_dir(out.join(sub)).unwrap().count(), 2, "{sub}");
+    }
+    assert!(out.join("splits/train.txt").is_file());
+    let classes = ClassTable::default();
+    let label = LabelFile::load(&out.join("labels/synth_000001.json"), &classes).unwrap();
+    assert_eq!(label.to_mask(&classes), read_mask(&out.join("masks/synth_000001.png")).unwrap());
+    let image = image::open(out.join("images/synth_000001.jpg")).unwrap();
+    assert_eq!((image.width(), image.height()), (200, 200));
+    // A rig whose view is not square is refused, naming the problem.
+    let mut rig: Value = read_json(&psvmark::assets::default_rig_path());
+    rig["view"]["height_px"] = 800.into();
+    let odd = dir.path().join("odd.rig.json");
+    std::fs::write(&odd, rig.to_string()).unwrap();
+    let refused = psvmark().args(["synth", "--out", dir.path().join("no").to_str().unwrap(), "--count", "1", "--rig", odd.to_str().unwrap()]).assert().failure();
+    assert!(String::from_utf8_lossy(&refused.get_output().stderr).contains("square"));
+}
+
+#[test]
 fn report_of_labels_against_their_own_masks_is_perfect_and_writes_every_format() {
     let dir = tempfile::tempdir().unwrap();
     let data = synth(dir.path(), 6, 1, 256);

@@ -14,6 +14,15 @@ const SNAP_RADIUS: f32 = 8.0;
 /// Wheel zoom speed: factor e per this many points of scrolling.
 const WHEEL_POINTS_PER_E: f32 = 200.0;
 
+/// Wheel or pinch zoom of `view` at `pointer` (a screen position in its canvas).
+pub(super) fn wheel_zoom(view: &mut super::view::View, ui: &Ui, pointer: Pos2) {
+    let (scroll, pinch) = ui.input(|i| (i.smooth_scroll_delta.y, i.zoom_delta()));
+    let factor = pinch * (scroll / WHEEL_POINTS_PER_E).exp();
+    if factor != 1.0 {
+        view.zoom_to(view.zoom * factor, pointer);
+    }
+}
+
 /// What the pointer is over on the selected region.
 enum Handle {
     Vertex(usize),
@@ -74,11 +83,7 @@ impl PsvApp {
 
     pub(super) fn zoom_and_pan_at(&mut self, ui: &Ui, response: &egui::Response, anchor_offset: Vec2) {
         if let Some(pointer) = response.hover_pos().map(|p| p - anchor_offset) {
-            let (scroll, pinch) = ui.input(|i| (i.smooth_scroll_delta.y, i.zoom_delta()));
-            let factor = pinch * (scroll / WHEEL_POINTS_PER_E).exp();
-            if factor != 1.0 {
-                self.view.zoom_to(self.view.zoom * factor, pointer);
-            }
+            wheel_zoom(&mut self.view, ui, pointer);
         }
         let space = ui.input(|i| i.key_down(egui::Key::Space));
         let panning = response.dragged_by(PointerButton::Middle)

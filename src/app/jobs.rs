@@ -1,6 +1,7 @@
 //! Work that would stall the UI runs on a worker thread: running a model over
 //! images (into the prediction cache) and scoring the cached predictions. The UI
 //! polls [`Job::poll`] once a frame and can cancel between images.
+//! [`LatestWorker`] runs the Rig view's frame undistortion and stitched preview.
 
 use crate::classes::ClassTable;
 use crate::dataset::MaskFolder;
@@ -166,4 +167,83 @@ pub fn score_masks(labels: &MaskFolder, predictions: &MaskFolder, classes: &Clas
 fn score(root: &Path, model: &ModelRef, classes: &ClassTable, filter: &ScoreFilter) -> Result<Report, String> {
     let (labels, predictions) = scored_masks(root, model, filter)?;
     score_masks(&labels, &predictions, classes, filter)
+}
+
+/// A worker thread that only ever computes the newest request: one sent while it is busy
+/// replaces any older one still waiting, so that dragging a point never queues stale work.
+/// The thread ends when the worker is dropped.
+pub struct LatestWorker<Request, Response> {
+    slot: Arc<(std::sync::Mutex<Slot<Request>>, std::sync::Condvar)>,
+    results: Receiver<(u64, Response)>,
+    submitted: u64,
+    received: u64,
+}
+
+struct Slot<Request> {
+    next: Option<(u64, Request)>,
+    closed: bool,
+}
+
+impl<Request: Send + 'static, Response: Send + 'static> LatestWorker<Request, Response> {
+    pub fn new(name: &str, work: impl Fn(Request) -> Response + Send + 'static) -> Self {
+        let slot = Arc::new((std::sync::Mutex::new(Slot { next: None, closed: false }), std::sync::Condvar::new()));
+        let (sender, results) = channel();
+        let shared = slot.clone();
+        std::thread::Builder::new()
+            .name(name.into())
+            .spawn(move || {
+                while let Some((generation, request)) = next_request(&shared) {
+                    if sender.send((generation, work(request))).is_err() {
+                        return;
+                    }
+                }
+            })
+            .expect("spawning a worker thread");
+        Self { slot, results, submitted: 0, received: 0 }
+    }
+
+    pub fn submit(&mut self, request: Request) {
+        self.submitted += 1;
+        let (lock, wake) = &*self.slot;
+        lock.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).next = Some((self.submitted, request));
+        wake.notify_one();
+    }
+
+    /// The newest result that arrived since the last poll.
+    pub fn poll(&mut self) -> Option<Response> {
+        let mut newest = None;
+        for (generation, response) in self.results.try_iter() {
+            self.received = generation;
+            newest = Some(response);
+        }
+        newest
+    }
+
+    /// Whether the result of the last request submitted has been polled.
+    pub fn is_idle(&self) -> bool {
+        self.received == self.submitted
+    }
+}
+
+/// Blocks until there is a request, or returns `None` once the worker was dropped.
+fn next_request<Request>(slot: &(std::sync::Mutex<Slot<Request>>, std::sync::Condvar)) -> Option<(u64, Request)> {
+    let (lock, wake) = slot;
+    let mut slot = lock.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+    loop {
+        if let Some(next) = slot.next.take() {
+            return Some(next);
+        }
+        if slot.closed {
+            return None;
+        }
+        slot = wake.wait(slot).unwrap_or_else(|poisoned| poisoned.into_inner());
+    }
+}
+
+impl<Request, Response> Drop for LatestWorker<Request, Response> {
+    fn drop(&mut self) {
+        let (lock, wake) = &*self.slot;
+        lock.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).closed = true;
+        wake.notify_all();
+    }
 }

@@ -29,19 +29,22 @@ pub mod reviewer;
 mod image_list;
 mod region_list;
 pub mod region_painter;
+pub mod rig_state;
+mod rig_view;
 pub mod session;
 pub mod settings;
 mod status_bar;
 mod toolbar;
 pub mod view;
 
-pub use psv_app::{ImageFilter, PsvApp};
+pub use psv_app::{ImageFilter, Mode, PsvApp};
 
 use std::path::Path;
 
 /// Opens the app window on `folder` and runs until it is closed.
-/// `models` are checkpoints to add to the model list (`--model`).
-pub fn run(folder: Option<&Path>, models: &[std::path::PathBuf]) -> Result<(), String> {
+/// `models` are checkpoints to add to the model list (`--model`); `rig` starts it in the
+/// Rig view on that rig folder (`--rig`).
+pub fn run(folder: Option<&Path>, models: &[std::path::PathBuf], rig: Option<&Path>) -> Result<(), String> {
     let options = eframe::NativeOptions {
         viewport: egui::ViewportBuilder::default()
             .with_title("psvmark")
@@ -50,6 +53,9 @@ pub fn run(folder: Option<&Path>, models: &[std::path::PathBuf]) -> Result<(), S
             .with_drag_and_drop(true),
         ..Default::default()
     };
-    let app = PsvApp::new(folder, settings::Settings::default_path()).with_models(models);
+    let mut app = PsvApp::new(folder, settings::Settings::default_path()).with_models(models);
+    if let Some(rig) = rig {
+        app = app.with_rig(rig);
+    }
     eframe::run_native("psvmark", options, Box::new(|_| Ok(Box::new(app)))).map_err(|e| e.to_string())
 }

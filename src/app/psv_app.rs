@@ -7,6 +7,7 @@ use super::editor::{Editor, Tool};
 use super::models::ModelList;
 use super::reviewer::{CompareMode, NumbersTab, Reviewer, SideTab};
 use super::region_painter::{OverlayStyle, RegionPainter};
+use super::rig_state::RigState;
 use super::session::{Session, Status};
 use super::settings::Settings;
 use super::view::{NEAREST_SAMPLING_ZOOM, View};
@@ -25,7 +26,18 @@ pub struct ImageFilter {
     pub status: Option<Status>,
 }
 
+/// What the window shows: the labeler, or the Rig view (camera calibration).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Mode {
+    #[default]
+    Labeling,
+    Rig,
+}
+
 pub struct PsvApp {
+    pub mode: Mode,
+    /// The Rig view's rig, frames, points and fits.
+    pub rig: RigState,
     pub session: Option<Session>,
     pub editor: Editor,
     pub view: View,
@@ -54,6 +66,8 @@ impl PsvApp {
         let settings = settings_path.as_deref().map(Settings::load).unwrap_or_default();
         let models = ModelList::new(&settings.models);
         let mut app = Self {
+            mode: Mode::Labeling,
+            rig: RigState::default(),
             session: None,
             editor: Editor { band_widths: settings.band_widths_cm, ..Editor::default() },
             view: View::default(),
@@ -87,6 +101,13 @@ impl PsvApp {
                 self.message = Some(error.clone());
             }
         }
+        self
+    }
+
+    /// Starts in the Rig view on a rig folder (see [`RigState::open_folder`]).
+    pub fn with_rig(mut self, folder: &Path) -> Self {
+        self.mode = Mode::Rig;
+        self.rig.open_folder(folder);
         self
     }
 
@@ -334,7 +355,16 @@ impl PsvApp {
         let now = ctx.input(|i| i.time);
         let dropped: Vec<PathBuf> = ctx.input(|i| i.raw.dropped_files.iter().map(|f| f.path().to_path_buf()).collect());
         if !dropped.is_empty() {
-            self.open_dropped(dropped);
+            match self.mode {
+                Mode::Labeling => self.open_dropped(dropped),
+                Mode::Rig => self.rig.open_dropped(dropped),
+            }
+        }
+        if self.mode == Mode::Rig {
+            self.poll_job(&ctx, now);
+            self.rig_ui(ui);
+            self.autosave(&ctx, now);
+            return;
         }
         for action in actions::pressed(&ctx) {
             self.apply(action, now);

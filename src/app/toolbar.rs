@@ -1,7 +1,7 @@
-//! The top bar: folder, tools, classes, lane width, overlay style, undo, done, help.
+//! The top bar: Labeling / Rig, folder, tools, classes, lane width, overlay style, undo, done, help.
 
 use super::actions::Action;
-use super::psv_app::{PsvApp, hint};
+use super::psv_app::{Mode, PsvApp, hint};
 use super::editor::Tool;
 use super::region_painter::class_color;
 use egui::{Button, RichText, Ui};
@@ -9,6 +9,7 @@ use egui::{Button, RichText, Ui};
 impl PsvApp {
     pub(super) fn toolbar_ui(&mut self, ui: &mut Ui, now: f64) {
         ui.horizontal_wrapped(|ui| {
+            self.mode_switch(ui);
             self.folder_buttons(ui);
             ui.separator();
             for (tool, action) in [(Tool::Select, Action::SelectTool), (Tool::Polygon, Action::PolygonTool), (Tool::LaneBand, Action::LaneBandTool)] {
@@ -50,6 +51,20 @@ impl PsvApp {
                 self.apply(Action::Help, now);
             }
         });
+    }
+
+    /// Labeling or the Rig view; first in the top bar of both.
+    pub(super) fn mode_switch(&mut self, ui: &mut Ui) {
+        let modes = [
+            (Mode::Labeling, "Labeling", "Draw and edit the regions of PSV images"),
+            (Mode::Rig, "Rig", "Calibrate a surround-view rig's cameras on the ground and see the stitched view"),
+        ];
+        for (mode, name, tooltip) in modes {
+            if ui.selectable_label(self.mode == mode, name).on_hover_text(tooltip).clicked() {
+                self.mode = mode;
+            }
+        }
+        ui.separator();
     }
 
     fn folder_buttons(&mut self, ui: &mut Ui) {

@@ -9,6 +9,9 @@ pub struct AppArgs {
     /// A model checkpoint (.safetensors) to add to the reviewer's model list; repeatable
     #[arg(long = "model")]
     models: Vec<PathBuf>,
+    /// Start in the Rig view on this folder (OpenCV calibrations or a rig file, and a frame per camera)
+    #[arg(long)]
+    rig: Option<PathBuf>,
 }
 
 /// Whether a window can be opened at all (an X11 or Wayland display is set).
@@ -18,6 +21,6 @@ pub fn has_display() -> bool {
 
 pub fn run(args: AppArgs) -> anyhow::Result<ExitCode> {
     let dir = args.dir.unwrap_or_else(psvmark::assets::samples_dir);
-    psvmark::app::run(Some(&dir), &args.models).map_err(|e| anyhow::anyhow!("cannot open the app window: {e}"))?;
+    psvmark::app::run(Some(&dir), &args.models, args.rig.as_deref()).map_err(|e| anyhow::anyhow!("cannot open the app window: {e}"))?;
     Ok(ExitCode::SUCCESS)
 }

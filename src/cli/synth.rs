@@ -1,7 +1,11 @@
 use super::progress;
+use anyhow::Context;
 use clap::Args;
 use psvmark::ClassTable;
-use psvmark::synth::dataset::write_dataset;
+use psvmark::rig::Rig;
+use psvmark::synth::SceneRenderer;
+use psvmark::synth::dataset::write_dataset_with;
+use psvmark::synth::through_rig::RigRenderer;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -19,13 +23,27 @@ pub struct SynthArgs {
     /// Image width and height in pixels (1000 = 10 m at 1 cm per pixel)
     #[arg(long, default_value_t = 1000, value_parser = clap::value_parser!(u32).range(64..=4096))]
     size: u32,
+    /// Build each scene in 3-D and see it through this camera rig's fisheye cameras and
+    /// stitcher (slower, artefacts from geometry); without a path, the bundled virtual rig
+    #[arg(long, value_name = "RIG", num_args = 0..=1)]
+    rig: Option<Option<PathBuf>>,
 }
 
 pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
     let classes = ClassTable::default();
+    let renderer = match &args.rig {
+        None => SceneRenderer::Flat { size: args.size },
+        Some(path) => {
+            let path = path.clone().unwrap_or_else(psvmark::assets::default_rig_path);
+            let rig = Rig::load(&path)?;
+            let renderer = RigRenderer::new(&rig, args.size).map_err(anyhow::Error::msg).with_context(|| format!("cannot render through {}", path.display()))?;
+            SceneRenderer::Rig(Box::new(renderer))
+        }
+    };
     let bar = progress::bar(args.count, "rendering");
-    write_dataset(&args.out, args.count, args.seed, args.size, &classes, &|| bar.inc(1))?;
+    write_dataset_with(&args.out, args.count, args.seed, &renderer, &classes, &|| bar.inc(1))?;
     bar.finish_and_clear();
-    println!("wrote {} scenes ({}x{}) to {}", args.count, args.size, args.size, args.out.display());
+    let through = if args.rig.is_some() { " through the rig" } else { "" };
+    println!("wrote {} scenes ({}x{}){through} to {}", args.count, args.size, args.size, args.out.display());
     Ok(ExitCode::SUCCESS)
 }

@@ -200,7 +200,7 @@ fn fisheye_theta(k: &[f64; 4], theta_d: f64) -> Option<f64> {
         }
         let step = (fisheye_theta_d(k, theta) - theta_d) / slope;
         theta -= step;
-        if !theta.is_finite() || theta < 0.0 || theta > std::f64::consts::PI {
+        if !(0.0..=std::f64::consts::PI).contains(&theta) {
             return None;
         }
         if step.abs() < 1e-14 {

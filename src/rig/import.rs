@@ -111,7 +111,8 @@ pub fn strip_to_view(name: &str, layout: &StripLayout) -> Matrix3<f64> {
 }
 
 /// The four calibration points of each camera's strip in that project's settings
-/// (`project_keypoints`), in view pixels: the centres of the cloth's circles.
+/// (`project_keypoints`), in view pixels: corners of the calibration cloth's squares, on its
+/// outer edge and 160 cm inside it.
 pub fn reference_points(name: &str, layout: &StripLayout) -> [[f64; 2]; 4] {
     let strip: [[f64; 2]; 4] = match name {
         "front" | "back" => [[420.0, 300.0], [780.0, 300.0], [420.0, 460.0], [780.0, 460.0]],

@@ -191,8 +191,11 @@ fn read_flow_value(lines: &[(usize, &str)], index: usize, first: &str) -> std::r
     Ok((value, next))
 }
 
-/// The indented `key: value` lines of a nested mapping.
-fn read_block<'a>(lines: &[(usize, &'a str)], start: usize) -> std::result::Result<(Vec<(usize, &'a str, String)>, usize), String> {
+/// A nested mapping's field: its line number, key and value text.
+type Field<'a> = (usize, &'a str, String);
+
+/// The indented `key: value` lines of a nested mapping, and the index of the line after.
+fn read_block<'a>(lines: &[(usize, &'a str)], start: usize) -> std::result::Result<(Vec<Field<'a>>, usize), String> {
     let mut fields = Vec::new();
     let mut i = start;
     while let Some(&(number, line)) = lines.get(i) {
@@ -207,7 +210,7 @@ fn read_block<'a>(lines: &[(usize, &'a str)], start: usize) -> std::result::Resu
     Ok((fields, i))
 }
 
-fn matrix_from_fields(key: &str, line: usize, fields: &[(usize, &str, String)]) -> std::result::Result<Matrix, String> {
+fn matrix_from_fields(key: &str, line: usize, fields: &[Field]) -> std::result::Result<Matrix, String> {
     let field = |name: &str| fields.iter().find(|(_, k, _)| *k == name);
     let count = |name: &str| -> std::result::Result<usize, String> {
         let (number, _, value) = field(name).ok_or_else(|| format!("line {line}: `{key}` has no `{name}`"))?;
@@ -269,7 +272,7 @@ mod tests {
     fn reads_opencv_matrices() {
         let storage = FileStorage::parse(OPENCV_FILE).unwrap();
         let k = storage.matrix("camera_matrix", 3, 3).unwrap();
-        assert_eq!(k.data[0], 302.45305983229298);
+        assert_eq!(k.data[0], "3.0245305983229298e+02".parse::<f64>().unwrap());
         assert_eq!(k.data[8], 1.0);
         let resolution = storage.matrix("resolution", 2, 1).unwrap();
         assert_eq!((resolution.dt.as_str(), resolution.data.as_slice()), ("i", &[960.0, 640.0][..]));

@@ -148,34 +148,49 @@ impl Camera {
     /// it does not see it (behind it, outside its frame, outside its undistorted image for
     /// a homography placement).
     pub fn ground_to_pixel(&self, ground: [f64; 2]) -> Option<Vector2<f64>> {
-        let pixel = match self.placement {
-            Placement::Pose { rotation, position_cm } => {
-                let point = Vector3::new(ground[0], ground[1], 0.0) - Vector3::from(position_cm);
-                self.lens.project(matrix3(&rotation).transpose() * point)?
-            }
-            Placement::Homography { to_ground } => {
-                let undistorted = self.ground_to_undistorted(&matrix3(&to_ground), ground)?;
-                self.lens.distort_pixel(undistorted, &self.undistorted.intrinsics)?
-            }
-        };
-        let [w, h] = self.image_size;
-        (pixel.x >= 0.0 && pixel.y >= 0.0 && pixel.x <= w as f64 - 1.0 && pixel.y <= h as f64 - 1.0).then_some(pixel)
+        self.ground_projector()(ground)
     }
 
-    /// Through a homography placement: the undistorted pixel of a ground point, if it lies
-    /// inside the undistorted image and in front of the camera.
-    fn ground_to_undistorted(&self, to_ground: &Matrix3<f64>, ground: [f64; 2]) -> Option<Vector2<f64>> {
-        let inverse = to_ground.try_inverse()?;
-        let p = inverse * Vector3::new(ground[0], ground[1], 1.0);
-        // The homogeneous scale has one sign for every ground point in front of the camera;
-        // the bottom centre of the undistorted image always sees the ground near the car.
-        let [w, h] = self.undistorted.size;
-        let reference = (to_ground * Vector3::new(w as f64 / 2.0, h as f64 - 1.0, 1.0)).z;
-        if p.z * reference <= 0.0 {
-            return None;
+    /// `ground_to_pixel` with the per-camera work (matrix inverses) done once, for
+    /// projecting many points.
+    pub fn ground_projector(&self) -> impl Fn([f64; 2]) -> Option<Vector2<f64>> + '_ {
+        let [w, h] = self.image_size;
+        let in_frame = move |p: Vector2<f64>| (p.x >= 0.0 && p.y >= 0.0 && p.x <= w as f64 - 1.0 && p.y <= h as f64 - 1.0).then_some(p);
+        enum Prepared {
+            Pose { camera_from_car: Matrix3<f64>, position: Vector3<f64> },
+            Homography { from_ground: Option<Matrix3<f64>>, front_sign: f64 },
         }
-        let pixel = Vector2::new(p.x / p.z, p.y / p.z);
-        (pixel.x >= -0.5 && pixel.y >= -0.5 && pixel.x <= w as f64 - 0.5 && pixel.y <= h as f64 - 0.5).then_some(pixel)
+        let prepared = match self.placement {
+            Placement::Pose { rotation, position_cm } => Prepared::Pose { camera_from_car: matrix3(&rotation).transpose(), position: Vector3::from(position_cm) },
+            Placement::Homography { to_ground } => {
+                let to_ground = matrix3(&to_ground);
+                // The homogeneous scale has one sign for every ground point in front of the
+                // camera; the bottom centre of the undistorted image always sees the ground
+                // near the car.
+                let [uw, uh] = self.undistorted.size;
+                let front_sign = (to_ground * Vector3::new(uw as f64 / 2.0, uh as f64 - 1.0, 1.0)).z.signum();
+                Prepared::Homography { from_ground: to_ground.try_inverse(), front_sign }
+            }
+        };
+        move |ground: [f64; 2]| {
+            let pixel = match &prepared {
+                Prepared::Pose { camera_from_car, position } => self.lens.project(camera_from_car * (Vector3::new(ground[0], ground[1], 0.0) - position))?,
+                Prepared::Homography { from_ground, front_sign } => {
+                    let p = from_ground.as_ref()? * Vector3::new(ground[0], ground[1], 1.0);
+                    if p.z * front_sign <= 0.0 {
+                        return None;
+                    }
+                    let undistorted = Vector2::new(p.x / p.z, p.y / p.z);
+                    let [uw, uh] = self.undistorted.size;
+                    let inside = undistorted.x >= -0.5 && undistorted.y >= -0.5 && undistorted.x <= uw as f64 - 0.5 && undistorted.y <= uh as f64 - 0.5;
+                    if !inside {
+                        return None;
+                    }
+                    self.lens.distort_pixel(undistorted, &self.undistorted.intrinsics)?
+                }
+            };
+            in_frame(pixel)
+        }
     }
 
     /// The ground point a frame pixel sees, if its ray meets the ground.

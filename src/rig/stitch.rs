@@ -23,12 +23,75 @@ pub struct Sample {
 
 const EMPTY: Sample = Sample { camera: NO_CAMERA, x: 0.0, y: 0.0, weight: 0.0 };
 
+/// Sub-pixel steps of a tap's source position: 1/256 px (OpenCV's remap uses 1/32).
+const FRACTION_STEPS: f32 = 256.0;
+
+/// One sample as the remap reads it (12 bytes, so a 1200x1600 table streams 46 MB per
+/// frame instead of recomputing positions): the top-left source texel's offset in its
+/// frame's raw RGB buffer, the bilinear fractions, whether the right and lower neighbours
+/// exist (not at the frame's last column / row), and the blend weight.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Tap {
+    offset: u32,
+    weight: f32,
+    fx: u8,
+    fy: u8,
+    camera: u8,
+    /// Bit 0: a right neighbour; bit 1: a lower neighbour.
+    neighbours: u8,
+}
+
+const NO_TAP: Tap = Tap { offset: 0, weight: 0.0, fx: 0, fy: 0, camera: NO_CAMERA, neighbours: 0 };
+
+impl Tap {
+    fn new(sample: &Sample, size: [u32; 2]) -> Tap {
+        let (w, h) = (size[0] as usize, size[1] as usize);
+        // Rounded to the fraction grid first, so a position just below an integer does not
+        // end as fraction 256.
+        let x = (sample.x * FRACTION_STEPS).round() / FRACTION_STEPS;
+        let y = (sample.y * FRACTION_STEPS).round() / FRACTION_STEPS;
+        let (x0, y0) = ((x.floor().max(0.0) as usize).min(w - 1), (y.floor().max(0.0) as usize).min(h - 1));
+        Tap {
+            offset: ((y0 * w + x0) * 3) as u32,
+            weight: sample.weight,
+            fx: ((x - x0 as f32) * FRACTION_STEPS).clamp(0.0, 255.0) as u8,
+            fy: ((y - y0 as f32) * FRACTION_STEPS).clamp(0.0, 255.0) as u8,
+            camera: sample.camera,
+            neighbours: u8::from(x0 + 1 < w) | (u8::from(y0 + 1 < h) << 1),
+        }
+    }
+
+    fn to_sample(self, size: [u32; 2]) -> Sample {
+        if self.camera == NO_CAMERA {
+            return EMPTY;
+        }
+        let texel = self.offset as usize / 3;
+        let (x0, y0) = (texel % size[0] as usize, texel / size[0] as usize);
+        Sample { camera: self.camera, x: x0 as f32 + self.fx as f32 / FRACTION_STEPS, y: y0 as f32 + self.fy as f32 / FRACTION_STEPS, weight: self.weight }
+    }
+
+    /// The bilinear value of the tap in its frame (`raw`, `row` bytes per row).
+    #[inline]
+    fn value(self, raw: &[u8], row: usize) -> [f32; 3] {
+        let at = self.offset as usize;
+        let right = if self.neighbours & 1 != 0 { 3 } else { 0 };
+        let down = if self.neighbours & 2 != 0 { row } else { 0 };
+        let (fx, fy) = (self.fx as f32 / FRACTION_STEPS, self.fy as f32 / FRACTION_STEPS);
+        let (top, bottom) = (&raw[at..at + right + 3], &raw[at + down..at + down + right + 3]);
+        std::array::from_fn(|c| {
+            let t = top[c] as f32 + (top[right + c] as f32 - top[c] as f32) * fx;
+            let b = bottom[c] as f32 + (bottom[right + c] as f32 - bottom[c] as f32) * fx;
+            t + (b - t) * fy
+        })
+    }
+}
+
 pub struct StitchTable {
     pub view: View,
     pub camera_names: Vec<String>,
     pub camera_sizes: Vec<[u32; 2]>,
     /// Row-major, one pair per output pixel, heavier first.
-    samples: Vec<[Sample; 2]>,
+    taps: Vec<[Tap; 2]>,
     car: Vec<bool>,
 }
 
@@ -49,6 +112,7 @@ impl StitchTable {
         // Source coordinates of every camera for every pixel (NaN where it does not see).
         let mut sources = vec![[f32::NAN; 2]; width * height * cameras.len()];
         let mut car = vec![false; width * height];
+        let projectors: Vec<_> = cameras.iter().map(|c| c.ground_projector()).collect();
         sources.par_chunks_mut(width * cameras.len()).zip(car.par_chunks_mut(width)).enumerate().for_each(|(y, (row, car_row))| {
             for x in 0..width {
                 let ground = view.pixel_to_ground(x as f64, y as f64);
@@ -56,9 +120,9 @@ impl StitchTable {
                     car_row[x] = true;
                     continue;
                 }
-                for (c, camera) in cameras.iter().enumerate() {
+                for (c, (camera, project)) in cameras.iter().zip(&projectors).enumerate() {
                     if camera.may_use(ground)
-                        && let Some(p) = camera.ground_to_pixel(ground)
+                        && let Some(p) = project(ground)
                     {
                         row[x * cameras.len() + c] = [p.x as f32, p.y as f32];
                     }
@@ -87,7 +151,8 @@ impl StitchTable {
                     .collect()
             })
             .collect();
-        let samples = (0..width * height)
+        let sizes: Vec<[u32; 2]> = cameras.iter().map(|c| c.image_size).collect();
+        let taps = (0..width * height)
             .into_par_iter()
             .map(|i| {
                 let mut best = [EMPTY; 2];
@@ -109,25 +174,30 @@ impl StitchTable {
                 if total > 0.0 {
                     best.iter_mut().for_each(|s| s.weight /= total);
                 }
-                best
+                best.map(|s| if s.camera == NO_CAMERA { NO_TAP } else { Tap::new(&s, sizes[s.camera as usize]) })
             })
             .collect();
         StitchTable {
             view: *view,
             camera_names: cameras.iter().map(|c| c.name.clone()).collect(),
-            camera_sizes: cameras.iter().map(|c| c.image_size).collect(),
-            samples,
+            camera_sizes: sizes,
+            taps,
             car,
         }
     }
 
+    /// The two samples of an output pixel (source positions to 1/256 px).
     pub fn samples(&self, x: u32, y: u32) -> [Sample; 2] {
-        self.samples[y as usize * self.view.width_px as usize + x as usize]
+        self.taps[y as usize * self.view.width_px as usize + x as usize].map(|t| self.sample_of(t))
+    }
+
+    fn sample_of(&self, tap: Tap) -> Sample {
+        if tap.camera == NO_CAMERA { EMPTY } else { tap.to_sample(self.camera_sizes[tap.camera as usize]) }
     }
 
     /// Output pixels outside the car that no camera sees.
     pub fn holes(&self) -> usize {
-        self.samples.iter().zip(&self.car).filter(|(s, car)| !**car && s[0].camera == NO_CAMERA).count()
+        self.taps.iter().zip(&self.car).filter(|(t, car)| !**car && t[0].camera == NO_CAMERA).count()
     }
 
     /// Checks that each frame has its camera's size; the error names the camera.
@@ -147,20 +217,21 @@ impl StitchTable {
     /// `check_frames`; `gains` from `balance_gains` (or all ones).
     pub fn stitch(&self, frames: &[&RgbImage], gains: &Gains, car: &CarFill) -> RgbImage {
         let width = self.view.width_px as usize;
+        let rows: Vec<usize> = frames.iter().map(|f| f.width() as usize * 3).collect();
+        let raws: Vec<&[u8]> = frames.iter().map(|f| f.as_raw().as_slice()).collect();
         let mut out = RgbImage::new(self.view.width_px, self.view.height_px);
-        out.par_chunks_mut(width * 3).enumerate().for_each(|(y, row)| {
-            for x in 0..width {
-                let [a, b] = self.samples[y * width + x];
+        out.par_chunks_mut(width * 3).zip(self.taps.par_chunks(width)).for_each(|(row, taps)| {
+            for (pixel, [a, b]) in row.chunks_exact_mut(3).zip(taps) {
                 if a.camera == NO_CAMERA {
                     continue;
                 }
-                let mut value = weighted(frames, gains, a);
+                let mut value = weighted_tap(&raws, &rows, gains, *a);
                 if b.camera != NO_CAMERA && b.weight > 0.0 {
-                    let other = weighted(frames, gains, b);
+                    let other = weighted_tap(&raws, &rows, gains, *b);
                     value = [value[0] + other[0], value[1] + other[1], value[2] + other[2]];
                 }
                 for c in 0..3 {
-                    row[x * 3 + c] = (value[c] + 0.5).clamp(0.0, 255.0) as u8;
+                    pixel[c] = (value[c] + 0.5).clamp(0.0, 255.0) as u8;
                 }
             }
         });
@@ -189,8 +260,8 @@ impl StitchTable {
     }
 
     /// Pixel pairs where two cameras overlap (both weights above zero), every `stride`-th.
-    fn overlaps(&self, stride: usize) -> impl Iterator<Item = (Sample, Sample)> + '_ {
-        self.samples.iter().step_by(stride.max(1)).filter(|[a, b]| a.camera != NO_CAMERA && b.camera != NO_CAMERA && b.weight > 1e-3).map(|[a, b]| (*a, *b))
+    fn overlaps(&self, stride: usize) -> impl Iterator<Item = (Tap, Tap)> + '_ {
+        self.taps.iter().step_by(stride.max(1)).filter(|[a, b]| a.camera != NO_CAMERA && b.camera != NO_CAMERA && b.weight > 1e-3).map(|[a, b]| (*a, *b))
     }
 
     /// Per-camera gain and white balance from the overlaps of one set of frames: the
@@ -202,7 +273,7 @@ impl StitchTable {
         let mut sums = vec![vec![[0.0f64; 3]; n]; n];
         let mut counts = vec![vec![0usize; n]; n];
         for (a, b) in self.overlaps(3) {
-            let (va, vb) = (sample(frames[a.camera as usize], a.x, a.y), sample(frames[b.camera as usize], b.x, b.y));
+            let (va, vb) = (tap_value(frames, a), tap_value(frames, b));
             let (i, j) = (a.camera as usize, b.camera as usize);
             for c in 0..3 {
                 sums[i][j][c] += va[c] as f64;
@@ -266,21 +337,11 @@ impl StitchTable {
 
     /// Overlap pixels per pair of cameras, by name.
     pub fn overlap_sizes(&self) -> Vec<(String, String, usize)> {
-        let n = self.camera_sizes.len();
-        let mut counts = vec![vec![0usize; n]; n];
+        let mut counts = std::collections::BTreeMap::new();
         for (a, b) in self.overlaps(1) {
-            let (i, j) = (a.camera.min(b.camera) as usize, a.camera.max(b.camera) as usize);
-            counts[i][j] += 1;
+            *counts.entry((a.camera.min(b.camera) as usize, a.camera.max(b.camera) as usize)).or_insert(0) += 1;
         }
-        let mut pairs = Vec::new();
-        for i in 0..n {
-            for j in (i + 1)..n {
-                if counts[i][j] > 0 {
-                    pairs.push((self.camera_names[i].clone(), self.camera_names[j].clone(), counts[i][j]));
-                }
-            }
-        }
-        pairs
+        counts.into_iter().map(|((i, j), n)| (self.camera_names[i].clone(), self.camera_names[j].clone(), n)).collect()
     }
 }
 
@@ -293,30 +354,23 @@ fn smoothstep(t: f64) -> f64 {
     t * t * (3.0 - 2.0 * t)
 }
 
-fn gained(frames: &[&RgbImage], gains: &Gains, s: Sample) -> [f32; 3] {
-    let v = sample(frames[s.camera as usize], s.x, s.y);
-    let g = gains[s.camera as usize];
+fn tap_value(frames: &[&RgbImage], tap: Tap) -> [f32; 3] {
+    let frame = frames[tap.camera as usize];
+    tap.value(frame.as_raw(), frame.width() as usize * 3)
+}
+
+fn gained(frames: &[&RgbImage], gains: &Gains, tap: Tap) -> [f32; 3] {
+    let v = tap_value(frames, tap);
+    let g = gains[tap.camera as usize];
     [v[0] * g[0], v[1] * g[1], v[2] * g[2]]
 }
 
-fn weighted(frames: &[&RgbImage], gains: &Gains, s: Sample) -> [f32; 3] {
-    gained(frames, gains, s).map(|v| v * s.weight)
-}
-
-/// Bilinear sample at a pixel-centred position inside the frame.
 #[inline]
-fn sample(frame: &RgbImage, x: f32, y: f32) -> [f32; 3] {
-    let (w, h) = (frame.width() as usize, frame.height() as usize);
-    let (x0, y0) = (x.floor().max(0.0) as usize, y.floor().max(0.0) as usize);
-    let (x1, y1) = ((x0 + 1).min(w - 1), (y0 + 1).min(h - 1));
-    let (fx, fy) = (x - x0 as f32, y - y0 as f32);
-    let raw = frame.as_raw();
-    let at = |x: usize, y: usize, c: usize| raw[(y * w + x) * 3 + c] as f32;
-    std::array::from_fn(|c| {
-        let top = at(x0, y0, c) + (at(x1, y0, c) - at(x0, y0, c)) * fx;
-        let bottom = at(x0, y1, c) + (at(x1, y1, c) - at(x0, y1, c)) * fx;
-        top + (bottom - top) * fy
-    })
+fn weighted_tap(raws: &[&[u8]], rows: &[usize], gains: &Gains, tap: Tap) -> [f32; 3] {
+    let camera = tap.camera as usize;
+    let v = tap.value(raws[camera], rows[camera]);
+    let g = gains[camera];
+    [v[0] * g[0] * tap.weight, v[1] * g[1] * tap.weight, v[2] * g[2] * tap.weight]
 }
 
 /// One stitched frame and how well its cameras agreed in their overlaps.

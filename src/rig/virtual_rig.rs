@@ -21,24 +21,30 @@ pub fn virtual_car_rig() -> Rig {
     let intrinsics = Intrinsics { fx: 310.0, fy: 310.0, cx: 480.0, cy: 320.0, skew: 0.0 };
     let lens = Lens { intrinsics, distortion: Distortion::Fisheye([-0.04, 0.018, -0.022, 0.007]) };
     let undistorted = UndistortedView { intrinsics: Intrinsics { fx: 155.0, fy: 155.0, ..intrinsics }, size: [960, 640] };
-    let camera = |name: &str, position_cm: [f64; 3], yaw: f64, pitch: f64| Camera {
+    let car = GroundRect { x_min: -95.0, x_max: 95.0, y_min: -235.0, y_max: 235.0 };
+    // Each camera stitches only the ground beyond its own side of the car, as production
+    // systems do: the front camera also sees the car's flanks behind its bumper, which a
+    // stitch would blend in.
+    const FAR: f64 = 1e5;
+    let everywhere = GroundRect { x_min: -FAR, x_max: FAR, y_min: -FAR, y_max: FAR };
+    let camera = |name: &str, position_cm: [f64; 3], yaw: f64, pitch: f64, region: GroundRect| Camera {
         name: name.to_string(),
         image_size: [960, 640],
         lens,
         undistorted,
         placement: Placement::Pose { rotation: look_rotation(yaw, pitch), position_cm },
-        ground_region_cm: None,
+        ground_region_cm: Some(region),
     };
     Rig {
         format: FORMAT.into(),
         version: VERSION,
         cameras: vec![
-            camera("front", [0.0, 232.0, 62.0], 0.0, 38.0),
-            camera("back", [0.0, -232.0, 95.0], 180.0, 45.0),
-            camera("left", [-98.0, 95.0, 102.0], -90.0, 62.0),
-            camera("right", [98.0, 95.0, 102.0], 90.0, 62.0),
+            camera("front", [0.0, 232.0, 62.0], 0.0, 38.0, GroundRect { y_min: car.y_max, ..everywhere }),
+            camera("back", [0.0, -232.0, 95.0], 180.0, 45.0, GroundRect { y_max: car.y_min, ..everywhere }),
+            camera("left", [-98.0, 95.0, 102.0], -90.0, 62.0, GroundRect { x_max: car.x_min, ..everywhere }),
+            camera("right", [98.0, 95.0, 102.0], 90.0, 62.0, GroundRect { x_min: car.x_max, ..everywhere }),
         ],
-        view: View { width_px: 1000, height_px: 1000, cm_per_px: 1.0, car_cm: GroundRect { x_min: -95.0, x_max: 95.0, y_min: -235.0, y_max: 235.0 } },
+        view: View { width_px: 1000, height_px: 1000, cm_per_px: 1.0, car_cm: car },
         blend: Blend::default(),
     }
 }

@@ -1,19 +1,17 @@
 //! `psvmark synth`: writes rendered scenes as an ordinary dataset folder (SPEC §3):
 //! `images/<stem>.jpg`, `labels/<stem>.json`, `masks/<stem>.png`, `splits/` 6:1:3.
 
-use super::render_scene;
+use super::SceneRenderer;
 use crate::rng::mix64;
-use crate::atomic::{create_dir, write_atomic};
+use crate::atomic::create_dir;
 use crate::classes::ClassTable;
 use crate::dataset::{PAPER_SPLIT_RATIOS, split_by_ratio, write_splits};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::formats::label_file::LabelFile;
+use crate::formats::image_file::write_rgb;
 use crate::formats::mask_png::write_mask;
 use rayon::prelude::*;
 use std::path::Path;
-
-/// JPEG like the cameras' own output; 92 keeps paint edges crisp.
-const JPEG_QUALITY: u8 = 92;
 
 /// The seed of scene `index`, so scene i is the same whatever `count` is.
 pub fn scene_seed(seed: u64, index: usize) -> u64 {
@@ -24,9 +22,15 @@ pub fn stem(index: usize) -> String {
     format!("synth_{index:06}")
 }
 
-/// Renders one scene and its labels (the label file refers to `../images/<stem>.jpg`).
+/// Renders one flat scene and its labels (the label file refers to `../images/<stem>.jpg`).
 pub fn render_labelled(seed: u64, index: usize, size: u32, classes: &ClassTable) -> (image::RgbImage, LabelFile) {
-    let scene = render_scene(scene_seed(seed, index), size);
+    render_labelled_with(&SceneRenderer::Flat { size }, seed, index, classes)
+}
+
+/// Renders scene `index` of the dataset of `seed` with `renderer`, and its labels.
+pub fn render_labelled_with(renderer: &SceneRenderer, seed: u64, index: usize, classes: &ClassTable) -> (image::RgbImage, LabelFile) {
+    let scene = renderer.render(scene_seed(seed, index));
+    let size = renderer.size();
     let mut labels = LabelFile::new(format!("../images/{}.jpg", stem(index)), size, size);
     for region in scene.regions {
         labels.push_region(classes.name(region.class_index), region.points);
@@ -34,20 +38,21 @@ pub fn render_labelled(seed: u64, index: usize, size: u32, classes: &ClassTable)
     (scene.image, labels)
 }
 
+/// A dataset of flat scenes.
 pub fn write_dataset(out: &Path, count: usize, seed: u64, size: u32, classes: &ClassTable, on_image: &(dyn Fn() + Sync)) -> Result<()> {
+    write_dataset_with(out, count, seed, &SceneRenderer::Flat { size }, classes, on_image)
+}
+
+/// A dataset of scenes from `renderer` (flat, or through a rig whose stitch table and rays
+/// are built once for all scenes).
+pub fn write_dataset_with(out: &Path, count: usize, seed: u64, renderer: &SceneRenderer, classes: &ClassTable, on_image: &(dyn Fn() + Sync)) -> Result<()> {
     for sub in ["images", "labels", "masks"] {
         create_dir(&out.join(sub))?;
     }
     (0..count).into_par_iter().try_for_each(|index| {
-        let (image, labels) = render_labelled(seed, index, size, classes);
+        let (image, labels) = render_labelled_with(renderer, seed, index, classes);
         let stem = stem(index);
-        let image_path = out.join("images").join(format!("{stem}.jpg"));
-        // Encoded in memory so that a failed write surfaces (see `mask_png::write_png`).
-        let mut jpeg = Vec::new();
-        image
-            .write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, JPEG_QUALITY))
-            .map_err(|e| Error::invalid(&image_path, format!("cannot encode JPEG: {e}")))?;
-        write_atomic(&image_path, &jpeg)?;
+        write_rgb(&out.join("images").join(format!("{stem}.jpg")), &image)?;
         write_mask(&out.join("masks").join(format!("{stem}.png")), &labels.to_mask(classes))?;
         labels.save(&out.join("labels").join(format!("{stem}.json")))?;
         on_image();

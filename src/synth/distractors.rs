@@ -1,11 +1,13 @@
 //! Unlabelled look-alikes and clutter: parked cars, pillars, wheel stoppers,
 //! painted arrows and text, curbs. None may touch a labelled pixel, so the label
-//! mask stays truthful.
+//! mask stays truthful. Built in 3-D (`Scene::raised`), the raised ones become solids
+//! instead of painted fake extrusions, and walls stand beside indoor scenes.
 
 use super::canvas::{Canvas, Field};
 use super::geom::*;
 use super::lighting::Lighting;
 use super::markings::{Layout, SceneKind, SlotSpace};
+use super::objects::{Look, Raised};
 use super::paint::{PaintStyle, paint_polygon};
 use crate::rng::Rng;
 
@@ -15,6 +17,8 @@ pub struct Scene<'a> {
     pub lighting: &'a mut Lighting,
     pub layout: &'a Layout,
     pub indoor: bool,
+    /// Set when the scene is rendered through a rig: raised objects go here.
+    pub raised: Option<&'a mut Raised>,
 }
 
 impl Scene<'_> {
@@ -60,6 +64,7 @@ pub fn place_distractors(scene: &mut Scene, rng: &mut Rng) {
         for _ in 0..rng.int_range(0, 4) {
             pillar(scene, rng);
         }
+        wall(scene);
     }
     for _ in 0..rng.int_range(0, 2) {
         let position = [rng.range(-400.0, 400.0), rng.range(-400.0, 400.0)];
@@ -84,6 +89,10 @@ fn parked_car(scene: &mut Scene, rng: &mut Rng, space: &SlotSpace) {
     let colour = *rng.choose(&[[25.0, 25.0, 30.0], [215.0, 215.0, 220.0], [150.0, 152.0, 155.0], [35.0, 45.0, 95.0], [140.0, 25.0, 25.0], [80.0, 80.0, 85.0]]);
     let shadow = scene.layout.frame.points_to_image(&chamfered_rect(centre, axis, length + 40.0, width + 40.0, width * 0.3));
     scene.lighting.add_shadow(&shadow, rng.range(0.2, 0.5) as f32);
+    if let Some(raised) = scene.raised.as_deref_mut() {
+        raised.parked_car(&scene.layout.frame, centre, axis, length, width, colour);
+        return;
+    }
     let seed = rng.next_u64();
     for (i, part) in parts.iter().enumerate() {
         let shade = 0.6 + 0.4 * i as f32 / parts.len() as f32;
@@ -127,6 +136,10 @@ fn wheel_stopper(scene: &mut Scene, rng: &mut Rng, space: &SlotSpace) {
     let Some(parts) = scene.place(&[bar]) else { return };
     let colour = *rng.choose(&[[230.0, 190.0, 40.0], [170.0, 170.0, 165.0], [40.0, 40.0, 40.0]]);
     scene.canvas.fill_textured(&parts[0], colour, 0.2, rng.next_u64());
+    if let Some(raised) = scene.raised.as_deref_mut() {
+        let height = raised.rng.range(8.0, 14.0);
+        raised.push(&parts[0], 0.0, height, Look::Plain { colour, roughness: 0.2 });
+    }
 }
 
 fn pillar(scene: &mut Scene, rng: &mut Rng) {
@@ -137,6 +150,12 @@ fn pillar(scene: &mut Scene, rng: &mut Rng) {
     let colour = *rng.choose(&[[200.0, 200.0, 195.0], [170.0, 172.0, 170.0], [225.0, 185.0, 50.0]]);
     let shadow = scene.layout.frame.points_to_image(&oriented_rect(position, [0.0, 1.0], 140.0, 140.0));
     scene.lighting.add_shadow(&shadow, 0.35);
+    if let Some(raised) = scene.raised.as_deref_mut() {
+        // Garage pillars reach the ceiling, above every camera.
+        let height = raised.rng.range(260.0, 400.0);
+        raised.push(&parts[0], 0.0, height, Look::Plain { colour, roughness: 0.15 });
+        return;
+    }
     let seed = rng.next_u64();
     for (i, part) in parts.iter().enumerate() {
         let shade = 0.75 + 0.25 * i as f32 / parts.len() as f32;
@@ -184,6 +203,36 @@ fn curb(scene: &mut Scene, rng: &mut Rng) {
     let face_colour = *rng.choose(&[[205.0, 205.0, 200.0], [220.0, 190.0, 60.0], [150.0, 150.0, 145.0]]);
     scene.canvas.fill_textured(&parts[1], face_colour, 0.2, rng.next_u64());
     scene.canvas.blend_polygon(&parts[2], [15.0, 15.0, 15.0], |_, _| 0.6);
+    if let Some(raised) = scene.raised.as_deref_mut() {
+        let height = raised.rng.range(10.0, 18.0);
+        raised.push(&parts[1], 0.0, height, Look::Plain { colour: face_colour, roughness: 0.2 });
+    }
+}
+
+/// Built in 3-D only: a garage wall along the road on one side, beyond the markings.
+fn wall(scene: &mut Scene) {
+    let Some(raised) = scene.raised.as_deref_mut() else { return };
+    if !raised.rng.chance(0.6) {
+        return;
+    }
+    let rng = &mut raised.rng;
+    let side = rng.sign();
+    let mut x = side * rng.range(450.0, 650.0);
+    let (thickness, height) = (rng.range(20.0, 35.0), rng.range(260.0, 330.0));
+    let lower = *rng.choose(&[[205.0, 175.0, 50.0], [90.0, 130.0, 100.0], [120.0, 120.0, 125.0], [200.0, 200.0, 195.0]]);
+    let upper = [rng.range(185.0, 230.0) as f32; 3];
+    let stripe_cm = rng.range(70.0, 130.0) as f32;
+    let reach = scene.layout.frame.reach_cm * 2.0;
+    // Moved outward until it stands clear of every marking.
+    for _ in 0..4 {
+        let footprint = oriented_rect([x + side * thickness / 2.0, 0.0], [0.0, 1.0], 2.0 * reach, thickness);
+        if let Some(parts) = scene.place(&[footprint]) {
+            let raised = scene.raised.as_deref_mut().expect("checked above");
+            raised.push(&parts[0], 0.0, height, Look::Wall { lower, upper, stripe_cm });
+            return;
+        }
+        x *= 1.25;
+    }
 }
 
 fn slot_number(scene: &mut Scene, rng: &mut Rng, style: &PaintStyle, space: &SlotSpace) {

@@ -3,9 +3,13 @@
 //! A scene is designed in a road frame (cm), drawn onto a float canvas in layers
 //! (floor, markings, distractors, lighting), then passed through the camera
 //! model (seams, radial smear, blur, noise) and the black ego car is put on top.
+//! With a rig (`through_rig`), raised objects are built as solids and the ground and
+//! solids are seen by the rig's fisheye cameras and stitched, so those artefacts come from
+//! geometry instead.
 //! Labels are the marking polygons themselves, so they are exact by construction.
 
 pub mod dataset;
+pub mod through_rig;
 mod camera;
 mod canvas;
 mod distractors;
@@ -13,6 +17,7 @@ mod floor;
 mod geom;
 mod lighting;
 mod markings;
+mod objects;
 mod paint;
 
 use canvas::Canvas;
@@ -39,33 +44,71 @@ pub fn render_scene(seed: u64, size: u32) -> SynthScene {
     render_with_car(seed, size).0
 }
 
-/// The scene and the ego car rectangle it was drawn around.
-fn render_with_car(seed: u64, size: u32) -> (SynthScene, Rect) {
-    let size = size as usize;
+/// How scenes are turned into images: today's flat canvas with painted-on camera effects
+/// (fast), or the scene built in 3-D and seen through a camera rig.
+pub enum SceneRenderer {
+    Flat { size: u32 },
+    Rig(Box<through_rig::RigRenderer>),
+}
+
+impl SceneRenderer {
+    pub fn size(&self) -> u32 {
+        match self {
+            SceneRenderer::Flat { size } => *size,
+            SceneRenderer::Rig(renderer) => renderer.size(),
+        }
+    }
+
+    pub fn render(&self, seed: u64) -> SynthScene {
+        match self {
+            SceneRenderer::Flat { size } => render_scene(seed, *size),
+            SceneRenderer::Rig(renderer) => renderer.render(seed),
+        }
+    }
+}
+
+/// Everything on the ground of one scene, lit, in image pixels: floor, markings and
+/// distractors, with the layout they were designed from.
+struct Ground {
+    canvas: Canvas,
+    layout: markings::Layout,
+    indoor: bool,
+}
+
+/// The ground around `car`. With `raised`, parked cars, pillars and the like are
+/// collected there as solids instead of being painted on as fake extrusions.
+fn paint_ground(rng: &mut Rng, size: usize, car: &Rect, raised: Option<&mut objects::Raised>) -> Ground {
     // Each stage gets its own stream, so changing one stage leaves the others' draws alone.
-    let mut rng = Rng::new(seed);
-    let car = camera::random_ego_car(&mut rng.fork(), size);
-    let layout = markings::generate(&mut rng.fork(), size, &car);
-    let floor_kind = FloorKind::random(&mut rng);
+    let layout = markings::generate(&mut rng.fork(), size, car);
+    let floor_kind = FloorKind::random(rng);
     let slot_centres: Vec<[f64; 2]> = layout.spaces.iter().map(|s| s.centre).collect();
 
     let mut canvas = Canvas::new(size, size);
     floor::paint_floor(&mut canvas, &mut rng.fork(), floor_kind, &layout.frame, &slot_centres);
     markings::paint_markings(&mut canvas, &layout.markings, &mut rng.fork());
     let mut lighting = Lighting::random(&mut rng.fork(), size);
-    let mut scene = Scene { canvas: &mut canvas, lighting: &mut lighting, layout: &layout, indoor: floor_kind.indoor() };
+    let indoor = floor_kind.indoor();
+    let mut scene = Scene { canvas: &mut canvas, lighting: &mut lighting, layout: &layout, indoor, raised };
     distractors::place_distractors(&mut scene, &mut rng.fork());
     lighting.apply(&mut canvas);
+    Ground { canvas, layout, indoor }
+}
+
+/// The labels: the marking polygons themselves, exact by construction.
+fn marking_regions(layout: &markings::Layout) -> Vec<SynthRegion> {
+    layout.markings.iter().map(|m| SynthRegion { class_index: m.class_index, points: m.outline() }).collect()
+}
+
+/// The scene and the ego car rectangle it was drawn around.
+fn render_with_car(seed: u64, size: u32) -> (SynthScene, Rect) {
+    let size = size as usize;
+    let mut rng = Rng::new(seed);
+    let car = camera::random_ego_car(&mut rng.fork(), size);
+    let Ground { mut canvas, layout, .. } = paint_ground(&mut rng, size, &car, None);
     camera::darken_car_surroundings(&mut canvas, &mut rng.fork(), &car);
     camera::apply_camera_effects(&mut canvas, &mut rng.fork(), &car);
     camera::paint_ego_car(&mut canvas, &car);
-
-    let regions = layout
-        .markings
-        .iter()
-        .map(|m| SynthRegion { class_index: m.class_index, points: m.outline() })
-        .collect();
-    (SynthScene { image: canvas.to_rgb_image(), regions }, car)
+    (SynthScene { image: canvas.to_rgb_image(), regions: marking_regions(&layout) }, car)
 }
 
 #[cfg(test)]
