@@ -1,7 +1,7 @@
 use clap::{Args, Subcommand};
 use psvmark::rig::Rig;
 use psvmark::rig::calibrate::{PointsFile, calibrate_camera};
-use psvmark::rig::import::{SURROUND_VIEW_LAYOUT, import_opencv_rig};
+use psvmark::rig::import::{SURROUND_VIEW_LAYOUT, export_opencv_rig, import_opencv_rig};
 use psvmark::rig::virtual_rig::virtual_car_rig;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -17,6 +17,8 @@ enum RigCommand {
     /// Build a rig file from four OpenCV calibration files (front/back/left/right.yaml, the
     /// layout of the surround-view-system-introduction project: 1200x1600 view, 1 cm/px)
     Import(ImportArgs),
+    /// Write a rig's cameras back as OpenCV calibration files in the same layout (front/back/left/right.yaml)
+    Export(ExportArgs),
     /// Fit each camera's ground homography to clicked points with known car-frame positions
     Calibrate(CalibrateArgs),
     /// Write the built-in virtual rig (the bundled default of `synth --rig`)
@@ -33,6 +35,16 @@ struct ImportArgs {
     /// Rig file to write (psvmark.rig JSON)
     #[arg(long)]
     out: PathBuf,
+}
+
+#[derive(Args)]
+struct ExportArgs {
+    /// The rig file; every camera must be placed by a ground homography
+    #[arg(long)]
+    rig: PathBuf,
+    /// Folder for the four YAML files
+    #[arg(long)]
+    opencv: PathBuf,
 }
 
 #[derive(Args)]
@@ -65,6 +77,10 @@ pub fn run(args: RigArgs) -> anyhow::Result<ExitCode> {
             let rig = import_opencv_rig(&args.opencv, &SURROUND_VIEW_LAYOUT)?;
             rig.save(&args.out)?;
             println!("wrote {} ({} cameras, view {}x{} at {} cm/px)", args.out.display(), rig.cameras.len(), rig.view.width_px, rig.view.height_px, rig.view.cm_per_px);
+        }
+        RigCommand::Export(args) => {
+            export_opencv_rig(&Rig::load(&args.rig)?, &args.opencv, &SURROUND_VIEW_LAYOUT)?;
+            println!("wrote front, back, left and right.yaml to {}", args.opencv.display());
         }
         RigCommand::Calibrate(args) => {
             let mut rig = Rig::load(&args.rig)?;

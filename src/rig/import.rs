@@ -1,4 +1,4 @@
-//! A rig from four OpenCV calibration files laid out as the surround-view project
+//! A rig from (and back to) four OpenCV calibration files laid out as the surround-view project
 //! `neozhaoliang/surround-view-system-introduction` writes them (the real rig in
 //! `shared/data/fisheye-rig`): per camera `camera_matrix`, fisheye `dist_coeffs`,
 //! `resolution`, `scale_xy` / `shift_xy` (the undistorted image's camera matrix from K)
@@ -124,4 +124,77 @@ pub fn reference_points(name: &str, layout: &StripLayout) -> [[f64; 2]; 4] {
         let p = m * nalgebra::Vector3::new(x, y, 1.0);
         [p.x / p.z, p.y / p.z]
     })
+}
+
+/// Writes `<dir>/{front,back,left,right}.yaml` in the same layout, so that a rig calibrated
+/// here goes back to that project's tools (and `import_opencv_rig` reads it back). Every
+/// camera must be placed by a ground homography and its undistorted camera matrix must be
+/// its own K scaled and shifted (what `scale_xy` / `shift_xy` can say).
+pub fn export_opencv_rig(rig: &Rig, dir: &Path, layout: &StripLayout) -> Result<()> {
+    use super::opencv_yaml::{Matrix, Node};
+    let mut files = Vec::new();
+    for name in CAMERA_NAMES {
+        let camera = rig.camera(name).ok_or_else(|| Error::invalid(dir, format!("the rig has no {name:?} camera; the surround-view layout needs front, back, left and right")))?;
+        let fail = |problem: &str| Error::invalid(dir, format!("camera {name:?}: {problem}"));
+        let Placement::Homography { to_ground } = camera.placement else {
+            return Err(fail("placed by a pose; the surround-view layout stores ground homographies (calibrate it first)"));
+        };
+        let Distortion::Fisheye(k) = camera.lens.distortion else {
+            return Err(fail("has a pinhole lens; the surround-view layout stores fisheye coefficients"));
+        };
+        let (lens, new) = (camera.lens.intrinsics, camera.undistorted.intrinsics);
+        if lens.skew != 0.0 || new.skew != 0.0 {
+            return Err(fail("has a skewed camera matrix, which scale_xy / shift_xy cannot describe"));
+        }
+        let view_to_strip = (rig.view.pixel_to_ground_matrix() * strip_to_view(name, layout))
+            .try_inverse()
+            .ok_or_else(|| fail("the view cannot be turned into its strip"))?;
+        let project = view_to_strip * matrix3(&to_ground);
+        let project = project / project[(2, 2)];
+        let mut storage = FileStorage::default();
+        storage.insert("camera_matrix", Node::Matrix(Matrix::new(3, 3, "d", lens.matrix().transpose().iter().copied().collect())));
+        storage.insert("dist_coeffs", Node::Matrix(Matrix::new(4, 1, "d", k.to_vec())));
+        storage.insert("resolution", Node::Matrix(Matrix::new(2, 1, "i", camera.image_size.iter().map(|&v| v as f64).collect())));
+        storage.insert("project_matrix", Node::Matrix(Matrix::new(3, 3, "d", project.transpose().iter().copied().collect())));
+        storage.insert("scale_xy", Node::Matrix(Matrix::new(2, 1, "d", vec![new.fx / lens.fx, new.fy / lens.fy])));
+        storage.insert("shift_xy", Node::Matrix(Matrix::new(2, 1, "d", vec![new.cx - lens.cx, new.cy - lens.cy])));
+        files.push((dir.join(format!("{name}.yaml")), storage.to_yaml()));
+    }
+    crate::atomic::create_dir(dir)?;
+    let refs: Vec<(&Path, &[u8])> = files.iter().map(|(p, t)| (p.as_path(), t.as_bytes())).collect();
+    crate::atomic::write_all_atomic(&refs)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_exported_rig_imports_as_the_same_rig() {
+        // A rig in the surround-view layout without files: the virtual rig's lenses with
+        // homographies that map each camera's strip.
+        let virtual_rig = super::super::virtual_rig::virtual_car_rig();
+        let view = View { width_px: 1200, height_px: 1600, cm_per_px: 1.0, car_cm: GroundRect { x_min: -100.0, x_max: 100.0, y_min: -250.0, y_max: 250.0 } };
+        let cameras = virtual_rig
+            .cameras
+            .iter()
+            .map(|c| {
+                let to_ground = view.pixel_to_ground_matrix() * strip_to_view(&c.name, &SURROUND_VIEW_LAYOUT) * Matrix3::new(2.0, 0.1, 30.0, 0.05, 1.8, 20.0, 1e-5, 2e-4, 1.0);
+                Camera { placement: Placement::Homography { to_ground: rows3(&to_ground) }, ..c.clone() }
+            })
+            .collect();
+        let rig = Rig { cameras, view, ..virtual_rig };
+        let dir = tempfile::tempdir().unwrap();
+        export_opencv_rig(&rig, dir.path(), &SURROUND_VIEW_LAYOUT).unwrap();
+        assert!(std::fs::read_to_string(dir.path().join("left.yaml")).unwrap().starts_with("%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix"));
+        let back = import_opencv_rig(dir.path(), &SURROUND_VIEW_LAYOUT).unwrap();
+        for (a, b) in back.cameras.iter().zip(&rig.cameras) {
+            assert_eq!((a.lens, a.undistorted, a.image_size), (b.lens, b.undistorted, b.image_size));
+            let (Placement::Homography { to_ground: x }, Placement::Homography { to_ground: y }) = (a.placement, b.placement) else { panic!() };
+            let (x, y) = (matrix3(&x), matrix3(&y));
+            assert!((x / x[(2, 2)] - y / y[(2, 2)]).abs().max() < 1e-9 * y.abs().max(), "{}", a.name);
+        }
+        let posed = super::super::virtual_rig::virtual_car_rig();
+        assert!(export_opencv_rig(&posed, dir.path(), &SURROUND_VIEW_LAYOUT).unwrap_err().to_string().contains("placed by a pose"));
+    }
 }
