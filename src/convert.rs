@@ -7,7 +7,7 @@ use crate::classes::ClassTable;
 use crate::dataset::{IMAGE_EXTENSIONS, MaskFolder, MaskKind, files_by_stem};
 use crate::error::{Error, Result};
 use crate::formats::coco::{self, CocoImage};
-use crate::formats::label_file::LabelFile;
+use crate::formats::label_file::{LabelFile, confine_image};
 use crate::formats::image_file::read_rgb;
 use crate::formats::overlay::{colorize, overlay};
 use crate::formats::{labelme, mask_png};
@@ -75,14 +75,14 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polyg
             }
             for (stem, path) in &folder.files {
                 let labels = LabelFile::load(path, classes)?;
-                let image = Some(labels.image_path(path)).filter(|p| p.is_file());
+                let image = labels.confined_image_path(path)?;
                 items.push(LabelledImage { stem: stem.clone(), labels, image, source: path.clone() });
             }
         }
         SourceFormat::Labelme => {
             for (stem, path) in files_by_stem(dir, &["json"])? {
                 let file = labelme::read(&path)?;
-                let image = Some(dir.join(&file.image_path)).filter(|p| p.is_file());
+                let image = confine_image(&path, &file.image_path, &dir.join(&file.image_path))?;
                 let labels = labelme::to_label_file(&file, file.image_path.clone(), &path, classes)?;
                 items.push(LabelledImage { stem, labels, image, source: path });
             }

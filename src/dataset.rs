@@ -232,7 +232,7 @@ impl MaskFolder {
         if self.kind == MaskKind::Polygons
             && let Ok(label) = LabelFile::load(path, classes)
         {
-            return Some(label.image_path(path)).filter(|p| p.is_file());
+            return label.confined_image_path(path).ok().flatten();
         }
         let images = self.dir.parent()?.join("images");
         files_by_stem(&images, &IMAGE_EXTENSIONS).ok()?.remove(stem)

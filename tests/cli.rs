@@ -474,3 +474,18 @@ fn convert_refuses_labels_of_another_size_and_names_images_that_are_not_there() 
     assert_eq!(output.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&output.stderr).contains("synth_000000.jpg"), "{output:?}");
 }
+
+#[test]
+fn convert_never_reads_an_image_outside_the_dataset() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 1, 3, 64);
+    let label_path = data.join("labels/synth_000000.json");
+    let mut label = read_json(&label_path);
+    label["image"] = Value::String("../../../../../../../../etc/hostname".into());
+    std::fs::write(&label_path, serde_json::to_string(&label).unwrap()).unwrap();
+    let out = dir.path().join("labelme");
+    let output = psvmark().args(["convert", "--from", "psvmark", "--to", "labelme", "--in"]).arg(&data).arg("--out").arg(&out).output().unwrap();
+    assert_eq!(output.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("synth_000000.json") && stderr.contains("lies outside the dataset folder"), "{stderr}");
+}

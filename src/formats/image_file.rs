@@ -22,6 +22,23 @@ pub fn write_rgb(path: &Path, image: &RgbImage) -> Result<()> {
     crate::atomic::write_atomic(path, &jpeg)
 }
 
+/// The largest image psvmark decodes: a side and an area. PSV images are 1000 x 1000 and
+/// stitched views a few megapixels; a header beyond these is a broken or hostile file,
+/// refused before any pixel memory is allocated.
+pub const MAX_IMAGE_SIDE: u32 = 20_000;
+pub const MAX_IMAGE_PIXELS: u64 = 100_000_000;
+
+/// Refuses a declared image size over the limits, naming the size and the limit.
+pub fn check_image_size(path: &Path, width: u32, height: u32) -> Result<()> {
+    if width > MAX_IMAGE_SIDE || height > MAX_IMAGE_SIDE || width as u64 * height as u64 > MAX_IMAGE_PIXELS {
+        return Err(Error::invalid(
+            path,
+            format!("the image declares {width} x {height} pixels, over psvmark's limit of {MAX_IMAGE_SIDE} pixels a side and {} megapixels", MAX_IMAGE_PIXELS / 1_000_000),
+        ));
+    }
+    Ok(())
+}
+
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let format = image::guess_format(&bytes).map_err(|e| Error::image(path, e))?;
@@ -29,6 +46,8 @@ pub fn read_rgb(path: &Path) -> Result<RgbImage> {
     if format == image::ImageFormat::Jpeg && !jpeg_is_complete(&bytes) {
         return Err(Error::invalid(path, "truncated JPEG: its image data ends without an end-of-image marker"));
     }
+    let (width, height) = image::ImageReader::with_format(std::io::Cursor::new(&bytes), format).into_dimensions().map_err(|e| Error::image(path, e))?;
+    check_image_size(path, width, height)?;
     Ok(image::load_from_memory_with_format(&bytes, format).map_err(|e| Error::image(path, e))?.to_rgb8())
 }
 
@@ -59,6 +78,33 @@ fn jpeg_is_complete(bytes: &[u8]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A PNG of a few dozen bytes that declares `width` x `height` pixels: its header, the
+    /// start of a compressed stream, the end.
+    fn png_declaring(width: u32, height: u32) -> Vec<u8> {
+        let mut bytes = Vec::new();
+        let mut encoder = png::Encoder::new(&mut bytes, width, height);
+        encoder.set_color(png::ColorType::Grayscale);
+        let mut writer = encoder.write_header().unwrap();
+        writer.write_chunk(png::chunk::IDAT, &[0x78, 0x9c]).unwrap();
+        drop(writer);
+        bytes
+    }
+
+    #[test]
+    fn a_decompression_bomb_is_refused_before_decoding() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("bomb.png");
+        std::fs::write(&path, png_declaring(100_000, 100_000)).unwrap();
+        assert!(std::fs::metadata(&path).unwrap().len() < 10_000);
+        let error = read_rgb(&path).unwrap_err().to_string();
+        assert!(error.contains("bomb.png") && error.contains("declares 100000 x 100000 pixels") && error.contains("20000 pixels a side"), "{error}");
+        let error = crate::formats::mask_png::read_mask(&path).unwrap_err().to_string();
+        assert!(error.contains("declares 100000 x 100000 pixels"), "{error}");
+        // Under the side limit but over the area limit.
+        std::fs::write(&path, png_declaring(15_000, 15_000)).unwrap();
+        assert!(read_rgb(&path).unwrap_err().to_string().contains("100 megapixels"));
+    }
 
     #[test]
     fn reads_rgb_and_names_a_broken_file() {

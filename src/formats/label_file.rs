@@ -13,6 +13,7 @@
 use crate::atomic::write_atomic;
 use crate::classes::ClassTable;
 use crate::error::{Error, Result};
+use crate::formats::image_file::{MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use std::collections::HashSet;
@@ -20,9 +21,16 @@ use std::path::{Component, Path, PathBuf};
 
 pub const LABEL_FORMAT: &str = "psvmark.labels";
 pub const LABEL_VERSION: u32 = 1;
-/// Largest image a label may describe (16384 x 16384): its masks are allocated from the
-/// label's size, so a corrupt size must fail here rather than exhaust memory.
-pub const MAX_IMAGE_PIXELS: u64 = 1 << 28;
+/// Limits of one label file (the image it describes has the image limits: its masks are
+/// allocated from the label's size, so a corrupt size must fail here rather than exhaust
+/// memory); real PSV labels have tens of regions of tens of points.
+/// Beyond them a file is broken or hostile, and is refused with the limit named.
+pub const MAX_LABEL_FILE_BYTES: u64 = 64 << 20;
+pub const MAX_REGIONS: usize = 5_000;
+pub const MAX_POLYGON_POINTS: usize = 100_000;
+/// A vertex may lie far outside its image (synthetic lanes run on for a few image sizes
+/// past the edge), but not a kilometre at 1 cm per pixel.
+pub const MAX_COORDINATE: f64 = 100_000.0;
 
 pub type Point = [f64; 2];
 
@@ -145,6 +153,10 @@ impl LabelFile {
 
     /// Reads and validates a label file; every problem names the file (and the region).
     pub fn load(path: &Path, classes: &ClassTable) -> Result<Self> {
+        let bytes = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
+        if bytes > MAX_LABEL_FILE_BYTES {
+            return Err(Error::invalid(path, format!("the label file is {} MB, over psvmark's limit of {} MB", bytes >> 20, MAX_LABEL_FILE_BYTES >> 20)));
+        }
         let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
         Self::parse(&text, path, classes)
     }
@@ -168,12 +180,21 @@ impl LabelFile {
         if self.width == 0 || self.height == 0 {
             return Err(Error::invalid(path, format!("image size {}x{} is empty", self.width, self.height)));
         }
-        if u64::from(self.width) * u64::from(self.height) > MAX_IMAGE_PIXELS {
+        if self.width > MAX_IMAGE_SIDE || self.height > MAX_IMAGE_SIDE || u64::from(self.width) * u64::from(self.height) > MAX_IMAGE_PIXELS {
             return Err(Error::invalid(
                 path,
-                format!("image size {}x{} is larger than psvmark handles ({MAX_IMAGE_PIXELS} pixels)", self.width, self.height),
+                format!(
+                    "image size {}x{} is over psvmark's limit of {MAX_IMAGE_SIDE} pixels a side and {} megapixels",
+                    self.width,
+                    self.height,
+                    MAX_IMAGE_PIXELS / 1_000_000
+                ),
             ));
         }
+        if self.regions.len() > MAX_REGIONS {
+            return Err(Error::invalid(path, format!("{} regions, over psvmark's limit of {MAX_REGIONS} per label file", self.regions.len())));
+        }
+
         let mut ids = HashSet::new();
         for (index, region) in self.regions.iter().enumerate() {
             let bad = |problem: String| Error::InvalidRegion { path: path.to_path_buf(), list: "regions", index, id: Some(region.id), problem };
@@ -187,8 +208,14 @@ impl LabelFile {
             if region.points.len() < 3 {
                 return Err(bad(format!("polygon has {} points, needs at least 3", region.points.len())));
             }
+            if region.points.len() > MAX_POLYGON_POINTS {
+                return Err(bad(format!("polygon has {} points, over psvmark's limit of {MAX_POLYGON_POINTS}", region.points.len())));
+            }
             if let Some(p) = region.points.iter().position(|p| !p[0].is_finite() || !p[1].is_finite()) {
                 return Err(bad(format!("point {p} is not a finite number: {:?}", region.points[p])));
+            }
+            if let Some(p) = region.points.iter().position(|p| p[0].abs() > MAX_COORDINATE || p[1].abs() > MAX_COORDINATE) {
+                return Err(bad(format!("point {p} {:?} is beyond psvmark's limit of ±{MAX_COORDINATE} pixels", region.points[p])));
             }
             if !ids.insert(region.id) {
                 return Err(bad(format!("duplicate region id {}", region.id)));
@@ -230,6 +257,15 @@ impl LabelFile {
             }
         }
         path
+    }
+
+    /// `image_path`, only where it stays inside the dataset: the folder above the label
+    /// file's folder (`labels/../images/a.jpg` is fine). An absolute path, one that climbs
+    /// out with `..`, or a symbolic link leading out is refused, so that a label file made
+    /// by someone else never makes psvmark read a file the user did not ask for. `Ok(None)`
+    /// when the image is not there.
+    pub fn confined_image_path(&self, label_path: &Path) -> Result<Option<PathBuf>> {
+        confine_image(label_path, &self.image, &self.image_path(label_path))
     }
 
     /// An id no region uses: one past the largest, or the lowest free one when the
@@ -276,6 +312,40 @@ impl Region {
     }
 }
 
+/// The check of `LabelFile::confined_image_path`, for any label format: `named` is the path
+/// as the label file gives it, `resolved` that path taken from the label file's folder.
+pub fn confine_image(label_path: &Path, named: &str, resolved: &Path) -> Result<Option<PathBuf>> {
+    let refuse = |why: &str| Err(Error::invalid(label_path, format!("its image {named:?} {why}; psvmark reads a label file's image only inside its dataset folder")));
+    if Path::new(named).is_absolute() {
+        return refuse("is an absolute path");
+    }
+    let label_dir = label_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let root = label_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let (Ok(root), Ok(label_dir)) = (root.canonicalize(), label_dir.canonicalize()) else {
+        return Ok(None);
+    };
+    // Lexically first (a path that climbs out is refused whether or not it exists), then
+    // through the file system (symbolic links).
+    let lexical = label_dir.join(named).components().try_fold(PathBuf::new(), |mut path, part| {
+        match part {
+            Component::ParentDir => path.pop().then_some(path),
+            Component::CurDir => Some(path),
+            other => {
+                path.push(other);
+                Some(path)
+            }
+        }
+    });
+    if !lexical.is_some_and(|p| p.starts_with(&root)) {
+        return refuse("lies outside the dataset folder");
+    }
+    match resolved.canonicalize() {
+        Ok(real) if real.starts_with(&root) => Ok(real.is_file().then_some(resolved.to_path_buf())),
+        Ok(_) => refuse("is a link to a file outside the dataset folder"),
+        Err(_) => Ok(None),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -302,6 +372,31 @@ mod tests {
         assert_eq!(label.image_path(Path::new("a.json")), Path::new("../images/a.jpg"));
         let absolute = LabelFile::new("/srv/psv/a.jpg", 10, 10);
         assert_eq!(absolute.image_path(Path::new("data/labels/a.json")), Path::new("/srv/psv/a.jpg"));
+    }
+
+    #[test]
+    fn images_outside_the_dataset_are_never_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let (labels, images, outside) = (dir.path().join("ds/labels"), dir.path().join("ds/images"), dir.path().join("secret"));
+        for d in [&labels, &images, &outside] {
+            std::fs::create_dir_all(d).unwrap();
+        }
+        std::fs::write(images.join("a.jpg"), b"x").unwrap();
+        std::fs::write(outside.join("b.jpg"), b"x").unwrap();
+        let label_path = labels.join("a.json");
+        let with = |image: &str| LabelFile::new(image, 1, 1).confined_image_path(&label_path);
+        assert_eq!(with("../images/a.jpg").unwrap(), Some(images.join("a.jpg")));
+        assert_eq!(with("../images/missing.jpg").unwrap(), None);
+        let climbing = with("../../secret/b.jpg").unwrap_err().to_string();
+        assert!(climbing.contains("a.json") && climbing.contains("lies outside the dataset folder"), "{climbing}");
+        assert!(with("../../../../../../etc/hostname").unwrap_err().to_string().contains("outside the dataset"));
+        let absolute = outside.join("b.jpg").display().to_string();
+        assert!(with(&absolute).unwrap_err().to_string().contains("absolute path"));
+        #[cfg(unix)]
+        {
+            std::os::unix::fs::symlink(outside.join("b.jpg"), images.join("link.jpg")).unwrap();
+            assert!(with("../images/link.jpg").unwrap_err().to_string().contains("link to a file outside"));
+        }
     }
 
     #[test]
@@ -386,13 +481,30 @@ mod tests {
             ("{\"format\" \"x\"}".to_string(), "invalid JSON"),
             (base("").replace("\"version\":1", "\"version\":9"), "version 9 is not supported"),
             (base("").replace("psvmark.labels", "labelme"), "`format` is `labelme`"),
-            (base("").replace("\"width\":4", "\"width\":4294967295"), "image size 4294967295x4 is larger than psvmark handles"),
+            (base("").replace("\"width\":4", "\"width\":4294967295"), "image size 4294967295x4 is over psvmark's limit of 20000 pixels a side"),
+            (base(r#"{"id":1,"class":"white_solid","points":[[0,0],[1,1],[1e300,0]]}"#), "point 2 [1e300, 0.0] is beyond psvmark's limit of ±100000 pixels"),
+            (base(&format!(r#"{{"id":1,"class":"white_solid","points":[{}]}}"#, vec!["[1,1]"; 100_001].join(","))), "polygon has 100001 points, over psvmark's limit of 100000"),
+            (
+                base(&(1..=5001).map(|i| format!(r#"{{"id":{i},"class":"white_solid","points":[[0,0],[1,1],[2,0]]}}"#)).collect::<Vec<_>>().join(",")),
+                "5001 regions, over psvmark's limit of 5000 per label file",
+            ),
+            (base("").replace(r#""regions""#, &format!(r#""deep":{}{},"regions""#, "[".repeat(200), "]".repeat(200))), "recursion limit exceeded"),
         ];
         for (text, expected) in cases {
             let err = parse(&text).unwrap_err().to_string();
             assert!(err.starts_with("labels/a.json: "), "{err}");
             assert!(err.contains(expected), "`{err}` lacks `{expected}`");
         }
+    }
+
+    #[test]
+    fn a_label_file_over_the_size_limit_is_not_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("huge.json");
+        let file = std::fs::File::create(&path).unwrap();
+        file.set_len(MAX_LABEL_FILE_BYTES + 1).unwrap();
+        let err = LabelFile::load(&path, &ClassTable::default()).unwrap_err().to_string();
+        assert!(err.contains("huge.json") && err.contains("over psvmark's limit of 64 MB"), "{err}");
     }
 
     #[test]

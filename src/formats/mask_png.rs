@@ -18,6 +18,7 @@ pub fn read_mask(path: &Path) -> Result<GrayImage> {
     let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::IDENTITY);
     let mut reader = decoder.read_info().map_err(undecodable)?;
+    crate::formats::image_file::check_image_size(path, reader.info().width, reader.info().height)?;
     let (color, depth) = reader.output_color_type();
     if !matches!(color, png::ColorType::Grayscale | png::ColorType::Indexed) || depth != png::BitDepth::Eight {
         let channels = match color {

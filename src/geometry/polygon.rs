@@ -2,9 +2,13 @@
 //! triangulation. They follow the conventions of [`super::raster`]: image pixel
 //! coordinates, closed polygons, non-zero winding.
 
-use super::polygonize::signed_area;
-
 pub type Point = [f64; 2];
+
+/// Shoelace area; positive when the loop runs clockwise on screen (y down).
+pub fn signed_area(points: &[Point]) -> f64 {
+    let n = points.len();
+    (0..n).map(|i| points[i][0] * points[(i + 1) % n][1] - points[(i + 1) % n][0] * points[i][1]).sum::<f64>() / 2.0
+}
 
 /// Centre and unit direction of the total-least-squares line through `points`
 /// (the principal axis of their scatter).

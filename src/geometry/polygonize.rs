@@ -10,7 +10,7 @@
 //! centre, so under the non-zero fill rule the polygon rasterises with the hole
 //! empty. The result is still one ordinary polygon a labeler can edit.
 
-use super::polygon::principal_axis;
+use super::polygon::{principal_axis, signed_area};
 use crate::classes::NUM_CLASSES;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
@@ -164,12 +164,6 @@ fn trace_loops(components: &image::ImageBuffer<image::Luma<u32>, Vec<u32>>, labe
 /// Half-pixel units to pixels.
 fn to_f64(points: &[[i64; 2]]) -> Vec<[f64; 2]> {
     points.iter().map(|p| [p[0] as f64 / 2.0, p[1] as f64 / 2.0]).collect()
-}
-
-/// Shoelace area; positive when the loop runs clockwise on screen (y down).
-pub fn signed_area(points: &[[f64; 2]]) -> f64 {
-    let n = points.len();
-    (0..n).map(|i| points[i][0] * points[(i + 1) % n][1] - points[(i + 1) % n][0] * points[i][1]).sum::<f64>() / 2.0
 }
 
 /// Simplifies a closed ring of boundary samples: Douglas-Peucker picks the

@@ -291,7 +291,7 @@ mod tests {
             }
         }
         // Recorded before the generator was shared with the synthetic scenes: the runs in
-        // the README drew their crops, flips, jitter and noise from these streams.
+        // docs/model.md drew their crops, flips, jitter and noise from these streams.
         assert_eq!(format!("{h:016x}"), "99376d19076fe013");
     }
 }
