@@ -300,6 +300,22 @@ mod tests {
         assert_eq!(storage.matrix("distortion_coefficients", 4, 1).unwrap().data, vec![0.1, -0.01, 0.002, 0.0]);
     }
 
+    /// Every prefix of a real file, and the file with any one byte replaced by a character
+    /// that matters to the syntax, parses or is refused; nothing panics.
+    #[test]
+    fn cut_or_damaged_files_never_panic() {
+        let text = OPENCV_FILE;
+        for end in (0..=text.len()).filter(|&i| text.is_char_boundary(i)) {
+            let _ = FileStorage::parse(&text[..end]);
+        }
+        for at in (0..text.len()).filter(|&i| text.is_char_boundary(i) && text.is_char_boundary(i + 1)) {
+            for replacement in ["[", "]", ":", " ", "\n", "\"", "#", "é", ",", "-", "!!", "\t"] {
+                let damaged = format!("{}{replacement}{}", &text[..at], &text[at + 1..]);
+                let _ = FileStorage::parse(&damaged);
+            }
+        }
+    }
+
     #[test]
     fn names_the_line_of_a_broken_matrix() {
         let broken = OPENCV_FILE.replace("data: [ 960, 640 ]", "data: [ 960 ]");

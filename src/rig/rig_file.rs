@@ -13,6 +13,10 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub const FORMAT: &str = "psvmark.rig";
+/// Building a stitch table holds a source position per output pixel and camera (8 bytes
+/// each): these limits keep it under about 1 GB.
+pub const MAX_CAMERAS: usize = 8;
+pub const MAX_VIEW_PIXELS: u64 = 16_000_000;
 pub const VERSION: u32 = 1;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -245,15 +249,15 @@ impl Rig {
         if self.version != VERSION {
             return Err(format!("version {} is not supported (this psvmark reads version {VERSION})", self.version));
         }
-        if self.cameras.is_empty() || self.cameras.len() > 16 {
-            return Err(format!("a rig needs 1 to 16 cameras, this one has {}", self.cameras.len()));
+        if self.cameras.is_empty() || self.cameras.len() > MAX_CAMERAS {
+            return Err(format!("a rig needs 1 to {MAX_CAMERAS} cameras, this one has {}", self.cameras.len()));
         }
         let view = &self.view;
         if !(view.cm_per_px.is_finite() && view.cm_per_px > 0.0) {
             return Err(format!("view.cm_per_px must be a positive number, not {}", view.cm_per_px));
         }
-        if view.width_px == 0 || view.height_px == 0 || view.width_px > 8192 || view.height_px > 8192 {
-            return Err(format!("view size {}x{} is outside 1..8192", view.width_px, view.height_px));
+        if view.width_px == 0 || view.height_px == 0 || view.width_px > 8192 || view.height_px > 8192 || view.width_px as u64 * view.height_px as u64 > MAX_VIEW_PIXELS {
+            return Err(format!("view size {}x{} is outside 1..8192 a side or over {} megapixels", view.width_px, view.height_px, MAX_VIEW_PIXELS / 1_000_000));
         }
         if !(self.blend.feather_px.is_finite() && self.blend.feather_px >= 1.0) {
             return Err(format!("blend.feather_px must be at least 1, not {}", self.blend.feather_px));
@@ -339,6 +343,44 @@ mod tests {
         let m = view.pixel_to_ground_matrix() * Vector3::new(10.0, 20.0, 1.0);
         assert!((m.x - g[0]).abs() < 1e-12 && (m.y - g[1]).abs() < 1e-12);
         assert_eq!(view.pixel_to_ground(499.5, 399.5), [0.0, 0.0]);
+    }
+
+    /// The bundled rig with any one number replaced by an extreme one: it is refused, or it
+    /// stitches (at a small view) without a panic.
+    #[test]
+    fn extreme_numbers_are_refused_or_stitched_never_panic() {
+        let text = serde_json::to_string(&crate::rig::virtual_rig::virtual_car_rig()).unwrap();
+        let is_number_byte = |b: u8| b.is_ascii_digit() || b == b'.' || b == b'-' || b == b'e' || b == b'+';
+        let mut starts = Vec::new();
+        let bytes = text.as_bytes();
+        for i in 0..bytes.len() {
+            if (bytes[i].is_ascii_digit() || bytes[i] == b'-') && (i == 0 || !is_number_byte(bytes[i - 1])) && matches!(bytes[i - 1], b':' | b',' | b'[') {
+                starts.push(i);
+            }
+        }
+        assert!(starts.len() > 50, "{}", starts.len());
+        let (mut refused, mut stitched) = (0, 0);
+        for &start in &starts {
+            let end = start + bytes[start..].iter().position(|&b| !is_number_byte(b)).unwrap();
+            for replacement in ["0", "-1", "1e308", "-1e308", "1e-300", "70000"] {
+                let damaged = format!("{}{replacement}{}", &text[..start], &text[end..]);
+                let Ok(rig) = serde_json::from_str::<Rig>(&damaged) else {
+                    refused += 1;
+                    continue;
+                };
+                if rig.validate().is_err() {
+                    refused += 1;
+                    continue;
+                }
+                let view = rig.view.resized(24, 24, rig.view.cm_per_px * 40.0);
+                let table = crate::rig::StitchTable::build(&rig, &view);
+                let frames: Vec<image::RgbImage> = rig.cameras.iter().map(|c| image::RgbImage::new(c.image_size[0], c.image_size[1])).collect();
+                let refs: Vec<&image::RgbImage> = frames.iter().collect();
+                let _ = table.stitch_frames(&refs, true, &crate::rig::CarFill::Black);
+                stitched += 1;
+            }
+        }
+        assert!(refused > 0 && stitched > 0, "{refused} refused, {stitched} stitched");
     }
 
     #[test]
