@@ -2,6 +2,12 @@
 //! one 1000x1000 image (resize to the input scale, forward, logits upsampled back,
 //! argmax), once, with mirror averaging and with all four flips, and one training step (forward + backward +
 //! Adam). Figures only.
+//!
+//! `--peer` and `--profile` replace that with (docs/speed.md): the PyTorch copy of the
+//! network (`benches/torch_peer.py`) checked against psvmark's logits and timed against
+//! psvmark's forward pass on the same input; and the time of each inference stage on flex,
+//! with the inference optimisations off and on. The hidden `--dump-tensors DIR` writes the
+//! network input and logits the peer compares (`DIR/input.npy`, `DIR/logits.npy`).
 
 use anyhow::Context;
 use burn::optim::AdamConfig;
@@ -10,12 +16,13 @@ use image::{GrayImage, RgbImage};
 use psvmark::dataset::Dataset;
 use psvmark::formats::image_file::read_rgb;
 use psvmark::model::backend::Backend;
-use psvmark::model::infer::{FlipAveraging, Predictor, images_to_tensor, resize_for_network};
+use psvmark::model::infer::{FlipAveraging, Optimisations, Predictor, images_to_tensor, resize_for_network};
 use psvmark::model::loss::{Cost, label_targets};
 use psvmark::model::network::SegmentationNet;
 use psvmark::assets::default_model_path;
 use psvmark::model::train::train_step;
-use std::path::PathBuf;
+use psvmark::model::weights::load_checkpoint;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -39,6 +46,18 @@ pub struct BenchModelArgs {
     /// Backends to time, comma-separated: flex, ndarray, or wgpu / cuda in a build with that feature
     #[arg(long = "backend", value_delimiter = ',', default_value = "flex,ndarray")]
     backends: Vec<Backend>,
+    /// Instead: check and time the PyTorch copy of the network (benches/torch_peer.py) against psvmark's forward pass on flex, same input
+    #[arg(long)]
+    peer: bool,
+    /// Instead: time each stage of inference on flex, with the inference optimisations off and on
+    #[arg(long)]
+    profile: bool,
+    /// Python interpreter for --peer (needs torch, numpy and safetensors)
+    #[arg(long, default_value = "python3")]
+    python: String,
+    /// Write the flex network input and logits of the image as DIR/input.npy and DIR/logits.npy (what torch_peer.py --tensors reads)
+    #[arg(long, hide = true, value_name = "DIR")]
+    dump_tensors: Option<PathBuf>,
 }
 
 fn median_ms(runs: usize, mut work: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<f64> {
@@ -54,14 +73,21 @@ fn median_ms(runs: usize, mut work: impl FnMut() -> anyhow::Result<()>) -> anyho
 }
 
 pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
-    let model = args.model.unwrap_or_else(default_model_path);
-    let data = args.data.unwrap_or_else(psvmark::assets::samples_dir);
+    let model = args.model.clone().unwrap_or_else(default_model_path);
+    let data = args.data.clone().unwrap_or_else(psvmark::assets::samples_dir);
     let dataset = Dataset::open(&data)?;
     let (stem, path) = dataset.images.iter().next().with_context(|| format!("{}: no images", data.display()))?;
     let image = read_rgb(path)?;
     let mask = psvmark::dataset::MaskFolder::open(&data)?.load(stem, &psvmark::ClassTable::for_dataset(&data)?)?;
     println!("model {} on {} ({}x{}), {} threads", model.display(), path.display(), image.width(), image.height(), rayon::current_num_threads());
-    for backend in args.backends {
+    if args.peer || args.profile || args.dump_tensors.is_some() {
+        let compared = !(args.peer || args.dump_tensors.is_some()) || compare_with_torch(&args, &model, &image)?;
+        if args.profile {
+            profile(&model, &image, args.runs)?;
+        }
+        return Ok(if compared { ExitCode::SUCCESS } else { ExitCode::from(1) });
+    }
+    for backend in args.backends.clone() {
         // ndarray's transposed convolutions are ~200x slower: fewer runs, and a full-size
         // training step would take minutes.
         let slow = backend == Backend::NdArray;
@@ -110,4 +136,144 @@ fn train_step_ms(
         // A GPU backend only queues the work; the time is what it takes to finish.
         device.sync().context("waiting for the training step to finish")
     })
+}
+
+/// `--peer` / `--dump-tensors`: psvmark's network logits on flex written out, the PyTorch
+/// copy run on the same input, both forward passes timed. False when the logits disagree.
+fn compare_with_torch(args: &BenchModelArgs, model: &Path, image: &RgbImage) -> anyhow::Result<bool> {
+    let (predictor, info) = Predictor::from_checkpoint(model, Backend::Flex.device())?;
+    let input = images_to_tensor(&[resize_for_network(image, &info.config)], predictor.device());
+    let logits = predictor.network_logits(input.clone(), &mut |_| {});
+    let temp = tempfile::tempdir()?;
+    let folder = args.dump_tensors.clone().unwrap_or_else(|| temp.path().to_path_buf());
+    psvmark::atomic::create_dir(&folder)?;
+    write_npy(&folder.join("input.npy"), input.clone())?;
+    write_npy(&folder.join("logits.npy"), logits)?;
+    if args.dump_tensors.is_some() {
+        println!("network input and logits written to {}", folder.display());
+    }
+    if !args.peer {
+        return Ok(true);
+    }
+    let ours = median_ms(args.runs, || {
+        drop(predictor.network_logits(input.clone(), &mut |_| {}));
+        predictor.device().sync().context("waiting for the forward pass")
+    })?;
+    let [_, _, height, width] = input.dims();
+    println!("psvmark (flex) forward pass {width}x{height} (padded to a multiple of 32): {ours:.1} ms");
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/torch_peer.py");
+    let output = std::process::Command::new(&args.python)
+        .arg(&script)
+        .arg(model)
+        .arg("--tensors")
+        .arg(&folder)
+        .args(["--runs", &args.runs.to_string(), "--threads", &rayon::current_num_threads().to_string()])
+        .output()
+        .with_context(|| format!("cannot run {} {}", args.python, script.display()))?;
+    let peer: serde_json::Value = match serde_json::from_slice(&output.stdout) {
+        Ok(peer) => peer,
+        Err(_) => anyhow::bail!("{} failed: {}", script.display(), String::from_utf8_lossy(&output.stderr).trim()),
+    };
+    let number = |key: &str| peer[key].as_f64().unwrap_or(f64::NAN);
+    let torch = number("forward_ms");
+    println!(
+        "PyTorch {} ({} threads) forward pass: {torch:.1} ms; psvmark / PyTorch = {:.2}",
+        peer["torch"].as_str().unwrap_or("?"),
+        peer["threads"],
+        ours / torch
+    );
+    let matches = peer["matches"].as_bool() == Some(true);
+    println!(
+        "logits: max |psvmark - PyTorch| = {:.2e} (largest logit {:.2}, tolerance {:.2e}: {}); mask pixels that differ: {}",
+        number("max_abs_diff"),
+        number("max_abs_logit"),
+        number("tolerance"),
+        if matches { "match" } else { "MISMATCH" },
+        peer["mask_pixels_differing"]
+    );
+    Ok(matches)
+}
+
+/// A tensor as a NumPy `.npy` file (version 1.0, little-endian f32, C order).
+fn write_npy(path: &Path, tensor: burn::prelude::Tensor<4>) -> anyhow::Result<()> {
+    let shape = tensor.dims();
+    let values = tensor.into_data().convert::<f32>();
+    let values = values.as_slice::<f32>().map_err(|error| anyhow::anyhow!("{error:?}"))?;
+    let dims: Vec<String> = shape.iter().map(usize::to_string).collect();
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({}), }}", dims.join(", "));
+    // magic (6) + version (2) + header length (2) + header, newline-terminated, to 64 bytes
+    let unpadded = 10 + header.len() + 1;
+    header.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
+    header.push('\n');
+    let mut bytes = Vec::with_capacity(10 + header.len() + 4 * values.len());
+    bytes.extend_from_slice(b"\x93NUMPY\x01\x00");
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend(values.iter().flat_map(|value| value.to_le_bytes()));
+    psvmark::atomic::write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+/// `--profile`: whole inference with each optimisation alone and together, then the median
+/// time of every stage without and with them (flex is eager: a stage's time is its work).
+fn profile(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
+    let predictor = |optimisations: Optimisations| -> anyhow::Result<Predictor> {
+        let device = Backend::Flex.device();
+        let (net, info) = load_checkpoint(model, &device)?;
+        Ok(Predictor::with_optimisations(net, info.config, device, optimisations))
+    };
+    let variants = [
+        ("none", Optimisations::NONE),
+        ("batch norm folded", Optimisations { fold_batch_norm: true, ..Optimisations::NONE }),
+        ("fused at low resolution", Optimisations { fuse_at_low_resolution: true, ..Optimisations::NONE }),
+        ("resize in argmax", Optimisations { resize_in_argmax: true, ..Optimisations::NONE }),
+        ("all three", Optimisations::ALL),
+    ];
+    println!("inference {}x{} on flex, one pass, median of {runs}:", image.width(), image.height());
+    for (name, optimisations) in variants {
+        let predictor = predictor(optimisations)?;
+        let ms = median_ms(runs, || predictor.predict(image).map(drop))?;
+        println!("  optimisations {name}: {ms:.1} ms");
+    }
+    let before = stage_times(&predictor(Optimisations::NONE)?, image, runs)?;
+    let after = stage_times(&predictor(Optimisations::ALL)?, image, runs)?;
+    println!("stage (median ms) | no optimisations | all three");
+    let total = |stages: &[(String, f64)]| stages.iter().map(|(_, ms)| ms).sum::<f64>();
+    let mut names: Vec<&String> = before.iter().map(|(name, _)| name).collect();
+    names.extend(after.iter().map(|(name, _)| name).filter(|name| !before.iter().any(|(other, _)| other == *name)));
+    let find = |stages: &[(String, f64)], name: &str| {
+        stages.iter().find(|(other, _)| other == name).map_or("–".to_string(), |(_, ms)| format!("{ms:.1}"))
+    };
+    for name in names {
+        println!("  {name} | {} | {}", find(&before, name), find(&after, name));
+    }
+    println!("  sum | {:.1} | {:.1}", total(&before), total(&after));
+    Ok(())
+}
+
+/// Median milliseconds of each stage of [`Predictor::predict_in_stages`], in stage order.
+fn stage_times(predictor: &Predictor, image: &RgbImage, runs: usize) -> anyhow::Result<Vec<(String, f64)>> {
+    let mut samples: Vec<(String, Vec<f64>)> = Vec::new();
+    for run in 0..=runs {
+        let mut last = Instant::now();
+        predictor.predict_in_stages(image, &mut |name| {
+            let now = Instant::now();
+            let ms = (now - last).as_secs_f64() * 1000.0;
+            last = now;
+            if run == 0 {
+                return; // warm-up
+            }
+            match samples.iter_mut().find(|(other, _)| other == name) {
+                Some((_, times)) => times.push(ms),
+                None => samples.push((name.to_string(), vec![ms])),
+            }
+        })?;
+    }
+    Ok(samples
+        .into_iter()
+        .map(|(name, mut times)| {
+            times.sort_by(f64::total_cmp);
+            (name, times[times.len() / 2])
+        })
+        .collect())
 }

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     config::ModelConfig,
-    network::SegmentationNet,
+    network::{Outputs, SegmentationNet, StageDone},
     weights::{CheckpointInfo, load_checkpoint},
 };
 
@@ -67,6 +67,53 @@ pub fn argmax_masks(logits: Tensor<4>) -> Vec<GrayImage> {
         .map(|mask| {
             let pixels = mask.iter().map(|&class| class as u8).collect();
             GrayImage::from_raw(width as u32, height as u32, pixels).expect("size matches")
+        })
+        .collect()
+}
+
+/// The argmax mask of `[1, classes, h, w]` logits resized bilinearly to `width` x `height`
+/// (as [`resize_bilinear`]: half-pixel centres, edges replicated), without the resized
+/// logits: each output row blends two input rows, each pixel two columns of that, and keeps
+/// its largest class on the way (first class on a tie, as `argmax`). On the CPU, in rows in
+/// parallel: burn's interpolate and argmax over image-size logits took ~130 ms a 1000² image.
+pub fn argmax_resized(logits: Tensor<4>, width: u32, height: u32) -> GrayImage {
+    use rayon::prelude::*;
+    let [batch, classes, rows, columns] = logits.dims();
+    assert_eq!(batch, 1, "one image's logits");
+    let data = logits.into_data().convert::<f32>();
+    let values = data.as_slice::<f32>().expect("converted to f32");
+    let plane = rows * columns;
+    let (column_taps, row_taps) = (bilinear_taps(columns, width as usize), bilinear_taps(rows, height as usize));
+    let mut mask = vec![0u8; width as usize * height as usize];
+    mask.par_chunks_mut(width as usize).zip(row_taps).for_each(|(out, (top, bottom, down))| {
+        let mut row = vec![0f32; columns];
+        let mut best = vec![f32::NEG_INFINITY; out.len()];
+        for class in 0..classes {
+            let (upper, lower) = (&values[class * plane + top * columns..][..columns], &values[class * plane + bottom * columns..][..columns]);
+            for ((blend, &a), &b) in row.iter_mut().zip(upper).zip(lower) {
+                *blend = a + (b - a) * down;
+            }
+            for ((label, best), &(left, right, across)) in out.iter_mut().zip(&mut best).zip(&column_taps) {
+                let value = row[left] + (row[right] - row[left]) * across;
+                if value > *best {
+                    *best = value;
+                    *label = class as u8;
+                }
+            }
+        }
+    });
+    GrayImage::from_raw(width, height, mask).expect("size matches")
+}
+
+/// For each of `outputs` positions, the two input positions of `inputs` it blends and the
+/// weight of the second (half-pixel centres, clamped at the edges).
+fn bilinear_taps(inputs: usize, outputs: usize) -> Vec<(usize, usize, f32)> {
+    let scale = inputs as f64 / outputs as f64;
+    (0..outputs)
+        .map(|output| {
+            let source = ((output as f64 + 0.5) * scale - 0.5).max(0.0);
+            let first = (source as usize).min(inputs - 1);
+            (first, (first + 1).min(inputs - 1), (source - first as f64) as f32)
         })
         .collect()
 }
@@ -136,23 +183,51 @@ fn flipped(x: Tensor<4>, (vertical, horizontal): (bool, bool)) -> Tensor<4> {
     if horizontal { x.flip([3]) } else { x }
 }
 
+/// The speed-ups of inference that keep its results up to rounding (docs/speed.md); all
+/// on by default, off to check them against the plain network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Optimisations {
+    /// Batch norm folded into the preceding convolution.
+    pub fold_batch_norm: bool,
+    /// Pre-outputs fused before their up-sampling ([`Outputs::FinalOnly`]).
+    pub fuse_at_low_resolution: bool,
+    /// Masks straight from the network-size logits ([`argmax_resized`]), without making
+    /// the image-size logits.
+    pub resize_in_argmax: bool,
+}
+
+impl Optimisations {
+    pub const ALL: Self = Self { fold_batch_norm: true, fuse_at_low_resolution: true, resize_in_argmax: true };
+    pub const NONE: Self = Self { fold_batch_norm: false, fuse_at_low_resolution: false, resize_in_argmax: false };
+}
+
 /// Runs a model on images of any size.
 pub struct Predictor {
     model: SegmentationNet,
     config: ModelConfig,
     device: Device,
     flip_averaging: FlipAveraging,
+    outputs: Outputs,
+    resize_in_argmax: bool,
 }
 
 impl Predictor {
     /// `model` may come from training: it is switched to inference mode (running batch-norm
     /// statistics, no autodiff) and `device` stripped of autodiff.
     pub fn new(model: SegmentationNet, config: ModelConfig, device: Device) -> Self {
+        Self::with_optimisations(model, config, device, Optimisations::ALL)
+    }
+
+    /// [`Self::new`] with only some of the [`Optimisations`] (to measure or check them).
+    pub fn with_optimisations(model: SegmentationNet, config: ModelConfig, device: Device, optimisations: Optimisations) -> Self {
+        let model = model.valid();
         Self {
-            model: model.valid(),
+            model: if optimisations.fold_batch_norm { model.fold_batch_norm() } else { model },
             config,
             device: device.without_autodiff(),
             flip_averaging: FlipAveraging::Off,
+            outputs: if optimisations.fuse_at_low_resolution { Outputs::FinalOnly } else { Outputs::All },
+            resize_in_argmax: optimisations.resize_in_argmax,
         }
     }
 
@@ -160,6 +235,10 @@ impl Predictor {
     pub fn from_checkpoint(path: &Path, device: Device) -> anyhow::Result<(Self, CheckpointInfo)> {
         let (model, info) = load_checkpoint(path, &device)?;
         Ok((Self::new(model, info.config.clone(), device), info))
+    }
+
+    pub fn device(&self) -> &Device {
+        &self.device
     }
 
     pub fn config(&self) -> &ModelConfig {
@@ -181,29 +260,63 @@ impl Predictor {
         self
     }
 
+    /// The network's final logits for a prepared input (`[batch, 3, h, w]`, see
+    /// [`images_to_tensor`]), at its size, without flip averaging.
+    pub fn network_logits(&self, input: Tensor<4>, stage_done: StageDone) -> Tensor<4> {
+        self.model.run(input, self.outputs, stage_done).logits
+    }
+
     /// Logits `[1, classes, H, W]` at the image's own size.
     pub fn predict_logits(&self, image: &RgbImage) -> anyhow::Result<Tensor<4>> {
+        self.predict_logits_in_stages(image, &mut |_| {})
+    }
+
+    /// [`Self::predict_logits`], calling `stage_done` after each stage (`resize input`,
+    /// `to tensor`, the network's stages, `resize logits`).
+    pub fn predict_logits_in_stages(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
+        let logits = self.network_size_logits(image, stage_done)?;
+        let (width, height) = image.dimensions();
+        let logits = resize_bilinear(logits, [height as usize, width as usize]);
+        stage_done("resize logits");
+        Ok(logits)
+    }
+
+    /// Flip-averaged logits at the network input size.
+    fn network_size_logits(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
         let (width, height) = image.dimensions();
         ensure!(
             width > 0 && height > 0,
             "cannot segment an empty {width}x{height} image"
         );
-        let input = images_to_tensor(&[resize_for_network(image, &self.config)], &self.device);
+        let resized = resize_for_network(image, &self.config);
+        stage_done("resize input");
+        let input = images_to_tensor(&[resized], &self.device);
+        stage_done("to tensor");
         let extra = self.flip_averaging.extra_flips();
-        let mut logits = self.model.forward(input.clone()).logits;
+        let mut logits = self.network_logits(input.clone(), stage_done);
         for &flip in extra {
-            logits = logits + flipped(self.model.forward(flipped(input.clone(), flip)).logits, flip);
+            logits = logits + flipped(self.network_logits(flipped(input.clone(), flip), stage_done), flip);
         }
         if !extra.is_empty() {
             logits = logits.mul_scalar(1.0 / (1 + extra.len()) as f32);
         }
-        Ok(resize_bilinear(logits, [height as usize, width as usize]))
+        Ok(logits)
     }
 
     /// Index mask (class per pixel) of the image's own size.
     pub fn predict(&self, image: &RgbImage) -> anyhow::Result<GrayImage> {
-        let logits = self.predict_logits(image)?;
-        Ok(argmax_masks(logits).remove(0))
+        self.predict_in_stages(image, &mut |_| {})
+    }
+
+    /// [`Self::predict`], calling `stage_done` after each stage (the last is `argmax`).
+    pub fn predict_in_stages(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<GrayImage> {
+        let mask = if self.resize_in_argmax {
+            argmax_resized(self.network_size_logits(image, stage_done)?, image.width(), image.height())
+        } else {
+            argmax_masks(self.predict_logits_in_stages(image, stage_done)?).remove(0)
+        };
+        stage_done("argmax");
+        Ok(mask)
     }
 }
 
@@ -259,6 +372,19 @@ mod tests {
         let predictor = predictor.with_flip_averaging(FlipAveraging::AllFlips);
         for flip in [mirror, upside_down, (true, true)] {
             assert!(flip_gap(&predictor, &image, flip) < 1e-5, "{flip:?}");
+        }
+    }
+
+    #[test]
+    fn argmax_resized_is_argmax_of_the_resized_logits() {
+        let device = Device::flex();
+        let logits = Tensor::<4>::random([1, 6, 23, 31], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+        for (width, height) in [(70, 50), (31, 23), (20, 11)] {
+            let expected = argmax_masks(resize_bilinear(logits.clone(), [height, width])).remove(0);
+            let mask = argmax_resized(logits.clone(), width as u32, height as u32);
+            let differing = mask.pixels().zip(expected.pixels()).filter(|(a, b)| a != b).count();
+            // random logits have near ties; rounding may settle one or two differently
+            assert!(differing <= 2, "{width}x{height}: {differing} pixels differ");
         }
     }
 

@@ -16,6 +16,7 @@
 //! `up.{0-4}.*`, `dec.{0-4}.{conv,bn}.*`, `pre.{0-4}.*`, `fuse.*`, `score.{i}.*`.
 
 use burn::{
+    module::Param,
     nn::{
         BatchNorm, BatchNormConfig, PaddingConfig2d, Relu,
         conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfig},
@@ -23,8 +24,8 @@ use burn::{
     },
     prelude::*,
     tensor::{
-        module::conv_transpose2d,
-        ops::{ConvTransposeOptions, PadMode},
+        module::{conv2d, conv_transpose2d},
+        ops::{ConvOptions, ConvTransposeOptions, PadMode},
     },
 };
 
@@ -42,11 +43,30 @@ pub struct NetOutput {
     pub pre_outputs: Vec<Tensor<4>>,
 }
 
+/// Which outputs a forward pass computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Outputs {
+    /// The final logits and the five pre-outputs (training: the loss scores them all).
+    All,
+    /// The final logits alone (inference). HFCN / VH-HFCN then fuse the pre-outputs before
+    /// up-sampling them: the 1x1 pre-output heads, the 1x1 fuse convolution and bilinear
+    /// up-sampling are all linear, so each decoder map goes through one combined 1x1
+    /// convolution straight to its share of the final logits at its own resolution, and
+    /// only those class maps are up-sampled and summed. Equal to [`Outputs::All`]'s logits
+    /// up to rounding, without the 5 x classes channels at full resolution.
+    FinalOnly,
+}
+
+/// Called after each stage of a forward pass with its name (tensor-name prefixes: `enc.0`,
+/// `vh`, `dec.0`, `pre.0`, `fuse`, ...), for profiling on an eager backend such as flex.
+pub type StageDone<'a> = &'a mut dyn FnMut(&str);
+
 /// conv (no bias: batch norm follows) + batch norm + ReLU.
 #[derive(Module, Debug)]
 pub struct ConvBnRelu {
     conv: Conv2d,
-    bn: BatchNorm,
+    /// `None` once folded into `conv` ([`SegmentationNet::fold_batch_norm`]).
+    bn: Option<BatchNorm>,
     act: Relu,
 }
 
@@ -59,14 +79,39 @@ impl ConvBnRelu {
                 .with_padding(padding)
                 .with_bias(false)
                 .init(device),
-            bn: BatchNormConfig::new(channels_out).init(device),
+            bn: Some(BatchNormConfig::new(channels_out).init(device)),
             act: Relu::new(),
         }
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        self.act.forward(self.bn.forward(self.conv.forward(x)))
+        let x = self.conv.forward(x);
+        let x = match &self.bn {
+            Some(bn) => bn.forward(x),
+            None => x,
+        };
+        self.act.forward(x)
     }
+
+    /// With running statistics batch norm is a per-channel affine map, y = s * conv(x) + t
+    /// with s = gamma / sqrt(var + eps) and t = beta - s * mean: scaling the convolution's
+    /// weights by s and giving it t as bias is the same up to rounding, and saves the
+    /// batch norm's passes over the output.
+    fn fold_batch_norm(mut self) -> Self {
+        let Some(bn) = self.bn.take() else {
+            return self;
+        };
+        let scale = bn.gamma.val() / bn.running_var.value().add_scalar(bn.epsilon).sqrt();
+        let shift = bn.beta.val() - bn.running_mean.value() * scale.clone();
+        let channels = scale.dims()[0];
+        self.conv.weight = self.conv.weight.map(|weight| weight * scale.reshape([channels, 1, 1, 1]));
+        self.conv.bias = Some(Param::from_tensor(shift));
+        self
+    }
+}
+
+fn fold_all(layers: Vec<ConvBnRelu>) -> Vec<ConvBnRelu> {
+    layers.into_iter().map(ConvBnRelu::fold_batch_norm).collect()
 }
 
 /// "the first down-sampling part for feature extraction" (Fig. 5): one of five stages.
@@ -252,46 +297,87 @@ impl SegmentationNet {
         self
     }
 
+    /// Inference only: every batch norm folded into its convolution (see
+    /// [`ConvBnRelu::fold_batch_norm`]), which uses the running statistics, so training the
+    /// result would no longer normalise by batch statistics.
+    pub fn fold_batch_norm(mut self) -> Self {
+        self.enc = self
+            .enc
+            .into_iter()
+            .map(|stage| EncoderStage {
+                conv1: stage.conv1.fold_batch_norm(),
+                conv2: stage.conv2.fold_batch_norm(),
+            })
+            .collect();
+        self.vh = self.vh.map(|vh| VhStage {
+            vertical: fold_all(vh.vertical),
+            horizontal: fold_all(vh.horizontal),
+            plain: fold_all(vh.plain),
+            concat: vh.concat,
+        });
+        self.dec = fold_all(self.dec);
+        self
+    }
+
     /// Runs the network on `[batch, 3, h, w]` normalised images of any size: the input is
     /// zero-padded (bottom and right) to a multiple of 32 and the outputs cropped back.
     pub fn forward(&self, images: Tensor<4>) -> NetOutput {
+        self.run(images, Outputs::All, &mut |_| {})
+    }
+
+    /// [`Self::forward`] computing `outputs`, calling `stage_done` after each stage.
+    pub fn run(&self, images: Tensor<4>, outputs: Outputs, stage_done: StageDone) -> NetOutput {
         let [batch, _, height, width] = images.dims();
         let pad = |side: usize| side.next_multiple_of(SIZE_MULTIPLE) - side;
         let padded = images.pad((0, pad(width), 0, pad(height)), PadMode::Constant(0.0));
+        stage_done("pad");
         let crop = |t: Tensor<4>| {
             let classes = t.dims()[1];
             t.slice([0..batch, 0..classes, 0..height, 0..width])
         };
-        let output = self.forward_padded(padded);
-        NetOutput {
+        let output = self.forward_padded(padded, outputs, stage_done);
+        let output = NetOutput {
             logits: crop(output.logits),
             pre_outputs: output.pre_outputs.into_iter().map(crop).collect(),
-        }
+        };
+        stage_done("crop");
+        output
     }
 
-    fn forward_padded(&self, x: Tensor<4>) -> NetOutput {
+    fn forward_padded(&self, x: Tensor<4>, outputs: Outputs, stage_done: StageDone) -> NetOutput {
         let height = x.dims()[2];
         let mut skips = Vec::with_capacity(5);
         let mut x = x;
-        for stage in &self.enc {
+        for (index, stage) in self.enc.iter().enumerate() {
             x = stage.forward(x);
             skips.push(x.clone());
             x = self.pool.forward(x);
+            stage_done(&format!("enc.{index}"));
         }
         if let Some(vh) = &self.vh {
             x = vh.forward(x);
+            stage_done("vh");
         }
         if let Some(fuse) = &self.fuse {
-            let mut pre_outputs = Vec::with_capacity(5);
-            for ((up, dec), head) in self.up.iter().zip(&self.dec).zip(&self.pre) {
+            let mut decoded = Vec::with_capacity(5);
+            for (index, (up, dec)) in self.up.iter().zip(&self.dec).enumerate() {
                 let skip = skips.pop().expect("one encoder map per up-sampling step");
                 x = dec.forward(up.forward(x) + skip);
-                pre_outputs.push(upsample_bilinear(
-                    head.forward(x.clone()),
-                    height / x.dims()[2],
-                ));
+                decoded.push(x.clone());
+                stage_done(&format!("dec.{index}"));
+            }
+            if outputs == Outputs::FinalOnly {
+                let logits = self.fused_logits(decoded, height, stage_done);
+                return NetOutput { logits, pre_outputs: Vec::new() };
+            }
+            let mut pre_outputs = Vec::with_capacity(5);
+            for (index, (x, head)) in decoded.into_iter().zip(&self.pre).enumerate() {
+                let factor = height / x.dims()[2];
+                pre_outputs.push(upsample_bilinear(head.forward(x), factor));
+                stage_done(&format!("pre.{index}"));
             }
             let logits = fuse.forward(Tensor::cat(pre_outputs.clone(), 1));
+            stage_done("fuse");
             return NetOutput {
                 logits,
                 pre_outputs,
@@ -308,10 +394,49 @@ impl SegmentationNet {
             scores = upsample_bilinear(scores, 2) + head.forward(skip);
         }
         let factor = height / scores.dims()[2];
+        let logits = upsample_bilinear(scores, factor);
+        stage_done("score");
         NetOutput {
-            logits: upsample_bilinear(scores, factor),
+            logits,
             pre_outputs: Vec::new(),
         }
+    }
+
+    /// [`Outputs::FinalOnly`]'s logits from the five decoder maps (coarsest first): with the
+    /// fuse weights split by pre-output, F_k (classes x classes), and the heads' H_k, h_k,
+    /// logits = b + sum_k up_k(F_k (H_k x_k + h_k)) = sum_k up_k((F_k H_k) x_k) + (b + sum_k F_k h_k),
+    /// since up-sampling keeps constants (its edges are renormalised). The constant rides on
+    /// the finest map, which is not up-sampled.
+    fn fused_logits(&self, decoded: Vec<Tensor<4>>, height: usize, stage_done: StageDone) -> Tensor<4> {
+        let fuse = self.fuse.as_ref().expect("HFCN / VH-HFCN fuse their pre-outputs");
+        let fuse_weight = fuse.weight.val();
+        let classes = fuse_weight.dims()[0];
+        let mut bias = fuse.bias.as_ref().expect("built with a bias").val();
+        let mut weights = Vec::with_capacity(decoded.len());
+        for (index, head) in self.pre.iter().enumerate() {
+            let share = fuse_weight
+                .clone()
+                .slice([0..classes, index * classes..(index + 1) * classes])
+                .reshape([classes, classes]);
+            let head_weight = head.weight.val();
+            let channels = head_weight.dims()[1];
+            let head_bias = head.bias.as_ref().expect("built with a bias").val();
+            bias = bias + share.clone().matmul(head_bias.reshape([classes, 1])).reshape([classes]);
+            weights.push(share.matmul(head_weight.reshape([classes, channels])).reshape([classes, channels, 1, 1]));
+        }
+        let last = decoded.len() - 1;
+        let mut logits: Option<Tensor<4>> = None;
+        for (index, (x, weight)) in decoded.into_iter().zip(weights).enumerate() {
+            let factor = height / x.dims()[2];
+            let bias = (index == last).then(|| bias.clone());
+            let share = upsample_bilinear(conv2d(x, weight, bias, ConvOptions::new([1, 1], [0, 0], [1, 1], 1)), factor);
+            logits = Some(match logits {
+                Some(sum) => sum + share,
+                None => share,
+            });
+            stage_done(&format!("pre.{index}+fuse"));
+        }
+        logits.expect("five decoder maps")
     }
 }
 
@@ -408,6 +533,71 @@ mod tests {
             let diff = (ours - reference).abs().max().into_scalar::<f32>();
             assert!(diff < 1e-5, "factor {factor}: max difference {diff}");
         }
+    }
+
+    /// A net whose batch norms have running statistics and affine parameters off their
+    /// initial values, so that folding them has something to fold.
+    fn trained_looking(config: &ModelConfig) -> SegmentationNet {
+        let device = Device::flex().autodiff();
+        let net = SegmentationNet::new(config, &device);
+        let input = Tensor::<4>::random([2, 3, 64, 64], burn::tensor::Distribution::Normal(0.5, 1.0), &device);
+        let _ = net.forward(input);
+        let net = net.valid();
+        let enc = net.enc.into_iter().map(|stage| {
+            let shifted = |mut layer: ConvBnRelu| {
+                let bn = layer.bn.as_mut().unwrap();
+                bn.gamma = bn.gamma.clone().map(|gamma| gamma.mul_scalar(1.7));
+                bn.beta = bn.beta.clone().map(|beta| beta.add_scalar(0.3));
+                layer
+            };
+            EncoderStage { conv1: shifted(stage.conv1), conv2: shifted(stage.conv2) }
+        });
+        SegmentationNet { enc: enc.collect(), ..net }
+    }
+
+    fn largest_gap(a: Tensor<4>, b: Tensor<4>) -> (f32, f32) {
+        let scale = a.clone().abs().max().into_scalar::<f32>();
+        ((a - b).abs().max().into_scalar::<f32>(), scale)
+    }
+
+    #[test]
+    fn folding_batch_norm_keeps_the_logits_up_to_rounding() {
+        let device = Device::flex();
+        for combine in [Sum, ConvPlus] {
+            let net = trained_looking(&tiny(VhHfcn, combine));
+            let input = Tensor::<4>::random([1, 3, 50, 70], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+            let reference = net.forward(input.clone()).logits;
+            let folded = net.fold_batch_norm();
+            assert!(folded.enc.iter().all(|stage| stage.conv1.bn.is_none() && stage.conv1.conv.bias.is_some()));
+            let (gap, scale) = largest_gap(reference, folded.forward(input).logits);
+            assert!(scale > 0.1 && gap <= 1e-5 * scale, "{combine:?}: {gap} of {scale}");
+        }
+    }
+
+    #[test]
+    fn fusing_at_low_resolution_keeps_the_logits_up_to_rounding() {
+        let device = Device::flex();
+        for arch in [Hfcn, VhHfcn, Fcn] {
+            let net = trained_looking(&tiny(arch, Sum));
+            let input = Tensor::<4>::random([1, 3, 50, 70], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+            let reference = net.forward(input.clone()).logits;
+            let output = net.run(input, Outputs::FinalOnly, &mut |_| {});
+            assert!(output.pre_outputs.is_empty());
+            let (gap, scale) = largest_gap(reference, output.logits);
+            assert!(scale > 0.01 && gap <= 1e-5 * scale, "{arch:?}: {gap} of {scale}");
+        }
+    }
+
+    #[test]
+    fn stages_are_reported_in_order() {
+        let device = Device::flex();
+        let net = SegmentationNet::new(&tiny(VhHfcn, Sum), &device);
+        let mut stages = Vec::new();
+        let _ = net.run(Tensor::zeros([1, 3, 32, 32], &device), Outputs::FinalOnly, &mut |name| stages.push(name.to_string()));
+        assert_eq!(stages.first().map(String::as_str), Some("pad"));
+        assert_eq!(stages.iter().filter(|name| name.starts_with("enc.")).count(), 5);
+        assert!(stages.contains(&"vh".to_string()) && stages.contains(&"pre.4+fuse".to_string()));
+        assert_eq!(stages.last().map(String::as_str), Some("crop"));
     }
 
     #[test]
