@@ -9,7 +9,6 @@ use super::view::View as CanvasView;
 use crate::rig::calibrate::{Calibrated, CameraPoints, GroundPoint, PointsFile, calibrate_camera};
 use crate::rig::import::{CAMERA_NAMES, SURROUND_VIEW_LAYOUT, StripLayout, import_opencv_rig, reference_points};
 use crate::rig::rig_file::{GroundRect, matrix3};
-use crate::rig::stitch::unit_gains;
 use crate::rig::{Camera, CarFill, Placement, Rig, StitchTable, View};
 use egui::{ColorImage, TextureHandle};
 use image::RgbImage;
@@ -596,17 +595,13 @@ struct StitchRequest {
 
 /// The working rig's stitched view at a preview size (the same ground, coarser pixels).
 fn stitch_preview(request: StitchRequest) -> Result<ColorImage, String> {
-    let mut rig = request.rig;
+    let rig = request.rig;
     let full = rig.view;
     let factor = full.width_px.max(full.height_px).div_ceil(PREVIEW_PX).max(1);
     let view = full.resized((full.width_px / factor).max(1), (full.height_px / factor).max(1), full.cm_per_px * factor as f64);
-    // The feather is in output pixels: keep it the same width on the ground.
-    rig.blend.feather_px = (rig.blend.feather_px / factor as f64).max(1.0);
     let table = StitchTable::build(&rig, &view);
     let frames: Vec<&RgbImage> = request.frames.iter().map(|f| f.as_ref()).collect();
-    table.check_frames(&frames)?;
-    let gains = if rig.blend.balance { table.balance_gains(&frames) } else { unit_gains(frames.len()) };
-    let stitched = table.stitch(&frames, &gains, &CarFill::Black);
+    let stitched = table.stitch_frames(&frames, rig.blend.balance, &CarFill::Black)?.image;
     Ok(ColorImage::from_rgb([stitched.width() as usize, stitched.height() as usize], stitched.as_raw()))
 }
 

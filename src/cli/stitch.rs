@@ -94,7 +94,8 @@ pub fn run(args: StitchArgs) -> anyhow::Result<ExitCode> {
     let stitched = table.stitch_frames(&refs, balance, &car).map_err(|problem| anyhow::anyhow!("{problem}"))?;
     write_rgb(&args.out, &stitched.image)?;
     println!("wrote {} ({}x{}, table built in {build_ms:.0} ms)", args.out.display(), view.width_px, view.height_px);
-    if let (Some(before), Some(after)) = (stitched.difference_before, stitched.difference_after) {
+    let before = table.overlap_difference(&refs, &psvmark::rig::stitch::unit_gains(refs.len()));
+    if let (Some(before), Some(after)) = (before, table.overlap_difference(&refs, &stitched.gains)) {
         let gains: Vec<String> = rig.cameras.iter().zip(&stitched.gains).map(|(c, g)| format!("{} {:.2}/{:.2}/{:.2}", c.name, g[0], g[1], g[2])).collect();
         println!("overlap mean absolute difference: {before:.1} without balancing, {after:.1} with (gains R/G/B: {})", gains.join(", "));
     }

@@ -31,19 +31,16 @@ pub const CAMERA_NAMES: [&str; 4] = ["front", "back", "left", "right"];
 
 /// Reads `<dir>/{front,back,left,right}.yaml`.
 pub fn import_opencv_rig(dir: &Path, layout: &StripLayout) -> Result<Rig> {
-    let view = View {
+    let mut view = View {
         width_px: layout.width_px,
         height_px: layout.height_px,
         cm_per_px: layout.cm_per_px,
-        car_cm: {
-            let [x0, y0, x1, y1] = layout.car_px.map(f64::from);
-            let probe = View { width_px: layout.width_px, height_px: layout.height_px, cm_per_px: layout.cm_per_px, car_cm: GroundRect { x_min: 0.0, x_max: 0.0, y_min: 0.0, y_max: 0.0 } };
-            // Pixel edges, not centres: the car's rectangle covers pixels x0..x1-1.
-            let a = probe.pixel_to_ground(x0 - 0.5, y0 - 0.5);
-            let b = probe.pixel_to_ground(x1 - 0.5, y1 - 0.5);
-            GroundRect { x_min: a[0], x_max: b[0], y_min: b[1], y_max: a[1] }
-        },
+        car_cm: GroundRect { x_min: 0.0, x_max: 0.0, y_min: 0.0, y_max: 0.0 },
     };
+    // Pixel edges, not centres: the car's rectangle covers pixels x0..x1-1.
+    let [x0, y0, x1, y1] = layout.car_px.map(f64::from);
+    let (a, b) = (view.pixel_to_ground(x0 - 0.5, y0 - 0.5), view.pixel_to_ground(x1 - 0.5, y1 - 0.5));
+    view.car_cm = GroundRect { x_min: a[0], x_max: b[0], y_min: b[1], y_max: a[1] };
     let cameras = CAMERA_NAMES
         .iter()
         .map(|name| {

@@ -126,8 +126,9 @@ impl View {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Blend {
-    /// Width of the band, in output pixels, over which a camera's weight rises from zero
-    /// at the edge of its coverage to full.
+    /// Width of the band, in pixels of the rig's view, over which a camera's weight rises
+    /// from zero at the edge of its coverage to full (the same ground width at any output
+    /// scale).
     pub feather_px: f64,
     /// Per-camera gain and white balance from the overlap statistics of each frame.
     pub balance: bool,

@@ -62,9 +62,6 @@ impl Tap {
     }
 
     fn to_sample(self, size: [u32; 2]) -> Sample {
-        if self.camera == NO_CAMERA {
-            return EMPTY;
-        }
         let texel = self.offset as usize / 3;
         let (x0, y0) = (texel % size[0] as usize, texel / size[0] as usize);
         Sample { camera: self.camera, x: x0 as f32 + self.fx as f32 / FRACTION_STEPS, y: y0 as f32 + self.fy as f32 / FRACTION_STEPS, weight: self.weight }
@@ -129,7 +126,9 @@ impl StitchTable {
                 }
             }
         });
-        let feather = rig.blend.feather_px;
+        // The feather is given in pixels of the rig's own view: keep its width on the
+        // ground at any output scale.
+        let feather = (rig.blend.feather_px * rig.view.cm_per_px / view.cm_per_px).max(1.0);
         let weights: Vec<Vec<f32>> = (0..cameras.len())
             .into_par_iter()
             .map(|c| {
@@ -217,17 +216,15 @@ impl StitchTable {
     /// `check_frames`; `gains` from `balance_gains` (or all ones).
     pub fn stitch(&self, frames: &[&RgbImage], gains: &Gains, car: &CarFill) -> RgbImage {
         let width = self.view.width_px as usize;
-        let rows: Vec<usize> = frames.iter().map(|f| f.width() as usize * 3).collect();
-        let raws: Vec<&[u8]> = frames.iter().map(|f| f.as_raw().as_slice()).collect();
         let mut out = RgbImage::new(self.view.width_px, self.view.height_px);
         out.par_chunks_mut(width * 3).zip(self.taps.par_chunks(width)).for_each(|(row, taps)| {
             for (pixel, [a, b]) in row.chunks_exact_mut(3).zip(taps) {
                 if a.camera == NO_CAMERA {
                     continue;
                 }
-                let mut value = weighted_tap(&raws, &rows, gains, *a);
+                let mut value = weighted(frames, gains, *a);
                 if b.camera != NO_CAMERA && b.weight > 0.0 {
-                    let other = weighted_tap(&raws, &rows, gains, *b);
+                    let other = weighted(frames, gains, *b);
                     value = [value[0] + other[0], value[1] + other[1], value[2] + other[2]];
                 }
                 for c in 0..3 {
@@ -365,34 +362,21 @@ fn gained(frames: &[&RgbImage], gains: &Gains, tap: Tap) -> [f32; 3] {
     [v[0] * g[0], v[1] * g[1], v[2] * g[2]]
 }
 
-#[inline]
-fn weighted_tap(raws: &[&[u8]], rows: &[usize], gains: &Gains, tap: Tap) -> [f32; 3] {
-    let camera = tap.camera as usize;
-    let v = tap.value(raws[camera], rows[camera]);
-    let g = gains[camera];
-    [v[0] * g[0] * tap.weight, v[1] * g[1] * tap.weight, v[2] * g[2] * tap.weight]
+fn weighted(frames: &[&RgbImage], gains: &Gains, tap: Tap) -> [f32; 3] {
+    gained(frames, gains, tap).map(|v| v * tap.weight)
 }
 
-/// One stitched frame and how well its cameras agreed in their overlaps.
+/// One stitched frame and the gains it was stitched with.
 pub struct Stitched {
     pub image: RgbImage,
     pub gains: Gains,
-    /// `overlap_difference` with unit gains and with the gains used.
-    pub difference_before: Option<f64>,
-    pub difference_after: Option<f64>,
 }
 
 impl StitchTable {
     /// Checks the frames, balances them when `balance` is on, stitches.
     pub fn stitch_frames(&self, frames: &[&RgbImage], balance: bool, car: &CarFill) -> Result<Stitched, String> {
         self.check_frames(frames)?;
-        let unit = unit_gains(frames.len());
-        let gains = if balance { self.balance_gains(frames) } else { unit.clone() };
-        Ok(Stitched {
-            image: self.stitch(frames, &gains, car),
-            difference_before: self.overlap_difference(frames, &unit),
-            difference_after: self.overlap_difference(frames, &gains),
-            gains,
-        })
+        let gains = if balance { self.balance_gains(frames) } else { unit_gains(frames.len()) };
+        Ok(Stitched { image: self.stitch(frames, &gains, car), gains })
     }
 }

@@ -85,11 +85,7 @@ impl RigRenderer {
             };
             cameras.push(camera_rays(camera, &matrix3(&rotation), position_cm, &view));
         }
-        let mut stitch_rig = rig.clone();
-        stitch_rig.view = view;
-        // The blend band is in output pixels: keep its width on the ground.
-        stitch_rig.blend.feather_px = (rig.blend.feather_px * rig.view.cm_per_px / view.cm_per_px).max(1.0);
-        let table = StitchTable::build(&stitch_rig, &view);
+        let table = StitchTable::build(rig, &view);
         Ok(RigRenderer { view, table, cameras, balance: rig.blend.balance })
     }
 
@@ -170,8 +166,7 @@ impl RigRenderer {
 
     fn stitch(&self, frames: &[RgbImage]) -> RgbImage {
         let frames: Vec<&RgbImage> = frames.iter().collect();
-        let gains = if self.balance { self.table.balance_gains(&frames) } else { crate::rig::stitch::unit_gains(frames.len()) };
-        self.table.stitch(&frames, &gains, &CarFill::Black)
+        self.table.stitch_frames(&frames, self.balance, &CarFill::Black).expect("the rendered frames have their cameras' sizes").image
     }
 }
 
