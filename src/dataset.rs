@@ -1,8 +1,10 @@
 //! Dataset folders (SPEC §3): `images/`, `labels/<stem>.json`, optional `masks/`,
-//! optional `splits/{train,val,test}.txt`. A folder of images alone opens too.
+//! optional `splits/{train,val,test}.txt`, optional `dataset.json` (ground scale, an image
+//! folder elsewhere). A folder of images alone opens too.
 
 use crate::atomic::{create_dir, write_atomic};
 use crate::classes::ClassTable;
+use crate::dataset_file::DatasetFile;
 use crate::error::{Error, Result};
 use crate::formats::label_file::LabelFile;
 use crate::formats::mask_png::read_mask;
@@ -50,18 +52,27 @@ pub struct Dataset {
     pub masks_dir: PathBuf,
     /// Image path per stem, sorted by stem.
     pub images: BTreeMap<String, PathBuf>,
+    /// What `dataset.json` says (the defaults without one).
+    pub settings: DatasetFile,
 }
 
 impl Dataset {
-    /// Opens `root/images/` when present, else treats `root` itself as the image folder.
+    /// Opens the image folder `dataset.json` names, else `root/images/` when present, else
+    /// treats `root` itself as the image folder.
     pub fn open(root: &Path) -> Result<Self> {
         if !root.is_dir() {
             return Err(Error::invalid(root, "not a folder"));
         }
+        let settings = DatasetFile::load(root)?;
         let nested = root.join("images");
-        let images_dir = if nested.is_dir() { nested } else { root.to_path_buf() };
+        let images_dir = match settings.images_dir(root) {
+            Some(named) if named.is_dir() => named,
+            Some(named) => return Err(Error::invalid(&DatasetFile::path(root), format!("its image folder {} is not a folder", named.display()))),
+            None if nested.is_dir() => nested,
+            None => root.to_path_buf(),
+        };
         let images = files_by_stem(&images_dir, &IMAGE_EXTENSIONS)?;
-        Ok(Self { root: root.to_path_buf(), labels_dir: root.join("labels"), masks_dir: root.join("masks"), images_dir, images })
+        Ok(Self { root: root.to_path_buf(), labels_dir: root.join("labels"), masks_dir: root.join("masks"), images_dir, images, settings })
     }
 
     pub fn label_path(&self, stem: &str) -> PathBuf {
@@ -76,7 +87,11 @@ impl Dataset {
     pub fn image_ref_from_labels(&self, stem: &str) -> String {
         let image = &self.images[stem];
         let name = image.file_name().unwrap_or_default().to_string_lossy();
-        if self.images_dir == self.root { format!("../{name}") } else { format!("../images/{name}") }
+        match &self.settings.images {
+            Some(named) => format!("../{}/{name}", named.trim_end_matches('/')),
+            None if self.images_dir == self.root => format!("../{name}"),
+            None => format!("../images/{name}"),
+        }
     }
 
     /// Stems of a split from `splits/<name>.txt`, or `None` when the file is absent.
@@ -113,7 +128,7 @@ impl Dataset {
     }
 
     /// Stems of `name` from `splits/`, each with an image, or the paper's 6:1:3 split of the
-    /// sorted stems; `all` is every image.
+    /// sorted stems when `splits/` lists none; `all` is every image.
     pub fn split_or_default(&self, name: &str) -> Result<Vec<String>> {
         if name == "all" {
             return Ok(self.images.keys().cloned().collect());
@@ -121,8 +136,19 @@ impl Dataset {
         if let Some(stems) = self.split(name)? {
             return Ok(stems);
         }
-        let stems: Vec<String> = self.images.keys().cloned().collect();
         let index = SPLITS.iter().position(|s| *s == name).ok_or_else(|| Error::invalid(&self.root, format!("unknown split `{name}` (train, val, test or all)")))?;
+        // Once any split is listed, the unlisted images are for training, and an unlisted
+        // validation or test split is empty: a stem listed for validation never trains.
+        let mut listed = BTreeSet::new();
+        for other in SPLITS {
+            if let Some((_, stems)) = self.split_file(other)? {
+                listed.extend(stems);
+            }
+        }
+        if !listed.is_empty() {
+            return Ok(if name == "train" { self.images.keys().filter(|s| !listed.contains(*s)).cloned().collect() } else { Vec::new() });
+        }
+        let stems: Vec<String> = self.images.keys().cloned().collect();
         Ok(split_by_ratio(&stems, PAPER_SPLIT_RATIOS)[index].clone())
     }
 }
@@ -297,5 +323,31 @@ mod tests {
         }
         std::fs::write(dir.path().join("splits/val.txt"), "a\n").unwrap();
         assert_eq!(Dataset::open(dir.path()).unwrap().split("val").unwrap(), Some(vec!["a".to_string()]));
+
+        // With only val.txt, the other images train and the test split is empty.
+        std::fs::remove_file(dir.path().join("splits/test.txt")).unwrap();
+        let dataset = Dataset::open(dir.path()).unwrap();
+        assert_eq!(dataset.split_or_default("train").unwrap(), ["b"]);
+        assert!(dataset.split_or_default("test").unwrap().is_empty());
+    }
+
+    #[test]
+    fn dataset_json_names_an_image_folder_elsewhere() {
+        let dir = tempfile::tempdir().unwrap();
+        let (set, pictures) = (dir.path().join("set"), dir.path().join("shared/pictures"));
+        std::fs::create_dir_all(set.join("labels")).unwrap();
+        std::fs::create_dir_all(&pictures).unwrap();
+        image::RgbImage::new(4, 4).save(pictures.join("p1.jpg")).unwrap();
+        std::fs::write(set.join("dataset.json"), r#"{"format":"psvmark.dataset","version":1,"images":"../shared/pictures/","cm_per_px":1.5}"#).unwrap();
+        let dataset = Dataset::open(&set).unwrap();
+        assert_eq!(dataset.images.keys().collect::<Vec<_>>(), ["p1"]);
+        assert_eq!(dataset.settings.cm_per_px, Some(1.5));
+        let image_ref = dataset.image_ref_from_labels("p1");
+        assert_eq!(image_ref, "../../shared/pictures/p1.jpg");
+        let label = LabelFile::new(&image_ref, 4, 4);
+        assert_eq!(label.confined_image_path(&dataset.label_path("p1")).unwrap().map(|p| p.canonicalize().unwrap()), Some(pictures.join("p1.jpg").canonicalize().unwrap()));
+        std::fs::write(set.join("dataset.json"), r#"{"format":"psvmark.dataset","version":1,"images":"../gone"}"#).unwrap();
+        let error = Dataset::open(&set).unwrap_err().to_string();
+        assert!(error.contains("dataset.json: its image folder") && error.contains("is not a folder"), "{error}");
     }
 }

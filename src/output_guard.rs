@@ -24,7 +24,7 @@ pub fn input_folders<'a>(inputs: impl IntoIterator<Item = &'a Path>) -> BTreeSet
 /// `images/`, `labels/` or `masks/` folder, else `input` itself.
 pub fn dataset_root(input: &Path) -> PathBuf {
     let inside_dataset = input.file_name().is_some_and(|name| name == "images" || name == "masks" || name == "labels")
-        && input.parent().is_some_and(|parent| parent.join("images").is_dir());
+        && input.parent().is_some_and(|parent| parent.join("images").is_dir() || parent.join(crate::dataset_file::DATASET_FILE).is_file());
     match input.parent() {
         Some(parent) if inside_dataset => parent.to_path_buf(),
         _ => input.to_path_buf(),

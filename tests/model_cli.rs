@@ -185,10 +185,73 @@ fn bad_model_inputs_get_clear_errors() {
     assert!(err.contains("truncated.safetensors"), "{err}");
 }
 
+/// Models learn one ground scale and run images of another at the input scale that shows
+/// them the ground at that resolution: stated in dataset.json, given with --cm-per-px, or
+/// estimated; a model trained on a dataset records the scale it learnt.
+#[test]
+fn models_run_each_dataset_at_its_ground_scale() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, config) = setup(dir.path());
+    let run = dir.path().join("run");
+    let out = psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run)]).args(["--epochs", "1", "--batch", "2", "--crop", "64", "--max-steps", "1"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("at 10.417 cm per pixel"), "96 px views of 10 m: {}", String::from_utf8_lossy(&out.stdout));
+    let model = run.join("last.safetensors");
+    let info = psvmark::model::weights::read_checkpoint_info(&model).unwrap();
+    assert!((info.config.cm_per_px.unwrap() - 1000.0 / 96.0).abs() < 1e-9);
+
+    let infer = |extra: &[&str]| {
+        let out = psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&dir.path().join("pred")), "--no-mirror"]).args(extra).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let estimated = infer(&[]);
+    assert!(estimated.contains("10.417 cm per pixel (estimated") && estimated.contains("input scale 1.000"), "{estimated}");
+    std::fs::write(data.join("dataset.json"), r#"{"format":"psvmark.dataset","version":1,"cm_per_px":5.2083}"#).unwrap();
+    let stated = infer(&[]);
+    assert!(stated.contains("5.208 cm per pixel (from dataset.json)") && stated.contains("input scale 0.500"), "{stated}");
+    let given = infer(&["--cm-per-px", "20"]);
+    assert!(given.contains("20.000 cm per pixel (as given)") && given.contains("input scale 1.920"), "{given}");
+    let err = stderr_of(psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&dir.path().join("pred")), "--cm-per-px", "0"]));
+    assert!(err.contains("outside 0.1..20"), "{err}");
+
+    // Two datasets score as one set, each at its own scale; one name in both is refused.
+    let other = dir.path().join("other");
+    psvmark().args(["synth", "--out", arg(&other), "--count", "4", "--seed", "9", "--size", "96"]).assert().success();
+    let report = dir.path().join("both.json");
+    let out = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--data", arg(&other), "--split", "all", "--out", arg(&report)]).output().unwrap();
+    assert!(!out.status.success(), "both name their scenes synth_00000x");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("has the name of an image of another dataset"), "{}", String::from_utf8_lossy(&out.stderr));
+    for entry in std::fs::read_dir(other.join("images")).unwrap() {
+        let path = entry.unwrap().path();
+        let renamed = path.with_file_name(format!("other_{}", path.file_name().unwrap().to_string_lossy()));
+        std::fs::rename(&path, renamed).unwrap();
+    }
+    let labels: Vec<_> = std::fs::read_dir(other.join("labels")).unwrap().map(|e| e.unwrap().path()).collect();
+    for path in labels {
+        std::fs::rename(&path, path.with_file_name(format!("other_{}", path.file_name().unwrap().to_string_lossy()))).unwrap();
+    }
+    std::fs::remove_dir_all(other.join("splits")).unwrap();
+    // Polygon labels and index masks are not scored together.
+    let masks_only = dir.path().join("masks_only");
+    std::fs::create_dir_all(&masks_only).unwrap();
+    std::fs::rename(data.join("images"), masks_only.join("images")).unwrap();
+    std::fs::rename(data.join("masks"), masks_only.join("masks")).unwrap();
+    let err = stderr_of(psvmark().args(["eval", "--model", arg(&model), "--data", arg(&masks_only), "--data", arg(&other), "--split", "all", "--out", arg(&report)]));
+    assert!(err.contains("index masks") && err.contains("polygon label files"), "{err}");
+    std::fs::rename(masks_only.join("images"), data.join("images")).unwrap();
+    std::fs::rename(masks_only.join("masks"), data.join("masks")).unwrap();
+    let out = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--data", arg(&other), "--split", "all", "--out", arg(&report)]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("24 images of the all split"), "{}", String::from_utf8_lossy(&out.stdout));
+}
+
 #[test]
 fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let (data, config) = setup(dir.path());
+    // The default model runs these 96 px views as if they were PSV images.
+    std::fs::write(data.join("dataset.json"), r#"{"format":"psvmark.dataset","version":1,"cm_per_px":1}"#).unwrap();
     let model = psvmark::assets::default_model_path();
     let masks_before = std::fs::read(data.join("masks/synth_000000.png")).unwrap();
     for out in [data.join("masks"), data.join("images"), data.join("labels")] {

@@ -12,7 +12,7 @@ use psvmark::formats::label_file::ReviewStatus;
 use psvmark::formats::mask_png::read_mask;
 use psvmark::layout::{LayoutFile, LayoutOptions, extract_layout};
 use psvmark::model::cache::PredictionCache;
-use psvmark::model::infer::FlipAveraging;
+use psvmark::model::infer::{FlipAveraging, RunSettings};
 use psvmark::assets::default_model_path;
 use psvmark::review::is_machine_made;
 
@@ -26,12 +26,12 @@ fn click_label(h: &mut egui_kittest::Harness<'_, psvmark::app::PsvApp>, label: &
 /// model had predicted it perfectly (the tests must not depend on its accuracy).
 fn fake_prediction(root: &std::path::Path, stem: &str) {
     let model = default_model_path();
-    let mut cache = PredictionCache::open(root, "default", &model, FlipAveraging::Mirror).unwrap();
+    let mut cache = PredictionCache::open(root, "default", &model, RunSettings::psv(FlipAveraging::Mirror)).unwrap();
     cache.store(stem, &read_mask(&root.join(format!("masks/{stem}.png"))).unwrap()).unwrap();
 }
 
 fn default_cache(root: &std::path::Path, flips: FlipAveraging) -> PredictionCache {
-    PredictionCache::open(root, "default", &default_model_path(), flips).unwrap()
+    PredictionCache::open(root, "default", &default_model_path(), RunSettings::psv(flips)).unwrap()
 }
 
 #[test]

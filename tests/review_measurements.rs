@@ -14,7 +14,7 @@ use psvmark::ClassTable;
 use psvmark::formats::label_file::LabelFile;
 use psvmark::formats::mask_png::read_mask;
 use psvmark::model::cache::PredictionCache;
-use psvmark::model::infer::FlipAveraging;
+use psvmark::model::infer::{FlipAveraging, RunSettings};
 use psvmark::assets::default_model_path;
 use psvmark::prelabel::{ClickCount, PrelabelOptions, add_prelabels, click_savings, ego_car_mask, prelabel_polygons};
 use std::time::Instant;
@@ -61,7 +61,7 @@ fn clicks_saved_by_pre_labeling_on_the_sample_set() {
     h.state_mut().run_model(true);
     wait_for_job(&mut h);
     let classes = ClassTable::default();
-    let cache = PredictionCache::open(root, "default", &default_model_path(), FlipAveraging::Mirror).unwrap();
+    let cache = PredictionCache::open(root, "default", &default_model_path(), RunSettings::psv(FlipAveraging::Mirror)).unwrap();
     let mut totals = [ClickCount::default(); 2];
     println!("{:<14} {:>8} | {:>14} {:>5} {:>7} {:>5} | {:>14} {:>5} {:>7} {:>5}", "image", "scratch", "default model", "kept", "deleted", "drawn", "perfect model", "kept", "deleted", "drawn");
     for i in 0..10 {

@@ -8,7 +8,7 @@ use crate::dataset::MaskFolder;
 use crate::formats::label_file::ReviewStatus;
 use crate::model::backend::Backend;
 use crate::model::cache::PredictionCache;
-use crate::model::infer::{FlipAveraging, Predictor};
+use crate::model::infer::{Predictor, RunSettings};
 use crate::report::{self, Report, ReportOptions};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -16,13 +16,13 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, Sender, channel};
 
-/// A model as a job runs it: its checkpoint, and the test-time flips its predictions use
-/// (part of what makes a cached prediction fresh).
+/// A model as a job runs it: its checkpoint, and the test-time flips and ground scale its
+/// predictions use (part of what makes a cached prediction fresh).
 #[derive(Debug, Clone)]
 pub struct ModelRef {
     pub name: String,
     pub path: PathBuf,
-    pub flips: FlipAveraging,
+    pub run: RunSettings,
 }
 
 /// Which images enter the numbers.
@@ -111,8 +111,8 @@ fn run(request: &JobRequest, cancel: &AtomicBool, events: &Sender<JobEvent>) -> 
     if let Some((model, images)) = &request.predict {
         // The predictor holds burn tensors, so it is built here, on the worker thread.
         let (predictor, _) = Predictor::from_checkpoint(&model.path, Backend::Flex.device()).map_err(|e| format!("{e:#}"))?;
-        let predictor = predictor.with_flip_averaging(model.flips);
-        let mut cache = PredictionCache::open(&request.root, &model.name, &model.path, model.flips).map_err(|e| e.to_string())?;
+        let predictor = model.run.apply(predictor).map_err(|e| format!("{e:#}"))?;
+        let mut cache = PredictionCache::open(&request.root, &model.name, &model.path, model.run).map_err(|e| e.to_string())?;
         let total = images.len();
         let mut done = 0;
         let outcome = cache
@@ -152,7 +152,7 @@ pub fn dataset_labels(root: &Path) -> Result<MaskFolder, String> {
 /// without a fresh prediction are listed as skipped in the report.
 pub fn scored_masks(root: &Path, model: &ModelRef, filter: &ScoreFilter) -> Result<(MaskFolder, MaskFolder), String> {
     let mut labels = dataset_labels(root)?;
-    let mut predictions = PredictionCache::open(root, &model.name, &model.path, model.flips).map_err(|e| e.to_string())?.fresh_masks();
+    let mut predictions = PredictionCache::open(root, &model.name, &model.path, model.run).map_err(|e| e.to_string())?.fresh_masks();
     labels.files.retain(|stem, _| filter.stems.as_ref().is_none_or(|s| s.contains(stem)));
     predictions.files.retain(|stem, _| labels.files.contains_key(stem));
     Ok((labels, predictions))

@@ -5,6 +5,7 @@
 use super::psv_app::PsvApp;
 use super::region_painter::class_color;
 use super::reviewer::{CompareMode, NumbersTab, Source};
+use crate::ground_scale::{CM_PER_PX_RANGE, ScaleSource};
 use crate::model::infer::FlipAveraging;
 use egui::{RichText, Ui};
 
@@ -65,6 +66,7 @@ impl PsvApp {
     fn model_run_ui(&mut self, ui: &mut Ui) {
         let busy = self.reviewer.is_busy();
         let usable = self.reviewer.models.selected().is_some_and(|m| m.info.is_ok()) && self.session.is_some();
+        self.ground_scale_ui(ui, busy);
         let mut flips = self.reviewer.flips;
         ui.add_enabled_ui(!busy, |ui| {
             egui::ComboBox::new("flip_averaging", "test-time flips")
@@ -166,6 +168,44 @@ impl PsvApp {
             && let Some(folder) = rfd::FileDialog::new().pick_folder()
         {
             self.open_second_labels(&folder);
+        }
+    }
+}
+
+impl PsvApp {
+    /// The dataset's ground scale: what the models are run at, where it comes from, and a
+    /// field to state it (saved in the dataset's dataset.json) or to go back to the estimate.
+    fn ground_scale_ui(&mut self, ui: &mut Ui, busy: bool) {
+        let Some(session) = &self.session else { return };
+        let scale = session.ground_scale();
+        let stated = session.dataset.settings.cm_per_px;
+        let source = match scale.source {
+            ScaleSource::Dataset => "from dataset.json",
+            _ => "estimated: 10 m across the image",
+        };
+        let (low, high) = CM_PER_PX_RANGE;
+        let mut draft = self.reviewer.scale_draft.unwrap_or(scale.cm_per_px);
+        let mut apply = None;
+        ui.add_enabled_ui(!busy, |ui| {
+            ui.horizontal(|ui| {
+                ui.label("ground scale").on_hover_text(
+                    "Centimetres of ground per image pixel. Models run at the input scale that shows them the ground \
+                     at the resolution they learnt (PSV images: 1 cm per pixel), so state it when the images are not PSV images",
+                );
+                ui.add(egui::DragValue::new(&mut draft).range(low..=high).speed(0.01).max_decimals(3).suffix(" cm/px"));
+                if ui.add_enabled(Some(draft) != stated, egui::Button::new("Set")).on_hover_text("Save this scale in the dataset's dataset.json").clicked() {
+                    apply = Some(Some(draft));
+                }
+                if ui.add_enabled(stated.is_some(), egui::Button::new("Estimate")).on_hover_text("Remove the stated scale: estimate it from the image size").clicked() {
+                    apply = Some(None);
+                }
+            });
+        });
+        ui.label(RichText::new(format!("{:.3} cm/px, {source}", scale.cm_per_px)).weak());
+        self.reviewer.scale_draft = (draft != scale.cm_per_px).then_some(draft);
+        if let Some(cm_per_px) = apply {
+            self.reviewer.scale_draft = None;
+            self.set_ground_scale(cm_per_px);
         }
     }
 }

@@ -8,9 +8,9 @@ use super::psv_app::PsvApp;
 use super::reviewer::Source;
 use crate::dataset::MaskFolder;
 use crate::formats::label_file::ReviewStatus;
-use crate::layout::{LayoutOptions, SceneLayout, default_cm_per_px, extract_layout};
+use crate::layout::{LayoutOptions, SceneLayout, extract_layout};
 use crate::model::cache::PredictionCache;
-use crate::model::infer::FlipAveraging;
+use crate::model::infer::{FlipAveraging, RunSettings};
 use crate::prelabel::{PrelabelOptions, add_prelabels, ego_car_mask, prelabel_polygons};
 use crate::report::{self, ReportFiles};
 use crate::review::{self, accept_machine_regions, model_source};
@@ -29,8 +29,8 @@ const SECOND_LABELS_KEY: &str = "/second-labels";
 pub const REPORT_FILES: [&str; 4] = ["report.json", "report.csv", "report.md", "report.html"];
 
 /// What the worker needs of a model entry whose checkpoint could be read.
-fn usable_model_ref(entry: &ModelEntry, flips: FlipAveraging) -> Option<ModelRef> {
-    entry.info.is_ok().then(|| ModelRef { name: entry.name.clone(), path: entry.path.clone(), flips })
+fn usable_model_ref(entry: &ModelEntry, run: RunSettings) -> Option<ModelRef> {
+    entry.info.is_ok().then(|| ModelRef { name: entry.name.clone(), path: entry.path.clone(), run })
 }
 
 impl PsvApp {
@@ -45,11 +45,36 @@ impl PsvApp {
     }
 
     fn model_refs(&self) -> Vec<ModelRef> {
-        self.reviewer.models.entries.iter().filter_map(|entry| usable_model_ref(entry, self.reviewer.flips)).collect()
+        let run = self.run_settings();
+        self.reviewer.models.entries.iter().filter_map(|entry| usable_model_ref(entry, run)).collect()
     }
 
     fn selected_model_ref(&self) -> Option<ModelRef> {
-        self.reviewer.models.selected().and_then(|entry| usable_model_ref(entry, self.reviewer.flips))
+        self.reviewer.models.selected().and_then(|entry| usable_model_ref(entry, self.run_settings()))
+    }
+
+    /// How every model runs here: the chosen flips, at the dataset's ground scale.
+    pub fn run_settings(&self) -> RunSettings {
+        let cm_per_px = self.session.as_ref().map_or(crate::ground_scale::PSV_CM_PER_PX, |s| s.ground_scale().cm_per_px);
+        RunSettings { flips: self.reviewer.flips, cm_per_px }
+    }
+
+    /// Sets (or, with `None`, clears) the dataset's ground scale in its dataset.json: the
+    /// predictions made at the old scale stay on disk but are not shown or scored.
+    pub fn set_ground_scale(&mut self, cm_per_px: Option<f64>) {
+        if self.reviewer.is_busy() {
+            return;
+        }
+        let Some(session) = self.session.as_mut() else { return };
+        if session.dataset.settings.cm_per_px == cm_per_px {
+            return;
+        }
+        if let Err(error) = session.set_cm_per_px(cm_per_px) {
+            self.message = Some(error);
+            return;
+        }
+        self.reviewer.forget_predictions();
+        self.refresh_scores();
     }
 
     /// Switches the test-time flips of every model: the predictions made the other way
@@ -153,7 +178,7 @@ impl PsvApp {
         if !self.reviewer.caches.contains_key(model) {
             let root = self.session.as_ref()?.root().to_path_buf();
             let path = self.reviewer.models.by_name(model)?.path.clone();
-            let cache = PredictionCache::open(&root, model, &path, self.reviewer.flips).ok()?;
+            let cache = PredictionCache::open(&root, model, &path, self.run_settings()).ok()?;
             self.reviewer.caches.insert(model.to_string(), cache);
         }
         self.reviewer.caches.get(model)
@@ -184,8 +209,8 @@ impl PsvApp {
         let session = self.session.as_ref()?;
         let key = (model.to_string(), session.entry().stem.clone());
         let classes = &session.classes;
+        let cm_per_px = session.ground_scale().cm_per_px;
         let layout = self.reviewer.layouts.entry(key).or_insert_with(|| {
-            let cm_per_px = default_cm_per_px(mask.width(), mask.height());
             Arc::new(extract_layout(&mask, classes, cm_per_px, &LayoutOptions::default()))
         });
         Some(layout.clone())

@@ -156,6 +156,8 @@ pub struct Reviewer {
     pub models: ModelList,
     /// The test-time flips every model runs with here (see [`FlipAveraging`]).
     pub flips: FlipAveraging,
+    /// The ground scale being typed in the Models tab, applied with its button.
+    pub scale_draft: Option<f64>,
     pub job: Option<Job>,
     /// Stem the current job pre-labels when its prediction arrives.
     pub prelabel_when_done: Option<String>,
@@ -188,6 +190,7 @@ impl Reviewer {
         Self {
             models,
             flips,
+            scale_draft: None,
             job: None,
             prelabel_when_done: None,
             style: LayerStyle::default(),

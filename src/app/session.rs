@@ -7,6 +7,8 @@ use super::history::{History, Snapshot};
 use super::image_cache::{Decoded, ImageCache};
 use crate::classes::ClassTable;
 use crate::dataset::Dataset;
+use crate::dataset_file::DatasetFile;
+use crate::ground_scale::GroundScale;
 use crate::formats::label_file::{LabelFile, ReviewStatus};
 use crate::formats::mask_png::read_mask;
 use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
@@ -135,6 +137,21 @@ impl Session {
 
     pub fn root(&self) -> &Path {
         &self.dataset.root
+    }
+
+    /// The ground scale of the dataset's images: its dataset.json's, else estimated from
+    /// the current image's size.
+    pub fn ground_scale(&self) -> GroundScale {
+        let size = self.labels().map_or((1000, 1000), |labels| (labels.width, labels.height));
+        GroundScale::resolve(None, self.dataset.settings.cm_per_px, size)
+    }
+
+    /// Writes the dataset's ground scale into its dataset.json (`None` removes it).
+    pub fn set_cm_per_px(&mut self, cm_per_px: Option<f64>) -> Result<(), String> {
+        let settings = DatasetFile { cm_per_px, ..self.dataset.settings.clone() };
+        settings.save(&self.dataset.root).map_err(|e| e.to_string())?;
+        self.dataset.settings = settings;
+        Ok(())
     }
 
     pub fn entry(&self) -> &ImageEntry {

@@ -10,7 +10,8 @@ use psvmark::ClassTable;
 use psvmark::dataset::{MaskFolder, MaskKind};
 use psvmark::formats::label_file::LabelFile;
 use psvmark::formats::mask_png::write_mask;
-use psvmark::layout::{LayoutOptions, default_cm_per_px, extract_layout};
+use psvmark::ground_scale::GroundScale;
+use psvmark::layout::{LayoutOptions, extract_layout};
 use psvmark::report::{self, ReportOptions};
 use psvmark::synth::dataset::{render_labelled, scene_seed};
 use rayon::prelude::*;
@@ -131,7 +132,7 @@ fn time_layout(masks: &[image::GrayImage], classes: &ClassTable) {
     let start = Instant::now();
     let (mut slots, mut lanes) = (0, 0);
     for mask in masks {
-        let layout = extract_layout(mask, classes, default_cm_per_px(mask.width(), mask.height()), &LayoutOptions::default());
+        let layout = extract_layout(mask, classes, GroundScale::estimate(mask.width(), mask.height()).cm_per_px, &LayoutOptions::default());
         slots += layout.slots.len();
         lanes += layout.lanes.len();
     }

@@ -5,6 +5,7 @@ use psvmark::dataset::{Dataset, MaskFolder, MaskKind};
 use psvmark::assets::default_model_path;
 use psvmark::model::predict_folder::predict_images;
 use psvmark::report::{self, ReportOptions, table_iii};
+use std::collections::BTreeSet;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -13,9 +14,9 @@ pub struct EvalArgs {
     /// Model checkpoint (.safetensors); default: the bundled model
     #[arg(long)]
     model: Option<PathBuf>,
-    /// Labelled dataset folder
-    #[arg(long)]
-    data: PathBuf,
+    /// Labelled dataset folder; repeat it to score several as one set (each at its own ground scale)
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
     #[command(flatten)]
     outputs: super::report::ReportOutputs,
     /// Which split to score: train, val, test or all
@@ -26,50 +27,73 @@ pub struct EvalArgs {
     pred_out: Option<PathBuf>,
     #[command(flatten)]
     inference: super::inference::InferenceArgs,
+    #[command(flatten)]
+    scale: super::infer::ScaleArgs,
 }
 
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.clone().unwrap_or_else(default_model_path);
-    let (predictor, _) = args.inference.load(&model)?;
-    let classes = ClassTable::for_dataset(&args.data)?;
-    let dataset = Dataset::open(&args.data)?;
-    let stems = dataset.split_or_default(&args.split)?;
-    anyhow::ensure!(!stems.is_empty(), "{}: the {} split has no images", args.data.display(), args.split);
-    let images: Vec<(String, PathBuf)> = stems.iter().filter_map(|s| Some((s.clone(), dataset.images.get(s)?.clone()))).collect();
-
-    let mut labels = MaskFolder::open(&args.data)?;
-    labels.files.retain(|stem, _| stems.contains(stem));
-    // A label that cannot be read, or is not its image's size, cannot be scored: exit code 1.
-    if let Err(unscorable) = check_image_sizes(&images, &labels, &classes) {
-        eprintln!("error: {unscorable:#}");
-        return Ok(ExitCode::from(1));
-    }
-
+    let classes = ClassTable::for_dataset(&args.data[0])?;
     let temp = tempfile::tempdir()?;
     let pred_dir = args.pred_out.clone().unwrap_or_else(|| temp.path().to_path_buf());
-    let bar = progress::bar(images.len(), "inferring");
-    let outcome = predict_images(&predictor, &images, &pred_dir, None, &classes, &mut |_| {
-        bar.inc(1);
-        true
-    })?;
-    bar.finish_and_clear();
-    // A score over fewer images than the split would pass for the split's score.
-    if !outcome.skipped.is_empty() {
-        let listed: Vec<String> = outcome.skipped.iter().map(|e| format!("\n  {e}")).collect();
-        eprintln!("error: {} image(s) of the {} split could not be read; no report written:{}", outcome.skipped.len(), args.split, listed.concat());
-        return Ok(ExitCode::from(1));
+    // Every dataset runs at its own ground scale; their labels and predictions are scored
+    // as one set (one confusion matrix).
+    let mut all_labels: Option<MaskFolder> = None;
+    let mut all_stems = BTreeSet::new();
+    for data in &args.data {
+        let theirs = ClassTable::for_dataset(data)?;
+        anyhow::ensure!(theirs == classes, "{} has another class table than {}; datasets scored together need one", data.display(), args.data[0].display());
+        let dataset = Dataset::open(data)?;
+        let stems = dataset.split_or_default(&args.split)?;
+        anyhow::ensure!(!stems.is_empty(), "{}: the {} split has no images", data.display(), args.split);
+        if let Some(shared) = stems.iter().find(|stem| all_stems.contains(*stem)) {
+            anyhow::bail!("{}: image `{shared}` has the name of an image of another dataset; scored together, names must differ", data.display());
+        }
+        let images: Vec<(String, PathBuf)> = stems.iter().filter_map(|s| Some((s.clone(), dataset.images.get(s)?.clone()))).collect();
+        let mut labels = MaskFolder::open(data)?;
+        labels.files.retain(|stem, _| stems.contains(stem));
+        // A label that cannot be read, or is not its image's size, cannot be scored: exit code 1.
+        if let Err(unscorable) = check_image_sizes(&images, &labels, &classes) {
+            eprintln!("error: {unscorable:#}");
+            return Ok(ExitCode::from(1));
+        }
+        let scale = super::infer::dataset_ground_scale(args.scale.cm_per_px, &dataset, &images[0].1)?;
+        let predictor = super::infer::at_ground_scale(args.inference.load(&model)?, args.scale.input_scale, scale)?;
+        let bar = progress::bar(images.len(), "inferring");
+        let outcome = predict_images(&predictor, &images, &pred_dir, None, &classes, &mut |_| {
+            bar.inc(1);
+            true
+        })?;
+        bar.finish_and_clear();
+        // A score over fewer images than the split would pass for the split's score.
+        if !outcome.skipped.is_empty() {
+            let listed: Vec<String> = outcome.skipped.iter().map(|e| format!("\n  {e}")).collect();
+            eprintln!("error: {} image(s) of the {} split could not be read; no report written:{}", outcome.skipped.len(), args.split, listed.concat());
+            return Ok(ExitCode::from(1));
+        }
+        all_stems.extend(stems);
+        match &mut all_labels {
+            Some(all) if all.kind != labels.kind => {
+                let kind = |folder: &MaskFolder| if folder.kind == MaskKind::Polygons { "polygon label files" } else { "index masks" };
+                anyhow::bail!("{} has {} and {} has {}; datasets scored together need one kind of labels", all.dir.display(), kind(all), labels.dir.display(), kind(&labels));
+            }
+            Some(all) => all.files.extend(labels.files),
+            None => all_labels = Some(labels),
+        }
     }
+    let labels = all_labels.expect("clap requires one --data");
 
     // Only the masks just written: a reused --pred-out may hold older ones.
     let mut predictions = MaskFolder::open_as(&pred_dir, MaskKind::IndexMasks)?;
-    predictions.files.retain(|stem, _| stems.contains(stem));
+    predictions.files.retain(|stem, _| all_stems.contains(stem));
     let report = match super::report::scored_or_listed(report::evaluate(&labels, &predictions, &classes, &ReportOptions::default(), &|| {}))? {
         Ok(report) => report,
         Err(code) => return Ok(code),
     };
     report::write_files(&report, &args.outputs.files(), &labels, &predictions, &classes)?;
     let name = model.file_stem().unwrap_or_default().to_string_lossy().into_owned();
-    println!("{} images of the {} split of {}:\n", report.summary.images, args.split, args.data.display());
+    let data: Vec<String> = args.data.iter().map(|d| d.display().to_string()).collect();
+    println!("{} images of the {} split of {}:\n", report.summary.images, args.split, data.join(" + "));
     print!("{}", table_iii(&[(name.as_str(), &report)]));
     Ok(ExitCode::SUCCESS)
 }

@@ -7,6 +7,7 @@ use psvmark::assets::default_model_path;
 use psvmark::model::infer::Predictor;
 use psvmark::model::weights::CheckpointInfo;
 use psvmark::model::predict_folder::predict_images;
+use psvmark::ground_scale::{GroundScale, ScaleSource, check_cm_per_px};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -26,9 +27,18 @@ pub struct InferArgs {
     overlay: bool,
     #[command(flatten)]
     inference: InferenceArgs,
-    /// Override the model's input scale (images at another cm per pixel than 1)
+    #[command(flatten)]
+    scale: ScaleArgs,
+}
+
+#[derive(Args)]
+pub struct ScaleArgs {
+    /// Ground size of a pixel in cm (default: the dataset's dataset.json, else estimated: 10 m over the image's longer side)
+    #[arg(long, value_parser = cm_per_px_arg)]
+    pub cm_per_px: Option<f64>,
+    /// Run the model at this input scale instead of the one the ground scale calls for
     #[arg(long)]
-    input_scale: Option<f64>,
+    pub input_scale: Option<f64>,
 }
 
 pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
@@ -36,8 +46,9 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let loaded = args.inference.load(&model)?;
     let dataset = Dataset::open(&args.images)?;
     anyhow::ensure!(!dataset.images.is_empty(), "{}: no images (jpg or png) found", args.images.display());
-    let images: Vec<(String, PathBuf)> = dataset.images.into_iter().collect();
-    let predictor = at_input_scale(loaded, args.input_scale, &images[0].1)?;
+    let images: Vec<(String, PathBuf)> = dataset.images.clone().into_iter().collect();
+    let scale = dataset_ground_scale(args.scale.cm_per_px, &dataset, &images[0].1)?;
+    let predictor = at_ground_scale(loaded, args.scale.input_scale, scale)?;
     let classes = ClassTable::for_dataset(&args.images)?;
     let overlays = args.overlay.then(|| args.out.join("overlays"));
     let bar = progress::bar(images.len(), "inferring");
@@ -50,35 +61,33 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     Ok(progress::finish_batch(&outcome.skipped))
 }
 
-/// The loaded model set to run on images like `first_image`: at `input_scale` when given,
-/// else at its own, with a note of the scale that would suit images that are not PSV-sized.
-pub(super) fn at_input_scale((predictor, info): (Predictor, CheckpointInfo), input_scale: Option<f64>, first_image: &Path) -> anyhow::Result<Predictor> {
-    if let Some(scale) = input_scale {
-        return predictor.with_input_scale(scale);
+/// The loaded model set to run on images of `scale`: at `input_scale` when given, else at
+/// the input scale that shows it the ground at the resolution it learnt. Says so on stderr
+/// when that differs from the model's own input scale or when the scale is a guess.
+pub(super) fn at_ground_scale((predictor, info): (Predictor, CheckpointInfo), input_scale: Option<f64>, scale: GroundScale) -> anyhow::Result<Predictor> {
+    if let Some(input_scale) = input_scale {
+        return predictor.with_input_scale(input_scale);
     }
-    if let Some(hint) = input_scale_hint(first_image, info.config.input_scale) {
-        eprintln!("{hint}");
+    let model_scale = info.config.input_scale;
+    let matching = scale.input_scale(&info.config);
+    if scale.source == ScaleSource::Estimated || (matching - model_scale).abs() > 1e-9 {
+        let learnt = info.config.ground_cm_per_px();
+        eprintln!("ground scale: {scale}; the model runs at input scale {matching:.3} (it learnt {learnt:.3} cm per pixel at {model_scale})");
     }
-    Ok(predictor)
+    predictor.with_input_scale(matching)
 }
 
-/// PSV images (SPEC §2) are 1000 x 1000 px at 1 cm per pixel: the models learn that ground
-/// resolution.
-const PSV_IMAGE_SIDE: u32 = 1000;
+/// The ground scale of a dataset's images: `--cm-per-px`, else its dataset.json's, else the
+/// estimate for its first image.
+pub(super) fn dataset_ground_scale(given: Option<f64>, dataset: &Dataset, first_image: &Path) -> anyhow::Result<GroundScale> {
+    let size = image::image_dimensions(first_image).map_err(|e| psvmark::Error::image(first_image, e))?;
+    Ok(GroundScale::resolve(given, dataset.settings.cm_per_px, size))
+}
 
-/// A note for images of another size than a PSV image: the input scale at which the model
-/// would see them at its own ground resolution, if they show the usual ~10 x 10 m.
-fn input_scale_hint(image: &Path, model_scale: f64) -> Option<String> {
-    let (width, height) = image::image_dimensions(image).ok()?;
-    let side = width.max(height);
-    (side != PSV_IMAGE_SIDE).then(|| {
-        let matching = model_scale * PSV_IMAGE_SIDE as f64 / side as f64;
-        format!(
-            "note: {} is {width} x {height}, not the 1000 x 1000 of a PSV image (1 cm per pixel); \
-             if it shows the same ground around the car, try --input-scale {matching:.2} (the model runs at {model_scale})",
-            image.display()
-        )
-    })
+/// `--cm-per-px`: a ground scale a top view can have.
+pub(super) fn cm_per_px_arg(text: &str) -> Result<f64, String> {
+    let value: f64 = text.parse().map_err(|_| format!("`{text}` is not a number"))?;
+    check_cm_per_px(value)
 }
 
 #[cfg(test)]
@@ -86,14 +95,9 @@ mod tests {
     use super::*;
 
     #[test]
-    fn images_of_another_size_get_the_matching_input_scale() {
-        let dir = tempfile::tempdir().unwrap();
-        let small = dir.path().join("small.png");
-        image::RgbImage::new(480, 600).save(&small).unwrap();
-        let hint = input_scale_hint(&small, 0.5).unwrap();
-        assert!(hint.contains("480 x 600") && hint.contains("--input-scale 0.83"), "{hint}");
-        let psv = dir.path().join("psv.png");
-        image::RgbImage::new(1000, 1000).save(&psv).unwrap();
-        assert_eq!(input_scale_hint(&psv, 0.5), None);
+    fn the_scale_argument_takes_top_view_scales_only() {
+        assert_eq!(cm_per_px_arg("1.667"), Ok(1.667));
+        assert!(cm_per_px_arg("x").unwrap_err().contains("not a number"));
+        assert!(cm_per_px_arg("0").unwrap_err().contains("outside"));
     }
 }

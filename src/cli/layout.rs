@@ -9,7 +9,9 @@ use psvmark::formats::mask_png::write_png;
 use psvmark::formats::overlay::{colorize, overlay};
 use psvmark::model::infer::Predictor;
 use psvmark::layout::score::LayoutScore;
-use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, SceneLayout, default_cm_per_px, extract_layout};
+use psvmark::dataset_file::DatasetFile;
+use psvmark::ground_scale::GroundScale;
+use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, SceneLayout, extract_layout};
 use psvmark::model::predict_folder::{BatchOutcome, predict_image};
 use psvmark::output_guard::{dataset_root, input_folders, refuse_input_folder};
 use std::path::{Path, PathBuf};
@@ -32,14 +34,10 @@ pub struct LayoutArgs {
     /// Also draw the slots and lanes over each image into <out>/overlays/<stem>.png
     #[arg(long)]
     overlay: bool,
-    /// Ground size of a pixel in cm (default: 1000 cm over the image's longer side, as in PSV images)
-    #[arg(long, value_parser = positive_finite)]
-    cm_per_px: Option<f64>,
+    #[command(flatten)]
+    scale: super::infer::ScaleArgs,
     #[command(flatten)]
     inference: super::inference::InferenceArgs,
-    /// Override the model's input scale (images at another cm per pixel than 1)
-    #[arg(long)]
-    input_scale: Option<f64>,
     /// Only the images of this split of a dataset folder (train, val, test or all)
     #[arg(long)]
     split: Option<String>,
@@ -50,13 +48,6 @@ pub struct LayoutArgs {
     /// entrance errors, lane lengths in cm per class), from which the table is computed
     #[arg(long, requires = "truth")]
     score_out: Option<PathBuf>,
-}
-
-fn positive_finite(text: &str) -> Result<f64, String> {
-    match text.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("`{text}` is not a positive number")),
-    }
 }
 
 pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
@@ -73,6 +64,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(!items.is_empty(), "{}: no images or masks found", input.display());
     refuse_input_folder(&args.out, &input_folders([Some(input.as_path()), args.truth.as_deref()].into_iter().flatten()))?;
     let truth = args.truth.as_deref().map(MaskFolder::open).transpose()?;
+    let settings = DatasetFile::load(&dataset_root(input))?;
     let mut score = LayoutScore::default();
     let classes = ClassTable::for_dataset(input)?;
     let slot_class = classes
@@ -85,7 +77,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     for (stem, image_path) in &items {
         bar.inc(1);
         let Some((mask, image)) = source.read(stem, image_path.as_deref(), args.overlay, &classes, &mut outcome)? else { continue };
-        let cm_per_px = args.cm_per_px.unwrap_or_else(|| default_cm_per_px(mask.width(), mask.height()));
+        let cm_per_px = GroundScale::resolve(args.scale.cm_per_px, settings.cm_per_px, mask.dimensions()).cm_per_px;
         let layout = extract_layout(&mask, &classes, cm_per_px, &LayoutOptions::default());
         if let Some(truth) = &truth {
             let labelled = labelled_layout(truth, stem, &mask, &classes, cm_per_px)?;
@@ -170,9 +162,10 @@ fn model_source(args: &LayoutArgs, images: &Path) -> anyhow::Result<(MaskSource,
     let model = args.model.clone().unwrap_or_else(default_model_path);
     let loaded = args.inference.load(&model)?;
     let dataset = Dataset::open(images)?;
-    let items: Items = dataset.images.into_iter().map(|(stem, path)| (stem, Some(path))).collect();
+    let items: Items = dataset.images.iter().map(|(stem, path)| (stem.clone(), Some(path.clone()))).collect();
     let Some((_, Some(first))) = items.first() else { anyhow::bail!("{}: no images (jpg or png) found", images.display()) };
-    let predictor = super::infer::at_input_scale(loaded, args.input_scale, first)?;
+    let scale = super::infer::dataset_ground_scale(args.scale.cm_per_px, &dataset, first)?;
+    let predictor = super::infer::at_ground_scale(loaded, args.scale.input_scale, scale)?;
     Ok((MaskSource::Model(Box::new(predictor)), items))
 }
 

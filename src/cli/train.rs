@@ -13,9 +13,10 @@ use std::process::ExitCode;
 
 #[derive(Args)]
 pub struct TrainArgs {
-    /// Dataset folder (images/, masks/ or labels/, splits/; 6:1:3 when splits/ is absent)
-    #[arg(long)]
-    data: PathBuf,
+    /// Dataset folder (images/, masks/ or labels/, splits/; 6:1:3 when splits/ is absent);
+    /// repeat it to train on a mix (the train splits together, validated on the val splits together)
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
     /// Model config JSON (see configs/)
     #[arg(long)]
     config: PathBuf,
@@ -73,9 +74,25 @@ fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let config = ModelConfig::from_json_file(&args.config)?;
     check_trainable(&config).with_context(|| format!("{}", args.config.display()))?;
-    let classes = ClassTable::for_dataset(&args.data)?;
-    let train_set = DatasetSamples::split(&args.data, "train", &classes)?;
-    let val_set = DatasetSamples::split(&args.data, "val", &classes)?;
+    let classes = ClassTable::for_dataset(&args.data[0])?;
+    for other in &args.data[1..] {
+        let theirs = ClassTable::for_dataset(other)?;
+        anyhow::ensure!(theirs == classes, "{} has another class table than {}; a mix needs one", other.display(), args.data[0].display());
+    }
+    let train_set = DatasetSamples::splits(&args.data, "train", &classes)?;
+    let val_set = DatasetSamples::splits(&args.data, "val", &classes)?;
+    // The ground scale it learns: the config's, else the starting checkpoint's or the resumed
+    // run's, else the first dataset's; every dataset is resampled to it.
+    let mut config = config;
+    let resumed = args.resume.then(|| psvmark::model::train::resumed_config(&args.out)).flatten();
+    let learnt = match (config.cm_per_px, &args.init, resumed) {
+        (Some(cm_per_px), _, _) => cm_per_px,
+        (None, Some(init), _) => psvmark::model::weights::read_checkpoint_info(init)?.config.ground_cm_per_px(),
+        (None, None, Some(resumed)) => resumed.ground_cm_per_px(),
+        (None, None, None) => train_set.first_ground_scale().unwrap_or(psvmark::ground_scale::PSV_CM_PER_PX),
+    };
+    config.cm_per_px = Some(learnt);
+    let (train_set, val_set) = (train_set.at_ground_scale(learnt), val_set.at_ground_scale(learnt));
     let kind = match args.loss.as_str() {
         "paper" => LossKind::PaperWeightedL2,
         "ce" => LossKind::CrossEntropy,
@@ -111,7 +128,16 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         max_steps_per_epoch: args.max_steps,
         ..TrainOptions::default()
     };
-    println!("training {} images, validating on {} ({:?}, {} epochs, batch {}, lr {} {})", train_set.len(), val_set.len(), args.backend, args.epochs, args.batch, args.lr, args.lr_schedule);
+    println!(
+        "training {} images, validating on {} ({:?}, {} epochs, batch {}, lr {} {}, at {learnt:.3} cm per pixel)",
+        train_set.len(),
+        val_set.len(),
+        args.backend,
+        args.epochs,
+        args.batch,
+        args.lr,
+        args.lr_schedule
+    );
     let bar = progress::bar(0, "epoch");
     let summary = train(&config, &options, &train_set, &val_set, &mut |event| match event {
         TrainEvent::Step { epoch, step, steps_per_epoch, loss, images_per_sec } => {

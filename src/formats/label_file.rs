@@ -17,6 +17,7 @@ use crate::formats::image_file::{MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use std::collections::HashSet;
+use crate::dataset_file::DatasetFile;
 use std::path::{Component, Path, PathBuf};
 
 pub const LABEL_FORMAT: &str = "psvmark.labels";
@@ -336,11 +337,14 @@ pub fn confine_image(label_path: &Path, named: &str, resolved: &Path) -> Result<
             }
         }
     });
-    if !lexical.is_some_and(|p| p.starts_with(&root)) {
+    // The image folder the dataset's `dataset.json` names is part of the dataset too.
+    let image_folder = DatasetFile::load(&root).ok().and_then(|file| file.images_dir(&root)).and_then(|dir| dir.canonicalize().ok());
+    let inside = |path: &Path| path.starts_with(&root) || image_folder.as_ref().is_some_and(|dir| path.starts_with(dir));
+    if !lexical.is_some_and(|p| inside(&p)) {
         return refuse("lies outside the dataset folder");
     }
     match resolved.canonicalize() {
-        Ok(real) if real.starts_with(&root) => Ok(real.is_file().then_some(resolved.to_path_buf())),
+        Ok(real) if inside(&real) => Ok(real.is_file().then_some(resolved.to_path_buf())),
         Ok(_) => refuse("is a link to a file outside the dataset folder"),
         Err(_) => Ok(None),
     }
@@ -397,6 +401,10 @@ mod tests {
             std::os::unix::fs::symlink(outside.join("b.jpg"), images.join("link.jpg")).unwrap();
             assert!(with("../images/link.jpg").unwrap_err().to_string().contains("link to a file outside"));
         }
+        // The image folder the dataset's dataset.json names is inside the dataset.
+        std::fs::write(dir.path().join("ds/dataset.json"), r#"{"format":"psvmark.dataset","version":1,"images":"../secret"}"#).unwrap();
+        assert_eq!(with("../../secret/b.jpg").unwrap(), Some(outside.join("b.jpg")));
+        assert!(with("../../../../../../etc/hostname").unwrap_err().to_string().contains("outside the dataset"));
     }
 
     #[test]

@@ -76,14 +76,6 @@ impl Default for LayoutOptions {
     }
 }
 
-/// PSV images show about 10 m around the car (SPEC §2: 1000 px at 1 cm).
-const PSV_VIEW_CM: f64 = 1000.0;
-
-/// The ground size of a pixel of a PSV image of this size (cm).
-pub fn default_cm_per_px(width: u32, height: u32) -> f64 {
-    PSV_VIEW_CM / width.max(height).max(1) as f64
-}
-
 /// Skeleton pixels this close to a Hough line belong to it (px, the skeleton's own precision).
 const LINE_TOLERANCE_PX: f64 = 2.5;
 /// Lines closer in direction than this are merged; slot separators closer than

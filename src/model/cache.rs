@@ -2,13 +2,14 @@
 //! the same index masks `psvmark infer` writes, so `psvmark report --pred` reads them.
 //!
 //! A prediction is reused only when it was made by a model file with the same
-//! content and the same test-time flips: `.psvmark-cache.json` in the folder maps
-//! each stem to the stamp of what made it, the fingerprint (length and FNV-1a hash)
-//! of the checkpoint and the flip averaging (e.g. `a5f3c0-…e1 mirror`). Masks without an entry
+//! content, the same test-time flips and the same ground scale: `.psvmark-cache.json`
+//! in the folder maps each stem to the stamp of what made it, the fingerprint (length and
+//! FNV-1a hash) of the checkpoint, the flip averaging and the scale unless it is 1 cm per
+//! pixel (e.g. `a5f3c0-…e1 mirror`, `a5f3c0-…e1 mirror 1.6667cm`). Masks without an entry
 //! (written by `infer`, or by an older model) are never trusted, never deleted:
 //! they are overwritten when the model runs on that image again.
 
-use super::infer::{FlipAveraging, Predictor};
+use super::infer::{Predictor, RunSettings};
 use super::predict_folder::{BatchOutcome, predict_image};
 use crate::atomic::{create_dir, write_atomic};
 use crate::dataset::{MaskFolder, MaskKind};
@@ -51,9 +52,9 @@ pub fn fingerprint(model_path: &Path) -> Result<String> {
 }
 
 impl PredictionCache {
-    /// The cache of `model_path`'s predictions with `flips` under `dataset_root`, named
+    /// The cache of `model_path`'s predictions run as `run` says under `dataset_root`, named
     /// `name` (usually [`model_name`]). Nothing is written until the first [`Self::store`].
-    pub fn open(dataset_root: &Path, name: &str, model_path: &Path, flips: FlipAveraging) -> Result<Self> {
+    pub fn open(dataset_root: &Path, name: &str, model_path: &Path, run: RunSettings) -> Result<Self> {
         let dir = dataset_root.join(PREDICTIONS_DIR).join(name);
         let stamp_path = dir.join(STAMP_FILE);
         let stamps = match std::fs::read_to_string(&stamp_path) {
@@ -61,7 +62,7 @@ impl PredictionCache {
             Ok(text) => serde_json::from_str(&text).unwrap_or_default(),
             Err(_) => Stamps::default(),
         };
-        let stamp = format!("{} {}", fingerprint(model_path)?, flips.cache_key());
+        let stamp = format!("{} {}", fingerprint(model_path)?, run.cache_key());
         Ok(Self { dir, stamp, stamps })
     }
 
@@ -124,13 +125,14 @@ impl PredictionCache {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::infer::FlipAveraging;
 
     #[test]
-    fn a_prediction_is_fresh_only_for_the_model_file_and_flips_that_made_it() {
+    fn a_prediction_is_fresh_only_for_the_model_file_flips_and_scale_that_made_it() {
         let dir = tempfile::tempdir().unwrap();
         let model = dir.path().join("m.safetensors");
         std::fs::write(&model, b"weights v1").unwrap();
-        let mut cache = PredictionCache::open(dir.path(), &model_name(&model), &model, FlipAveraging::Mirror).unwrap();
+        let mut cache = PredictionCache::open(dir.path(), &model_name(&model), &model, RunSettings::psv(FlipAveraging::Mirror)).unwrap();
         assert_eq!(cache.dir, dir.path().join("predictions/m"));
         assert!(cache.load("a").is_none());
         let mask = GrayImage::from_raw(2, 1, vec![0, 3]).unwrap();
@@ -143,10 +145,13 @@ mod tests {
 
         // Reopened with the same file and flips: still fresh; with other flips: stale.
         // With changed weights: stale, but kept on disk.
-        let reopen = |flips| PredictionCache::open(dir.path(), "m", &model, flips).unwrap();
+        let reopen = |flips| PredictionCache::open(dir.path(), "m", &model, RunSettings::psv(flips)).unwrap();
         assert!(reopen(FlipAveraging::Mirror).is_fresh("a"));
         assert!(!reopen(FlipAveraging::Off).is_fresh("a"));
         assert!(!reopen(FlipAveraging::AllFlips).is_fresh("a"));
+        let at_scale = |cm_per_px| PredictionCache::open(dir.path(), "m", &model, RunSettings { flips: FlipAveraging::Mirror, cm_per_px }).unwrap();
+        assert!(!at_scale(1.6667).is_fresh("a"), "another ground scale: stale");
+        assert_eq!(RunSettings { flips: FlipAveraging::Mirror, cm_per_px: 1000.0 / 600.0 }.cache_key(), "mirror 1.6667cm");
         // The stamp names the flips by their fixed key, not by the text the app shows, so
         // existing caches survive a reworded menu; the keys are pinned here for that reason.
         let keys = FlipAveraging::ALL.map(FlipAveraging::cache_key);

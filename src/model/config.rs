@@ -73,6 +73,12 @@ pub struct ModelConfig {
     pub input_scale: f64,
     #[serde(default = "default_num_classes")]
     pub num_classes: usize,
+    /// The ground scale (cm per pixel) of the images it learnt, before `input_scale`:
+    /// images of another scale are run at the input scale that shows them the ground at
+    /// the same resolution. Unset: PSV images, 1 cm per pixel (`train` records the scale
+    /// of its data).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cm_per_px: Option<f64>,
 }
 
 fn default_vh_kernel() -> usize {
@@ -99,6 +105,8 @@ pub enum ConfigError {
     BadInputScale(f64),
     #[error("num_classes {0} must be at least 2")]
     BadNumClasses(usize),
+    #[error("cm_per_px: {0}")]
+    BadGroundScale(String),
 }
 
 impl Default for ModelConfig {
@@ -113,6 +121,7 @@ impl Default for ModelConfig {
             channels: None,
             input_scale: 0.5,
             num_classes: default_num_classes(),
+            cm_per_px: None,
         }
     }
 }
@@ -156,7 +165,21 @@ impl ModelConfig {
         if self.num_classes < 2 {
             return Err(ConfigError::BadNumClasses(self.num_classes));
         }
+        if let Some(cm_per_px) = self.cm_per_px {
+            crate::ground_scale::check_cm_per_px(cm_per_px).map_err(ConfigError::BadGroundScale)?;
+        }
         Ok(())
+    }
+
+    /// The ground scale of the images it learnt (see [`Self::cm_per_px`]).
+    pub fn ground_cm_per_px(&self) -> f64 {
+        self.cm_per_px.unwrap_or(crate::ground_scale::PSV_CM_PER_PX)
+    }
+
+    /// Whether `other` has the same network (the ground scale aside): whether weights of one
+    /// fit the other.
+    pub fn same_network(&self, other: &ModelConfig) -> bool {
+        ModelConfig { cm_per_px: None, ..self.clone() } == ModelConfig { cm_per_px: None, ..other.clone() }
     }
 
     /// Widths of the five encoder stages.

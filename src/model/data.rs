@@ -1,12 +1,16 @@
 //! Dataset folders as training and evaluation samples: the image and its index mask, the
 //! rasterised polygon labels (`labels/<stem>.json`) when present, else `masks/<stem>.png`:
 //! the same preference as the report's `MaskFolder`, so a labeler's corrections to
-//! imported masks are what training, calibration and evaluation all see.
+//! imported masks are what training, calibration and evaluation all see. Images of a
+//! dataset whose `dataset.json` states another ground scale are resampled to the PSV
+//! scale (1 cm per pixel) the models learn, with their masks; several datasets can be one
+//! sample set (a mix of synthetic and real images).
 
 use super::train::SampleSource;
 use crate::classes::ClassTable;
 use crate::dataset::Dataset;
 use crate::formats::image_file::read_rgb;
+use crate::ground_scale::GroundScale;
 use crate::formats::label_file::LabelFile;
 use crate::formats::mask_png::read_mask;
 use anyhow::{Context, ensure};
@@ -16,11 +20,15 @@ use std::path::{Path, PathBuf};
 pub struct DatasetSamples {
     items: Vec<Sample>,
     classes: ClassTable,
+    /// The ground scale samples are served at (the model's); `None`: each at its own.
+    model_cm_per_px: Option<f64>,
 }
 
 struct Sample {
     image: PathBuf,
     truth: Truth,
+    /// The ground scale of its dataset (stated, else estimated from its first image).
+    cm_per_px: f64,
 }
 
 enum Truth {
@@ -32,6 +40,7 @@ impl DatasetSamples {
     /// The labelled images of `stems` (images without mask or label file are an error).
     pub fn new(dataset: &Dataset, stems: &[String], classes: &ClassTable) -> anyhow::Result<Self> {
         let mut items = Vec::with_capacity(stems.len());
+        let cm_per_px = dataset_ground_scale(dataset, stems)?.cm_per_px;
         for stem in stems {
             let image = dataset.images.get(stem).with_context(|| format!("{}: split names `{stem}`, which has no image", dataset.root.display()))?;
             let (mask, label) = (dataset.mask_path(stem), dataset.label_path(stem));
@@ -42,17 +51,46 @@ impl DatasetSamples {
             } else {
                 anyhow::bail!("{}: no label file ({}) and no mask ({})", image.display(), label.display(), mask.display());
             };
-            items.push(Sample { image: image.clone(), truth });
+            items.push(Sample { image: image.clone(), truth, cm_per_px });
         }
-        Ok(Self { items, classes: classes.clone() })
+        Ok(Self { items, classes: classes.clone(), model_cm_per_px: None })
     }
 
     /// One split of a dataset folder (`splits/<name>.txt`, else the paper's 6:1:3 cut).
     pub fn split(root: &Path, name: &str, classes: &ClassTable) -> anyhow::Result<Self> {
-        let dataset = Dataset::open(root)?;
-        ensure!(!dataset.images.is_empty(), "{}: no images (expected images/*.jpg or *.png)", root.display());
-        Self::new(&dataset, &dataset.split_or_default(name)?, classes)
+        Self::splits(std::slice::from_ref(&root.to_path_buf()), name, classes)
     }
+
+    /// The same split of several dataset folders, one after the other.
+    pub fn splits(roots: &[PathBuf], name: &str, classes: &ClassTable) -> anyhow::Result<Self> {
+        let mut items = Vec::new();
+        for root in roots {
+            let dataset = Dataset::open(root)?;
+            ensure!(!dataset.images.is_empty(), "{}: no images (expected images/*.jpg or *.png)", root.display());
+            items.extend(Self::new(&dataset, &dataset.split_or_default(name)?, classes)?.items);
+        }
+        Ok(Self { items, classes: classes.clone(), model_cm_per_px: None })
+    }
+
+    /// Serves every sample resampled to `cm_per_px`, the ground scale of the model trained
+    /// on them.
+    pub fn at_ground_scale(self, cm_per_px: f64) -> Self {
+        Self { model_cm_per_px: Some(cm_per_px), ..self }
+    }
+
+    /// The ground scale of the first sample's dataset: what a model trained on these learns.
+    pub fn first_ground_scale(&self) -> Option<f64> {
+        self.items.first().map(|sample| sample.cm_per_px)
+    }
+}
+
+/// The ground scale of `dataset`: its dataset.json's, else estimated from the first of `stems`.
+fn dataset_ground_scale(dataset: &Dataset, stems: &[String]) -> anyhow::Result<GroundScale> {
+    let size = match stems.first().and_then(|stem| dataset.images.get(stem)) {
+        Some(image) => image::image_dimensions(image).map_err(|e| crate::Error::image(image, e))?,
+        None => (1000, 1000),
+    };
+    Ok(GroundScale::resolve(None, dataset.settings.cm_per_px, size))
 }
 
 impl SampleSource for DatasetSamples {
@@ -77,7 +115,14 @@ impl SampleSource for DatasetSamples {
             mask.width(),
             mask.height()
         );
-        Ok((image, mask))
+        let factor = self.model_cm_per_px.map_or(1.0, |model| sample.cm_per_px / model);
+        if (factor - 1.0).abs() < 1e-9 {
+            return Ok((image, mask));
+        }
+        let size = |side: u32| ((side as f64 * factor).round() as u32).max(1);
+        let (width, height) = (size(image.width()), size(image.height()));
+        use image::imageops::{FilterType, resize};
+        Ok((resize(&image, width, height, FilterType::Triangle), resize(&mask, width, height, FilterType::Nearest)))
     }
 }
 
@@ -114,5 +159,17 @@ mod tests {
 
         let err = DatasetSamples::new(&dataset, &stems(&["unlabelled"]), &classes).err().unwrap().to_string();
         assert!(err.contains("unlabelled.png: no label file") && err.contains("unlabelled.json"), "{err}");
+
+        // A model at 1 cm per pixel gets a 2 cm sample resampled, its mask with it.
+        std::fs::write(root.join("dataset.json"), r#"{"format":"psvmark.dataset","version":1,"cm_per_px":2.0}"#).unwrap();
+        let coarse = DatasetSamples::new(&Dataset::open(root).unwrap(), &stems(&["corrected"]), &classes).unwrap();
+        assert_eq!(coarse.first_ground_scale(), Some(2.0));
+        assert_eq!(coarse.load(0).unwrap().0.dimensions(), (8, 8), "served at its own scale");
+        let (image, mask) = coarse.at_ground_scale(1.0).load(0).unwrap();
+        assert_eq!((image.dimensions(), mask.dimensions()), ((16, 16), (16, 16)));
+        assert_eq!((mask.get_pixel(7, 3)[0], mask.get_pixel(8, 3)[0]), (1, 0));
+        // Two datasets are one sample set.
+        let both = DatasetSamples::splits(&[root.to_path_buf(), root.to_path_buf()], "all", &classes);
+        assert!(both.err().unwrap().to_string().contains("unlabelled"), "every image of `all` needs a truth");
     }
 }

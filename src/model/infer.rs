@@ -177,6 +177,39 @@ impl FlipAveraging {
     }
 }
 
+/// How a model runs on a dataset besides its weights: the test-time flips and the ground
+/// scale of the images. Part of what makes a cached prediction fresh.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunSettings {
+    pub flips: FlipAveraging,
+    pub cm_per_px: f64,
+}
+
+impl RunSettings {
+    /// PSV images (1 cm per pixel) with these flips.
+    pub fn psv(flips: FlipAveraging) -> Self {
+        Self { flips, cm_per_px: crate::ground_scale::PSV_CM_PER_PX }
+    }
+
+    /// Its key in prediction-cache stamps: the flips' key, and the scale unless it is the
+    /// PSV one (so the predictions cached before scales existed stay fresh).
+    pub fn cache_key(&self) -> String {
+        if self.cm_per_px == crate::ground_scale::PSV_CM_PER_PX {
+            self.flips.cache_key().to_string()
+        } else {
+            format!("{} {:.4}cm", self.flips.cache_key(), self.cm_per_px)
+        }
+    }
+
+    /// `predictor` set to run this way: these flips, and the input scale that shows it
+    /// images of this ground scale at the resolution it learnt.
+    pub fn apply(&self, predictor: Predictor) -> anyhow::Result<Predictor> {
+        let scale = crate::ground_scale::GroundScale { cm_per_px: self.cm_per_px, source: crate::ground_scale::ScaleSource::Given };
+        let input_scale = scale.input_scale(predictor.config());
+        predictor.with_flip_averaging(self.flips).with_input_scale(input_scale)
+    }
+}
+
 /// `x` flipped along height and/or width (its own inverse).
 fn flipped(x: Tensor<4>, (vertical, horizontal): (bool, bool)) -> Tensor<4> {
     let x = if vertical { x.flip([2]) } else { x };

@@ -78,7 +78,7 @@ mod tests {
     use super::*;
     use crate::model::cache::PredictionCache;
     use crate::model::config::ModelConfig;
-    use crate::model::infer::FlipAveraging;
+    use crate::model::infer::{FlipAveraging, RunSettings};
     use crate::model::network::SegmentationNet;
     use burn::prelude::Device;
 
@@ -118,7 +118,7 @@ mod tests {
 
         let model = dir.path().join("m.safetensors");
         std::fs::write(&model, b"stand-in model file: only its fingerprint is used").unwrap();
-        let mut cache = PredictionCache::open(dir.path(), "m", &model, FlipAveraging::Off).unwrap();
+        let mut cache = PredictionCache::open(dir.path(), "m", &model, RunSettings::psv(FlipAveraging::Off)).unwrap();
         let outcome = cache.predict_missing(&predictor, &images, &mut |_, _| true).unwrap();
         assert_eq!((outcome.written, outcome.skipped.len()), (2, 1));
         assert!(cache.is_fresh("a") && cache.is_fresh("c") && !cache.is_fresh("broken"));

@@ -205,7 +205,7 @@ pub fn train(
     let mut model = SegmentationNet::new(config, &device);
     if let Some(path) = &options.init {
         let (initial, info) = super::weights::load_checkpoint(path, &device)?;
-        ensure!(info.config == *config, "{}: its model config differs from the one being trained", path.display());
+        ensure!(info.config.same_network(config), "{}: its model config differs from the one being trained", path.display());
         model = initial;
     }
     // Created once the inputs are known to be good, so a failed start leaves no empty run;
@@ -457,6 +457,12 @@ fn save_resume_state(
     Ok(())
 }
 
+/// The config of the run in `out_dir` that `--resume` would continue, if it has one.
+pub fn resumed_config(out_dir: &Path) -> Option<ModelConfig> {
+    let text = std::fs::read_to_string(resume_dir(out_dir).join("state.json")).ok()?;
+    serde_json::from_str::<ResumeState>(&text).ok().map(|state| state.config)
+}
+
 fn load_resume_state(
     out_dir: &Path,
     config: &ModelConfig,
@@ -469,7 +475,7 @@ fn load_resume_state(
     let state: ResumeState = serde_json::from_str(&text)
         .with_context(|| format!("corrupt resume state {}", state_path.display()))?;
     ensure!(
-        &state.config == config,
+        state.config.same_network(config) && state.config.ground_cm_per_px() == config.ground_cm_per_px(),
         "{} was trained with another model config:\n{}",
         state_path.display(),
         state.config.to_json()

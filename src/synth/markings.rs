@@ -24,24 +24,33 @@ struct Dashes {
     phase: f64,
 }
 
+/// How far a label reaches past the paint on each side (cm). Labelers draw a marking
+/// edge to edge with its blurred rim: on our real validation images (1.67–2 cm per pixel)
+/// the default model's masks, trained on labels exactly the paint, scored 7 points more
+/// parking_slot IoU when widened by one pixel a side, and lost on synthetic scenes.
+pub const LABEL_RIM_CM: f64 = 2.0;
+
 /// One labelled marking in image pixels: a band around a polyline.
 pub struct Marking {
     pub class_index: u8,
     line: Vec<P>,
+    /// Painted width.
     width: f64,
+    /// [`LABEL_RIM_CM`] in pixels.
+    rim: f64,
     dashes: Option<Dashes>,
     paint: Paint,
 }
 
 impl Marking {
-    /// The label polygon: the whole band, the gaps of a dashed lane included.
+    /// The label polygon: the whole band with its rim, the gaps of a dashed lane included.
     pub fn outline(&self) -> Vec<P> {
-        band_polygon(&self.line, self.width)
+        band_polygon(&self.line, self.width + 2.0 * self.rim)
     }
 
     /// The polygons that receive paint: the whole band, or only the dashes.
     fn painted_parts(&self) -> Vec<Vec<P>> {
-        let Some(dashes) = self.dashes else { return vec![self.outline()] };
+        let Some(dashes) = self.dashes else { return vec![band_polygon(&self.line, self.width)] };
         let total = polyline_length(&self.line);
         let mut parts = Vec::new();
         let mut start = -dashes.phase;
@@ -414,13 +423,14 @@ impl<'a> Designer<'a> {
     fn take_markings(&mut self, car: &Rect) -> Vec<Marking> {
         let min_pixels = (self.size * self.size / 20_000).max(4);
         let frame = self.frame;
+        let rim = frame.px(LABEL_RIM_CM);
         let mut markings = Vec::new();
         for stroke in self.strokes.drain(..) {
             let width = frame.px(stroke.width);
             let keep_out = car.expand(width * 0.75 + 2.0);
             let dashes = stroke.dashes.map(|d| Dashes { on: frame.px(d.on), off: frame.px(d.off), phase: frame.px(d.phase) });
             for line in split_outside_rect(&frame.points_to_image(&stroke.line), &keep_out) {
-                let marking = Marking { class_index: stroke.class_index, line, width, dashes, paint: stroke.paint };
+                let marking = Marking { class_index: stroke.class_index, line, width, rim, dashes, paint: stroke.paint };
                 let painted: usize = marking.painted_parts().iter().map(|p| pixel_count(p, self.size)).sum();
                 if painted >= min_pixels {
                     markings.push(marking);
