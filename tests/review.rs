@@ -278,3 +278,39 @@ fn switching_the_test_time_flips_hides_predictions_made_the_other_way_and_is_rem
     let reopened = psvmark::app::PsvApp::new(Some(&folder), Some(settings));
     assert_eq!(reopened.reviewer.flips, FlipAveraging::Off);
 }
+
+#[test]
+fn the_ground_scale_is_shown_set_in_dataset_json_and_runs_the_model_at_it() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    let mut h = review_harness(root);
+    click_label(&mut h, "Models");
+    // 1000 x 1000 PSV images without dataset.json: estimated at 1 cm per pixel.
+    h.get_by_label("1.000 cm/px, estimated: 10 m across the image");
+    click_label(&mut h, "Run on this image");
+    wait_for_job(&mut h);
+    assert!(h.state_mut().prediction("default").is_some());
+
+    // State 2 cm per pixel: saved in dataset.json; the prediction made at 1 cm is stale.
+    h.state_mut().reviewer.scale_draft = Some(2.0);
+    h.run_steps(2);
+    click_label(&mut h, "Set");
+    wait_for_job(&mut h);
+    let saved = psvmark::dataset_file::DatasetFile::load(root).unwrap();
+    assert_eq!(saved.cm_per_px, Some(2.0));
+    h.get_by_label("2.000 cm/px, from dataset.json");
+    assert!(h.state_mut().prediction("default").is_none());
+    click_label(&mut h, "Run on this image");
+    wait_for_job(&mut h);
+    assert!(h.state().message.as_deref().unwrap().contains("1 predicted, 0 reused"), "{:?}", h.state().message);
+    let at = |cm_per_px| PredictionCache::open(root, "default", &default_model_path(), RunSettings { flips: FlipAveraging::Mirror, cm_per_px }).unwrap();
+    assert!(at(2.0).is_fresh("synth_000000") && !at(1.0).is_fresh("synth_000000"));
+    assert!(h.state_mut().prediction("default").is_some());
+
+    // Back to the estimate: dataset.json keeps no scale, the prediction at 2 cm is stale.
+    click_label(&mut h, "Estimate");
+    wait_for_job(&mut h);
+    assert_eq!(psvmark::dataset_file::DatasetFile::load(root).unwrap().cm_per_px, None);
+    h.get_by_label("1.000 cm/px, estimated: 10 m across the image");
+    assert_eq!(h.state().run_settings().cm_per_px, 1.0);
+}

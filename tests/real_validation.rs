@@ -1,0 +1,71 @@
+//! The real validation set (`validation/`): label files made with psvmark for real top
+//! views that live in `../shared/data` (not ours to ship). Skipped when that folder is absent.
+
+use assert_cmd::Command;
+use psvmark::ClassTable;
+use psvmark::dataset::Dataset;
+use psvmark::formats::label_file::{LabelFile, ReviewStatus};
+use std::path::{Path, PathBuf};
+
+const SETS: [&str; 2] = ["validation/real-ps2", "validation/real-garage"];
+
+fn shared_data() -> Option<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("skipped: {} is absent", dir.display());
+        None
+    }
+}
+
+fn set(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(name)
+}
+
+#[test]
+fn every_label_is_accepted_fits_its_real_image_and_never_trains() {
+    let Some(_) = shared_data() else { return };
+    let classes = ClassTable::default();
+    let mut labelled = 0;
+    for name in SETS {
+        let dataset = Dataset::open(&set(name)).unwrap();
+        assert!(dataset.settings.cm_per_px.is_some(), "{name} states its ground scale");
+        let val = dataset.split_or_default("val").unwrap();
+        assert!(dataset.split_or_default("test").unwrap().is_empty());
+        let train = dataset.split_or_default("train").unwrap();
+        assert!(val.iter().all(|stem| !train.contains(stem)), "{name}: a validation image in the train split");
+        for stem in &val {
+            let label_path = dataset.label_path(stem);
+            let label = LabelFile::load(&label_path, &classes).unwrap();
+            assert_eq!(label.review.status, ReviewStatus::Accepted, "{}", label_path.display());
+            assert!(!label.regions.is_empty());
+            let image = label.confined_image_path(&label_path).unwrap().unwrap_or_else(|| panic!("{}: its image is not found", label_path.display()));
+            assert_eq!(image::image_dimensions(&image).unwrap(), (label.width, label.height));
+            labelled += 1;
+        }
+    }
+    assert!(labelled >= 12, "the issue asks for at least 12 real validation images, there are {labelled}");
+}
+
+#[test]
+fn eval_scores_both_sets_as_one_each_at_its_ground_scale() {
+    let Some(_) = shared_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let report = dir.path().join("real.json");
+    let mut eval = Command::cargo_bin("psvmark").unwrap();
+    eval.args(["eval", "--split", "val", "--no-mirror", "--out"]).arg(&report);
+    for name in SETS {
+        eval.arg("--data").arg(set(name));
+    }
+    let out = eval.output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("1.667 cm per pixel (from dataset.json)") && stderr.contains("2.000 cm per pixel (from dataset.json)"), "{stderr}");
+    println!("{}", String::from_utf8_lossy(&out.stdout));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(report["summary"]["images"], 15);
+    // Every marking class but white_dashed is labelled somewhere in the set.
+    let labelled: Vec<u64> = report["confusion"].as_array().unwrap().iter().map(|row| row.as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).sum()).collect();
+    assert!(labelled.iter().enumerate().all(|(class, &pixels)| class == 3 || pixels > 0), "{labelled:?}");
+}
