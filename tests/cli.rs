@@ -214,6 +214,28 @@ fn layout_finds_slots_and_lanes_in_label_masks_and_names_bad_files() {
     assert_eq!(score["images"].as_u64(), Some(test_stems as u64));
     assert_eq!(score["slots_matched"], score["slots_labelled"]);
     assert_eq!(score["lane_labelled_found_cm"], score["lane_labelled_cm"]);
+    assert_eq!((score["slots_matched_by_points"].clone(), score["points_matched"].clone()), (score["slots_labelled"].clone(), score["points_labelled"].clone()));
+
+    // Scored against ps2.0 slot files written from the marking points and slots of the
+    // labels: every labelled point and point-slot is found, under both rules.
+    let ps2 = dir.path().join("ps2");
+    std::fs::create_dir(&ps2).unwrap();
+    let classes = psvmark::ClassTable::default();
+    let mut points = 0;
+    for i in 0..6 {
+        let mask = psvmark::formats::mask_png::read_mask(&data.join(format!("masks/synth_{i:06}.png"))).unwrap();
+        let layout = psvmark::layout::extract_layout(&mask, &classes, 2.5, &psvmark::layout::LayoutOptions::default());
+        points += layout.marking_points.len();
+        psvmark::formats::ps2::Ps2Labels::from_layout(&layout).save(&ps2.join(format!("synth_{i:06}.json"))).unwrap();
+    }
+    assert!(points > 0, "the synthetic scenes have T and L marks");
+    let ps2_score = dir.path().join("ps2-score.json");
+    let stdout = stdout_of(psvmark().args(["layout", "--masks", data.join("masks").to_str().unwrap(), "--truth", ps2.to_str().unwrap()]).args(["--out", out.to_str().unwrap(), "--score-out", ps2_score.to_str().unwrap()]));
+    assert!(stdout.contains("the slots and marking points of the ps2.0 files (no lanes)") && stdout.contains("| ps2.0: both entrance ends"), "{stdout}");
+    let score = read_json(&ps2_score);
+    assert_eq!(score["points_matched"], score["points_labelled"]);
+    assert_eq!(score["points_labelled"].as_u64(), Some(points as u64));
+    assert_eq!(score["slots_matched_by_points"], score["slots_labelled"]);
 
     let err = String::from_utf8(psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--cm-per-px", "NaN"]).output().unwrap().stderr).unwrap();
     assert!(err.contains("--cm-per-px"), "{err}");

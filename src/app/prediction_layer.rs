@@ -12,6 +12,9 @@ use egui::{Color32, ColorImage, Painter, Pos2, Rect, Shape, Stroke, TextureOptio
 use image::GrayImage;
 use std::hash::{Hash, Hasher};
 
+/// Length of the arrow drawn from a marking point into its slot (cm of ground).
+const MARKING_POINT_ARROW_CM: f64 = 60.0;
+
 /// The mask in class colours, opaque; background and hidden classes transparent.
 /// With `outline`, only pixels on a class boundary (a 4-neighbour of another value).
 pub fn mask_rgba(mask: &GrayImage, classes: &ClassTable, hidden: &[bool; NUM_CLASSES], outline: bool) -> ColorImage {
@@ -106,8 +109,8 @@ impl PsvApp {
         false
     }
 
-    /// Draws the parking slots (entrance line thicker) and lanes found in the selected
-    /// model's prediction, in their class colours, when asked to.
+    /// Draws the parking slots (entrance line thicker), their marking points and the lanes
+    /// found in the selected model's prediction, in their class colours, when asked to.
     pub(super) fn paint_prediction_layout(&mut self, painter: &Painter, image_rect: Rect) {
         if !self.reviewer.style.show_layout {
             return;
@@ -130,6 +133,16 @@ impl PsvApp {
         for lane in &layout.lanes {
             let points = lane.points.iter().map(|&p| to_screen(p)).collect();
             painter.add(Shape::line(points, Stroke::new(3.0, class_color(classes, lane.class_index))));
+        }
+        // Marking points: a ring, an arrow along the separator into the slot, the shape.
+        let arrow_px = MARKING_POINT_ARROW_CM / layout.cm_per_px;
+        for point in &layout.marking_points {
+            let at = to_screen(point.position);
+            let tip = to_screen([point.position[0] + point.direction[0] * arrow_px, point.position[1] + point.direction[1] * arrow_px]);
+            painter.circle(at, 6.0, Color32::from_black_alpha(120), Stroke::new(2.0, Color32::WHITE));
+            painter.arrow(at, tip - at, Stroke::new(2.5, Color32::WHITE));
+            let label_at = at - (tip - at).normalized() * 14.0;
+            painter.text(label_at, egui::Align2::CENTER_CENTER, point.shape.name(), egui::FontId::proportional(14.0), Color32::WHITE);
         }
     }
 }

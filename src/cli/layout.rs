@@ -4,7 +4,9 @@ use clap::Args;
 use psvmark::ClassTable;
 use psvmark::assets::default_model_path;
 use image::{GrayImage, RgbImage};
-use psvmark::dataset::{Dataset, MaskFolder};
+use psvmark::dataset::{Dataset, MaskFolder, files_by_stem};
+use psvmark::formats::ps2::{Ps2Labels, SLOTS_DIR, is_ps2_file};
+use std::collections::BTreeMap;
 use psvmark::formats::mask_png::write_png;
 use psvmark::formats::overlay::{colorize, overlay};
 use psvmark::model::infer::Predictor;
@@ -41,7 +43,9 @@ pub struct LayoutArgs {
     /// Only the images of this split of a dataset folder (train, val, test or all)
     #[arg(long)]
     split: Option<String>,
-    /// Score the slots and lanes against those of these labels (a dataset folder, label files or masks)
+    /// Score the slots and lanes against those of these labels: a dataset folder, label files
+    /// or masks, or ps2.0 slot files (JSON; a dataset's slots/ folder, as synth writes, gives
+    /// the slots and marking points, its labels the lanes)
     #[arg(long)]
     truth: Option<PathBuf>,
     /// Write that score as JSON: the counts behind it (slots labelled, found and matched,
@@ -63,7 +67,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     }
     anyhow::ensure!(!items.is_empty(), "{}: no images or masks found", input.display());
     refuse_input_folder(&args.out, &input_folders([Some(input.as_path()), args.truth.as_deref()].into_iter().flatten()))?;
-    let truth = args.truth.as_deref().map(MaskFolder::open).transpose()?;
+    let truth = args.truth.as_deref().map(Truth::open).transpose()?;
     let settings = DatasetFile::load(&dataset_root(input))?;
     let mut score = LayoutScore::default();
     let classes = ClassTable::for_dataset(input)?;
@@ -80,7 +84,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         let cm_per_px = GroundScale::resolve(args.scale.cm_per_px, settings.cm_per_px, mask.dimensions()).cm_per_px;
         let layout = extract_layout(&mask, &classes, cm_per_px, &LayoutOptions::default());
         if let Some(truth) = &truth {
-            let labelled = labelled_layout(truth, stem, &mask, &classes, cm_per_px)?;
+            let labelled = truth.layout(stem, &mask, &classes, cm_per_px)?;
             score.add(&labelled, &layout);
         }
         let image_name = image_path.as_ref().map_or(String::new(), |p| p.display().to_string());
@@ -96,7 +100,8 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     }
     bar.finish_and_clear();
     println!("{} images: {slots} parking slots and {lanes} lanes, written to {}", outcome.written, args.out.display());
-    if truth.is_some() {
+    if let Some(truth) = &truth {
+        println!("\nscored against {}", truth.describe());
         print_score(&score, &classes);
     }
     if let Some(path) = &args.score_out {
@@ -106,27 +111,64 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
     Ok(progress::finish_batch(&outcome.skipped))
 }
 
-/// The slots and lanes of `stem`'s labels in `truth`, which must be the size of `mask`.
-fn labelled_layout(truth: &MaskFolder, stem: &str, mask: &GrayImage, classes: &ClassTable, cm_per_px: f64) -> anyhow::Result<SceneLayout> {
-    anyhow::ensure!(truth.files.contains_key(stem), "{}: no labels for {stem}", truth.dir.display());
-    let labels = truth.load(stem, classes)?;
-    anyhow::ensure!(
-        labels.dimensions() == mask.dimensions(),
-        "{}: the labels of {stem} are {:?}, its mask {:?}",
-        truth.dir.display(),
-        labels.dimensions(),
-        mask.dimensions()
-    );
-    Ok(extract_layout(&labels, classes, cm_per_px, &LayoutOptions::default()))
+/// What found layouts are scored against: the layouts of labels (polygons or masks), the
+/// slots of ps2.0 files, or both (lanes from the labels, slots from the files).
+struct Truth {
+    labels: Option<MaskFolder>,
+    slots: Option<(PathBuf, BTreeMap<String, PathBuf>)>,
+}
+
+impl Truth {
+    fn open(dir: &Path) -> anyhow::Result<Self> {
+        let slot_files = |folder: &Path| -> anyhow::Result<Option<(PathBuf, BTreeMap<String, PathBuf>)>> {
+            let files = files_by_stem(folder, &["json"])?;
+            Ok(files.values().next().is_some_and(|first| is_ps2_file(first)).then(|| (folder.to_path_buf(), files)))
+        };
+        if let Some(slots) = slot_files(dir)? {
+            return Ok(Self { labels: None, slots: Some(slots) });
+        }
+        let slots = if dir.join(SLOTS_DIR).is_dir() { slot_files(&dir.join(SLOTS_DIR))? } else { None };
+        let has_labels = ["labels", "masks"].iter().any(|sub| dir.join(sub).is_dir()) || slots.is_none();
+        Ok(Self { labels: has_labels.then(|| MaskFolder::open(dir)).transpose()?, slots })
+    }
+
+    fn describe(&self) -> String {
+        match (&self.labels, &self.slots) {
+            (Some(_), Some(_)) => "the slots and marking points of the ps2.0 files, the lanes of the labels",
+            (None, Some(_)) => "the slots and marking points of the ps2.0 files (no lanes)",
+            _ => "the slots, marking points and lanes of the labels",
+        }
+        .to_string()
+    }
+
+    /// The labelled layout of `stem`, whose masks must be the size of `mask`.
+    fn layout(&self, stem: &str, mask: &GrayImage, classes: &ClassTable, cm_per_px: f64) -> anyhow::Result<SceneLayout> {
+        let (width, height) = mask.dimensions();
+        let mut layout = match &self.labels {
+            Some(labels) => {
+                anyhow::ensure!(labels.files.contains_key(stem), "{}: no labels for {stem}", labels.dir.display());
+                let truth = labels.load(stem, classes)?;
+                anyhow::ensure!(truth.dimensions() == mask.dimensions(), "{}: the labels of {stem} are {:?}, its mask {:?}", labels.dir.display(), truth.dimensions(), mask.dimensions());
+                extract_layout(&truth, classes, cm_per_px, &LayoutOptions::default())
+            }
+            None => SceneLayout { width, height, cm_per_px, marking_points: Vec::new(), slots: Vec::new(), lanes: Vec::new() },
+        };
+        if let Some((dir, files)) = &self.slots {
+            let path = files.get(stem).with_context(|| format!("{}: no slot file for {stem}", dir.display()))?;
+            let slots = Ps2Labels::load(path)?.to_layout(width, height, cm_per_px, &LayoutOptions::default());
+            (layout.marking_points, layout.slots) = (slots.marking_points, slots.slots);
+        }
+        Ok(layout)
+    }
 }
 
 fn print_score(score: &LayoutScore, classes: &ClassTable) {
     let percent = psvmark::report::percent;
     let cm = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.1}"));
-    println!("\nagainst the slots and lanes of the labels ({} images):\n", score.images);
+    println!("({} images)\n", score.images);
     println!("| slots | labels | found | matched | precision | recall | F1 | entrance error (cm) |\n|---|---:|---:|---:|---:|---:|---:|---:|");
     println!(
-        "| | {} | {} | {} | {} | {} | {} | {} |",
+        "| entrance midpoint within 50 cm, 15° | {} | {} | {} | {} | {} | {} | {} |",
         score.slots_labelled,
         score.slots_found,
         score.slots_matched,
@@ -134,6 +176,23 @@ fn print_score(score: &LayoutScore, classes: &ClassTable) {
         percent(score.slot_recall()),
         percent(score.slot_f1()),
         cm(score.mean_entrance_error_cm())
+    );
+    println!(
+        "| ps2.0: both entrance ends within 16.7 cm | {} | {} | {} | {} | {} | | |",
+        score.slots_labelled,
+        score.slots_found,
+        score.slots_matched_by_points,
+        percent(score.slot_precision_by_points()),
+        percent(score.slot_recall_by_points())
+    );
+    println!("\n| marking points (ps2.0: within 16.7 cm and 10°) | labels | found | matched | precision | recall |\n|---|---:|---:|---:|---:|---:|");
+    println!(
+        "| | {} | {} | {} | {} | {} |",
+        score.points_labelled,
+        score.points_found,
+        score.points_matched,
+        percent(score.point_precision()),
+        percent(score.point_recall())
     );
     println!("\n| lanes | labels (m) | found (m) | recall | precision |\n|---|---:|---:|---:|---:|");
     for class in classes.markings().filter(|c| c.name != PARKING_SLOT_CLASS) {

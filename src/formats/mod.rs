@@ -6,6 +6,7 @@ pub mod label_file;
 pub mod labelme;
 pub mod mask_png;
 pub mod overlay;
+pub mod ps2;
 
 /// Parses a JSON file's text into `T`. A UTF-8 byte-order mark (which some Windows editors
 /// write) is skipped; the error says whether the text is not JSON at all or is JSON that

@@ -2,11 +2,15 @@
 //! segmented area is skeletonized, a Hough transform finds lines on the skeleton,
 //! similar lines are partitioned and merged, and the lines are arranged into parking
 //! slots (quadrilaterals with an entrance line) and lanes (polylines with a class).
+//! Slots come from two sources, merged so that each is reported once: pairs of long
+//! separators ([`slots`]) and pairs of marking points, the T and L junctions of entrance
+//! lines and separators ([`marking_points`]).
 //!
 //! Positions are given in image pixels and in centimetres in the car frame: origin at
 //! the image centre, x to the right, y forward (up in the image).
 
 pub mod lanes;
+pub mod marking_points;
 pub mod score;
 pub mod segments;
 pub mod skeleton;
@@ -19,6 +23,7 @@ use crate::geometry::raster::rasterize;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
 use lanes::{LaneOptions, chain_lanes};
+use marking_points::{MarkingPoint, PairOptions, PointOptions, find_marking_points, pair_marking_points};
 use segments::{Segment, SegmentOptions, find_segments};
 use serde::{Deserialize, Serialize};
 use slots::{SlotOptions, arrange_slots};
@@ -39,6 +44,7 @@ pub struct SceneLayout {
     pub width: u32,
     pub height: u32,
     pub cm_per_px: f64,
+    pub marking_points: Vec<MarkingPoint>,
     pub slots: Vec<slots::Slot>,
     pub lanes: Vec<Lane>,
 }
@@ -60,6 +66,16 @@ pub struct LayoutOptions {
     pub solid_join_cm: f64,
     /// …and pieces of one dashed lane across up to this (cm: a dash gap and a missed dash).
     pub dashed_join_cm: f64,
+    /// A separator ending this close to an entrance line meets it in a marking point (cm)…
+    pub point_gap_cm: f64,
+    /// …where each line reaching this far past the junction is an arm (cm).
+    pub point_arm_cm: f64,
+    /// Entrance of a perpendicular slot, and of a slanted one across its separators (cm)…
+    pub perpendicular_entrance_cm: (f64, f64),
+    /// …and of a parallel slot (cm).
+    pub parallel_entrance_cm: (f64, f64),
+    /// Depths when no back line is seen (cm): perpendicular and slanted, parallel.
+    pub default_depth_cm: (f64, f64),
 }
 
 impl Default for LayoutOptions {
@@ -72,6 +88,11 @@ impl Default for LayoutOptions {
             slot_width_cm: (180.0, 700.0),
             solid_join_cm: 150.0,
             dashed_join_cm: 450.0,
+            point_gap_cm: 25.0,
+            point_arm_cm: 25.0,
+            perpendicular_entrance_cm: (200.0, 350.0),
+            parallel_entrance_cm: (480.0, 750.0),
+            default_depth_cm: (500.0, 250.0),
         }
     }
 }
@@ -83,6 +104,15 @@ const LINE_TOLERANCE_PX: f64 = 2.5;
 const MERGE_ANGLE_DEG: f64 = 5.0;
 const SLOT_PARALLEL_DEG: f64 = 8.0;
 const LANE_TURN_DEG: f64 = 20.0;
+/// Separators meet entrance lines at least this steeply (slanted slots lean to ~30°).
+const MIN_SLOT_ANGLE_DEG: f64 = 30.0;
+/// Marking points closer than this are one; a point this close to the entrance between
+/// two others separates them (cm).
+const POINT_MERGE_CM: f64 = 40.0;
+/// Two slots whose entrance midpoints are this close and whose entrances differ by less
+/// than `SAME_SLOT_DEG` are one slot (cm): the rule `layout --truth` matches slots by.
+const SAME_SLOT_CM: f64 = score::SLOT_ENTRANCE_CM;
+const SAME_SLOT_DEG: f64 = score::SLOT_ANGLE_DEG;
 
 /// The slots and lanes of an index mask whose pixels are `cm_per_px` centimetres wide.
 pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, options: &LayoutOptions) -> SceneLayout {
@@ -96,7 +126,7 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
     let min_area = (options.min_area_cm2 / (cm_per_px * cm_per_px)).ceil() as usize;
     let centre = [mask.width() as f64 / 2.0, mask.height() as f64 / 2.0];
     let slot_class = classes.index_of(PARKING_SLOT_CLASS);
-    let mut layout = SceneLayout { width: mask.width(), height: mask.height(), cm_per_px, slots: Vec::new(), lanes: Vec::new() };
+    let mut layout = SceneLayout { width: mask.width(), height: mask.height(), cm_per_px, marking_points: Vec::new(), slots: Vec::new(), lanes: Vec::new() };
     for class in classes.markings() {
         let segments = class_segments(mask, class.index, min_area, &segment_options);
         if Some(class.index) == slot_class {
@@ -105,8 +135,31 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
                 min_width: px(options.slot_width_cm.0),
                 max_width: px(options.slot_width_cm.1),
                 parallel_deg: SLOT_PARALLEL_DEG,
+                cm_per_px,
             };
-            layout.slots = arrange_slots(&segments, centre, &slot_options);
+            let between_separators = arrange_slots(&segments, centre, &slot_options);
+            let point_options = PointOptions { max_gap: px(options.point_gap_cm), min_arm: px(options.point_arm_cm), min_angle_deg: MIN_SLOT_ANGLE_DEG, merge: px(POINT_MERGE_CM) };
+            layout.marking_points = find_marking_points(&segments, centre, &point_options);
+            let range = |(low, high): (f64, f64)| (px(low), px(high));
+            let pair_options = PairOptions {
+                perpendicular_width: range(options.perpendicular_entrance_cm),
+                parallel_length: range(options.parallel_entrance_cm),
+                direction_tolerance_deg: SAME_SLOT_DEG,
+                square_tolerance_deg: marking_points::SQUARE_TOLERANCE_DEG,
+                min_angle_deg: MIN_SLOT_ANGLE_DEG,
+                between_tolerance: px(POINT_MERGE_CM),
+                default_depth_perpendicular: px(options.default_depth_cm.0),
+                default_depth_parallel: px(options.default_depth_cm.1),
+                max_depth: px(options.slot_width_cm.1),
+            };
+            let points = &layout.marking_points;
+            let from_points = pair_marking_points(points, &segments, &pair_options).into_iter().map(|slot| slots::Slot {
+                corners: slot.corners(points),
+                kind: slot.kind,
+                entrance_points: Some(slot.points),
+                depth_seen: slot.depth_seen,
+            });
+            layout.slots = merge_slots(from_points.collect(), between_separators, px(SAME_SLOT_CM));
         } else {
             let join = if class.name.contains("dashed") { options.dashed_join_cm } else { options.solid_join_cm };
             let lane_options = LaneOptions { max_join: px(join), max_turn_deg: LANE_TURN_DEG };
@@ -114,6 +167,38 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
         }
     }
     layout
+}
+
+/// The slots opened by marking points, with each slot found between separators that is
+/// not one of them; where both found a slot, the marking points give its entrance and the
+/// separators its depth, unless a back line gave it.
+fn merge_slots(mut slots: Vec<slots::Slot>, between_separators: Vec<slots::Slot>, same_slot_px: f64) -> Vec<slots::Slot> {
+    for other in between_separators {
+        let midpoint = |slot: &slots::Slot| {
+            let [a, b] = slot.entrance();
+            [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0]
+        };
+        let entrance = |slot: &slots::Slot| Segment { a: slot.corners[0], b: slot.corners[1] };
+        let same = slots.iter_mut().find(|slot| {
+            let (m, n) = (midpoint(slot), midpoint(&other));
+            (m[0] - n[0]).hypot(m[1] - n[1]) <= same_slot_px && entrance(slot).angle_to(&entrance(&other)) < SAME_SLOT_DEG
+        });
+        match same {
+            Some(slot) if !slot.depth_seen => {
+                let depth = other.depth();
+                let [a, b, c, d] = slot.corners;
+                let along = |from: Point, to: Point| {
+                    let n = (to[0] - from[0]).hypot(to[1] - from[1]).max(f64::EPSILON);
+                    [from[0] + (to[0] - from[0]) / n * depth, from[1] + (to[1] - from[1]) / n * depth]
+                };
+                slot.corners = [a, b, along(b, c), along(a, d)];
+                slot.depth_seen = true;
+            }
+            Some(_) => {}
+            None => slots.push(other),
+        }
+    }
+    slots
 }
 
 /// The segments along the skeleton of `class`'s areas. The work is done on the class's
@@ -156,7 +241,8 @@ fn class_area(mask: &GrayImage, class: u8, min_area: usize) -> GrayImage {
     })
 }
 
-/// The file `psvmark layout` writes per image (`psvmark.layout`, version 1).
+/// The file `psvmark layout` writes per image (`psvmark.layout`, version 2: version 1 had
+/// no marking points and no slot kinds).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LayoutFile {
     pub format: String,
@@ -168,8 +254,22 @@ pub struct LayoutFile {
     pub cm_per_px: f64,
     /// How to read the `_cm` coordinates.
     pub car_frame: String,
+    pub marking_points: Vec<MarkingPointRecord>,
     pub slots: Vec<SlotRecord>,
     pub lanes: Vec<LaneRecord>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MarkingPointRecord {
+    pub x_px: f64,
+    pub y_px: f64,
+    pub x_cm: f64,
+    pub y_cm: f64,
+    /// Along the separator into the slot: degrees in the car frame, counter-clockwise from
+    /// x (right); 90 = forward.
+    pub direction: f64,
+    /// `T` or `L`.
+    pub shape: String,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -181,6 +281,15 @@ pub struct SlotRecord {
     pub entrance_cm: [Point; 2],
     pub width_cm: f64,
     pub depth_cm: f64,
+    /// `perpendicular`, `parallel` or `slanted`.
+    #[serde(rename = "type")]
+    pub kind: String,
+    /// Between the entrance line and the separators, 0–90 degrees (90: not slanted).
+    pub angle_deg: f64,
+    /// Indices into `marking_points` of the entrance's two ends, when they were found.
+    pub entrance_points: Option<[usize; 2]>,
+    /// Whether the depth was seen (separators, a back line) or is the default.
+    pub depth_seen: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -192,6 +301,7 @@ pub struct LaneRecord {
 }
 
 pub const LAYOUT_FORMAT: &str = "psvmark.layout";
+pub const LAYOUT_VERSION: u32 = 2;
 pub const CAR_FRAME: &str = "origin at the image centre, x to the right, y forward (up in the image), centimetres";
 
 impl SceneLayout {
@@ -213,6 +323,20 @@ impl SceneLayout {
                 entrance_cm: slot.entrance().map(|p| self.to_car_frame(p)),
                 width_cm: round(slot.width() * self.cm_per_px),
                 depth_cm: round(slot.depth() * self.cm_per_px),
+                kind: slot.kind.name().to_string(),
+                angle_deg: round(slot.angle_deg()),
+                entrance_points: slot.entrance_points,
+                depth_seen: slot.depth_seen,
+            })
+            .collect();
+        let marking_points = self
+            .marking_points
+            .iter()
+            .map(|point| {
+                let [x_cm, y_cm] = self.to_car_frame(point.position);
+                // The image's y runs down, the car frame's up.
+                let direction = (-point.direction[1]).atan2(point.direction[0]).to_degrees();
+                MarkingPointRecord { x_px: round(point.position[0]), y_px: round(point.position[1]), x_cm, y_cm, direction: round(direction), shape: point.shape.name().to_string() }
             })
             .collect();
         let lanes = self
@@ -227,12 +351,13 @@ impl SceneLayout {
             .collect();
         LayoutFile {
             format: LAYOUT_FORMAT.to_string(),
-            version: 1,
+            version: LAYOUT_VERSION,
             image: image.to_string(),
             width: self.width,
             height: self.height,
             cm_per_px: self.cm_per_px,
             car_frame: CAR_FRAME.to_string(),
+            marking_points,
             slots,
             lanes,
         }
@@ -254,6 +379,15 @@ impl SceneLayout {
             lines.push((vec![a, b], DRAWN_ENTRANCE_PX, slot_class));
         }
         lines.extend(self.lanes.iter().map(|lane| (lane.points.clone(), DRAWN_LINE_PX, lane.class_index)));
+        // A marking point: a stem along its separator into the slot; a T gets a bar across.
+        for point in &self.marking_points {
+            let [x, y] = point.position;
+            let [dx, dy] = point.direction;
+            let stem = DRAWN_POINT_PX;
+            lines.push((vec![[x, y], [x + dx * stem, y + dy * stem]], DRAWN_ENTRANCE_PX, slot_class));
+            let bar = if point.shape == marking_points::PointShape::T { stem / 2.0 } else { DRAWN_ENTRANCE_PX / 2.0 };
+            lines.push((vec![[x - dy * bar, y + dx * bar], [x + dy * bar, y - dx * bar]], DRAWN_ENTRANCE_PX, slot_class));
+        }
         let bands: Vec<(Vec<Point>, u8)> =
             lines.iter().filter_map(|(points, width, class)| lane_band(points, *width).map(|band| (band, *class))).collect();
         rasterize(self.width, self.height, bands.iter().map(|(band, class)| (band.as_slice(), *class)))
@@ -263,6 +397,7 @@ impl SceneLayout {
 /// Widths of the drawn lines of [`SceneLayout::drawing`] (px).
 const DRAWN_LINE_PX: f64 = 5.0;
 const DRAWN_ENTRANCE_PX: f64 = 11.0;
+const DRAWN_POINT_PX: f64 = 40.0;
 
 /// One decimal is a millimetre at 1 cm per pixel: finer digits are noise.
 fn round(v: f64) -> f64 {

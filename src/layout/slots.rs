@@ -3,6 +3,7 @@
 //! along their length, a slot's width apart, bound one slot; the separators' ends
 //! nearer the car (the image centre, where the aisle is) are its entrance.
 
+use super::marking_points::SlotKind;
 use super::segments::Segment;
 use crate::geometry::polygon::{Point, contains};
 
@@ -11,9 +12,32 @@ use crate::geometry::polygon::{Point, contains};
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Slot {
     pub corners: [Point; 4],
+    pub kind: SlotKind,
+    /// Its entrance's two marking points (indices into the layout's), when they were found.
+    pub entrance_points: Option<[usize; 2]>,
+    /// Whether its depth was seen (separators, a back line) or is the default.
+    pub depth_seen: bool,
 }
 
 impl Slot {
+    /// A slot between two separators seen along their length, of the kind its shape says
+    /// (`cm_per_px` turns its entrance into ground length).
+    pub fn between_separators(corners: [Point; 4], cm_per_px: f64) -> Self {
+        let mut slot = Slot { corners, kind: SlotKind::Perpendicular, entrance_points: None, depth_seen: true };
+        slot.kind = SlotKind::of_shape(slot.entrance_length() * cm_per_px, slot.angle_deg());
+        slot
+    }
+
+    /// Length of the entrance line (px).
+    pub fn entrance_length(&self) -> f64 {
+        Segment { a: self.corners[0], b: self.corners[1] }.length()
+    }
+
+    /// The angle between the entrance line and the first separator, 0..=90 degrees.
+    pub fn angle_deg(&self) -> f64 {
+        Segment { a: self.corners[0], b: self.corners[1] }.angle_to(&Segment { a: self.corners[0], b: self.corners[3] })
+    }
+
     pub fn entrance(&self) -> [Point; 2] {
         [self.corners[0], self.corners[1]]
     }
@@ -45,6 +69,8 @@ pub struct SlotOptions {
     pub max_width: f64,
     /// Separators of one slot differ in direction by less than this (degrees).
     pub parallel_deg: f64,
+    /// The ground size of a pixel (cm), to tell a slot's kind by its entrance.
+    pub cm_per_px: f64,
 }
 
 /// The slots bounded by `segments` (one class's segments) in an image whose car is at `centre`.
@@ -54,7 +80,7 @@ pub fn arrange_slots(segments: &[Segment], centre: Point, options: &SlotOptions)
         .iter()
         .filter_map(|&left| {
             let right = nearest_neighbour(left, &separators, options)?;
-            let slot = slot_between(left, right, centre);
+            let slot = slot_between(left, right, centre, options.cm_per_px);
             (!crossed_by_another(&slot, segments, left, right)).then_some(slot)
         })
         .collect();
@@ -94,18 +120,15 @@ fn nearest_neighbour<'a>(left: &Segment, separators: &[&'a Segment], options: &S
 }
 
 /// The quadrilateral between two separators, its entrance at their ends nearer `centre`.
-fn slot_between(left: &Segment, right: &Segment, centre: Point) -> Slot {
+fn slot_between(left: &Segment, right: &Segment, centre: Point, cm_per_px: f64) -> Slot {
     let same_way = left.direction()[0] * right.direction()[0] + left.direction()[1] * right.direction()[1] >= 0.0;
     let (right_a, right_b) = if same_way { (right.a, right.b) } else { (right.b, right.a) };
     let distance = |p: Point, q: Point| {
         let m = [(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0];
         (m[0] - centre[0]).hypot(m[1] - centre[1])
     };
-    if distance(left.a, right_a) <= distance(left.b, right_b) {
-        Slot { corners: [left.a, right_a, right_b, left.b] }
-    } else {
-        Slot { corners: [right_b, left.b, left.a, right_a] }
-    }
+    let corners = if distance(left.a, right_a) <= distance(left.b, right_b) { [left.a, right_a, right_b, left.b] } else { [right_b, left.b, left.a, right_a] };
+    Slot::between_separators(corners, cm_per_px)
 }
 
 /// Whether a segment other than the two separators runs through the slot's inner part
@@ -126,7 +149,7 @@ fn crossed_by_another(slot: &Slot, segments: &[Segment], left: &Segment, right: 
 mod tests {
     use super::*;
 
-    const OPTIONS: SlotOptions = SlotOptions { min_separator: 60.0, min_width: 180.0, max_width: 700.0, parallel_deg: 8.0 };
+    const OPTIONS: SlotOptions = SlotOptions { min_separator: 60.0, min_width: 180.0, max_width: 700.0, parallel_deg: 8.0, cm_per_px: 1.0 };
 
     fn segment(a: Point, b: Point) -> Segment {
         Segment { a, b }
@@ -142,6 +165,7 @@ mod tests {
         for slot in &slots {
             assert!((slot.width() - 250.0).abs() < 1e-6 && (slot.depth() - 500.0).abs() < 1e-6, "{slot:?}");
             assert!(slot.entrance().iter().all(|p| p[1] == 600.0), "the entrance faces the car: {slot:?}");
+            assert_eq!((slot.kind, slot.depth_seen, slot.entrance_points), (SlotKind::Perpendicular, true, None));
         }
     }
 
@@ -161,6 +185,8 @@ mod tests {
         for slot in &slots {
             assert!((slot.width() - 300.0 * s).abs() < 1e-6, "{slot:?}");
             assert!(slot.entrance().iter().all(|p| p[1] == 300.0), "{slot:?}");
+            assert_eq!(slot.kind, SlotKind::Slanted);
+            assert!((slot.angle_deg() - 60.0).abs() < 1e-6);
         }
     }
 

@@ -40,21 +40,33 @@ pub struct AugmentOptions {
     pub noise_probability: f64,
     /// Largest standard deviation of additive Gaussian noise, in grey levels.
     pub noise_sigma: f64,
+    /// Chance of a JPEG round trip at a quality drawn from `jpeg_quality`: the block
+    /// artefacts and colour smear of real cameras' compressed frames.
+    #[serde(default)]
+    pub jpeg_probability: f64,
+    #[serde(default = "default_jpeg_quality")]
+    pub jpeg_quality: (u8, u8),
+}
+
+fn default_jpeg_quality() -> (u8, u8) {
+    (30, 90)
 }
 
 impl Default for AugmentOptions {
     fn default() -> Self {
         Self {
             flips: true,
-            scale: (0.7, 1.4),
+            scale: (0.6, 1.6),
             focus_on_markings: 0.7,
             brightness: 0.15,
             contrast: 0.2,
-            colour: 0.05,
+            colour: 0.08,
             blur_probability: 0.2,
             blur_sigma: (0.3, 1.2),
             noise_probability: 0.3,
             noise_sigma: 6.0,
+            jpeg_probability: 0.3,
+            jpeg_quality: default_jpeg_quality(),
         }
     }
 }
@@ -72,6 +84,8 @@ impl AugmentOptions {
             blur_sigma: (0.0, 0.0),
             noise_probability: 0.0,
             noise_sigma: 0.0,
+            jpeg_probability: 0.0,
+            jpeg_quality: default_jpeg_quality(),
         }
     }
 }
@@ -123,7 +137,23 @@ pub fn augment(
                 .clamp(0.0, 255.0) as u8;
         }
     }
+    // Drawn only when on, so that the runs before it keep their random streams.
+    if options.jpeg_probability > 0.0 && rng.chance(options.jpeg_probability) {
+        let (low, high) = options.jpeg_quality;
+        image = jpeg_round_trip(&image, rng.int_range(low as i64, high as i64) as u8);
+    }
     (image, label)
+}
+
+/// `image` encoded as a JPEG of `quality` and decoded again (unchanged if either fails,
+/// which an in-memory RGB image does not).
+fn jpeg_round_trip(image: &RgbImage, quality: u8) -> RgbImage {
+    let mut bytes = Vec::new();
+    let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut bytes, quality.clamp(1, 100));
+    if image.write_with_encoder(encoder).is_err() {
+        return image.clone();
+    }
+    image::load_from_memory_with_format(&bytes, image::ImageFormat::Jpeg).map_or_else(|_| image.clone(), |decoded| decoded.to_rgb8())
 }
 
 fn random_crop(
@@ -276,6 +306,18 @@ mod tests {
         assert_eq!(out_image.get_pixel(39, 29), image.get_pixel(39, 29));
     }
 
+    #[test]
+    fn jpeg_round_trips_change_the_image_not_the_label() {
+        let image = RgbImage::from_fn(64, 64, |x, y| Rgb([((x * 37 + y * 11) % 256) as u8, (x * 4) as u8, (y * 4) as u8]));
+        let label = GrayImage::from_fn(64, 64, |x, _| Luma([u8::from(x < 10)]));
+        let options = AugmentOptions { jpeg_probability: 1.0, jpeg_quality: (20, 20), ..AugmentOptions::none() };
+        let (out_image, out_label) = augment(&image, &label, None, &options, &mut Rng::new(1));
+        assert_eq!(out_label, label);
+        assert_eq!(out_image.dimensions(), image.dimensions());
+        let changed = out_image.as_raw().iter().zip(image.as_raw()).filter(|(a, b)| a.abs_diff(**b) > 8).count();
+        assert!(changed > 1000, "quality 20 leaves visible artefacts: {changed} values changed");
+    }
+
     /// Every augmentation drawn from six item streams, then a shuffle, hashed.
     #[test]
     fn augmentation_streams_stay_those_of_the_shipped_training_runs() {
@@ -283,7 +325,9 @@ mod tests {
         let mut h = 0xcbf2_9ce4_8422_2325u64;
         for seed in 0..6u64 {
             let mut rng = Rng::for_item(seed, 2, 3);
-            let (i, l) = augment(&image, &label, Some(16), &AugmentOptions { noise_probability: 1.0, blur_probability: 0.5, ..AugmentOptions::default() }, &mut rng);
+            // The options of runs a-m (docs/model.md), with noise on and blur half the time.
+            let shipped = AugmentOptions { scale: (0.7, 1.4), colour: 0.05, noise_probability: 1.0, blur_probability: 0.5, jpeg_probability: 0.0, ..AugmentOptions::default() };
+            let (i, l) = augment(&image, &label, Some(16), &shipped, &mut rng);
             let mut order: Vec<u32> = (0..20).collect();
             rng.shuffle(&mut order);
             for b in i.as_raw().iter().chain(l.as_raw()).copied().chain(order.iter().map(|&o| o as u8)) {

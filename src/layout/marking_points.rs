@@ -1,0 +1,440 @@
+//! Marking points and the slots they open (the ps2.0 benchmark's model of a lot): a marking
+//! point is where a slot's entrance line meets a separator, a T where two slots share the
+//! separator, an L at the end of a row. Two marking points whose separators run the same
+//! way, a slot's entrance apart with no third point between them, are one slot's entrance.
+//! Slots marked only by short T or L marks, or by an entrance line without a back line,
+//! are found this way; the line-pair slots of [`super::slots`] need two long separators.
+
+use super::segments::Segment;
+use crate::geometry::polygon::Point;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PointShape {
+    /// The entrance line continues on both sides of the separator.
+    T,
+    /// The entrance line ends at the separator (a row's end, or a corner).
+    L,
+}
+
+impl PointShape {
+    pub fn name(self) -> &'static str {
+        match self {
+            PointShape::T => "T",
+            PointShape::L => "L",
+        }
+    }
+}
+
+/// Where an entrance line meets a separator, in image pixels.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MarkingPoint {
+    pub position: Point,
+    /// Unit vector along the separator, from the entrance into the slot.
+    pub direction: Point,
+    pub shape: PointShape,
+}
+
+/// Sizes in pixels (the caller turns the ground sizes of `LayoutOptions` into these).
+#[derive(Debug, Clone, Copy)]
+pub struct PointOptions {
+    /// A separator whose end is this close to an entrance line meets it.
+    pub max_gap: f64,
+    /// An entrance line reaching this far past the separator on a side has an arm there;
+    /// a separator is at least this long.
+    pub min_arm: f64,
+    /// Separators meet entrance lines at least this steeply (slanted slots: ~30°).
+    pub min_angle_deg: f64,
+    /// Points closer than this are one.
+    pub merge: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SlotKind {
+    /// Entered across its short side (entrance about 2.2–3 m).
+    Perpendicular,
+    /// Entered along its long side (entrance about 5–7 m).
+    Parallel,
+    /// Separators at an angle to the entrance line.
+    Slanted,
+}
+
+/// Separators this close to a right angle with the entrance make a slot perpendicular or
+/// parallel, not slanted (degrees)…
+pub const SQUARE_TOLERANCE_DEG: f64 = 12.0;
+/// …and an entrance longer than this makes it parallel (cm).
+pub const PARALLEL_ENTRANCE_CM: f64 = 420.0;
+
+impl SlotKind {
+    /// The kind of a slot whose entrance is `entrance_cm` long at `angle_deg` (0..=90) to its separators.
+    pub fn of_shape(entrance_cm: f64, angle_deg: f64) -> Self {
+        if angle_deg < 90.0 - SQUARE_TOLERANCE_DEG {
+            SlotKind::Slanted
+        } else if entrance_cm > PARALLEL_ENTRANCE_CM {
+            SlotKind::Parallel
+        } else {
+            SlotKind::Perpendicular
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            SlotKind::Perpendicular => "perpendicular",
+            SlotKind::Parallel => "parallel",
+            SlotKind::Slanted => "slanted",
+        }
+    }
+}
+
+/// A slot opened by two marking points: indices into the point list, entrance first.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PointSlot {
+    pub points: [usize; 2],
+    pub kind: SlotKind,
+    /// Unit vector into the slot (the mean of the two points' directions).
+    pub direction: Point,
+    /// Along the separators (px): to the back line when one is seen, else the default.
+    pub depth: f64,
+    pub depth_seen: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+pub struct PairOptions {
+    /// Entrance width of a perpendicular slot, and of a slanted one measured across its
+    /// separators (px).
+    pub perpendicular_width: (f64, f64),
+    /// Entrance length of a parallel slot (px).
+    pub parallel_length: (f64, f64),
+    /// The two points' directions differ by less than this (degrees).
+    pub direction_tolerance_deg: f64,
+    /// The entrance is within this of a right angle to the separators for a perpendicular
+    /// or parallel slot (degrees); further off it is slanted, down to `min_angle_deg`.
+    pub square_tolerance_deg: f64,
+    pub min_angle_deg: f64,
+    /// A point this close to the entrance line between two others separates them (px).
+    pub between_tolerance: f64,
+    /// Depth when no back line is seen (px).
+    pub default_depth_perpendicular: f64,
+    pub default_depth_parallel: f64,
+    /// A back line is a slot-line segment this far behind the entrance at most (px).
+    pub max_depth: f64,
+}
+
+fn dot(a: Point, b: Point) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+fn cross(a: Point, b: Point) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+fn sub(a: Point, b: Point) -> Point {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+fn add_scaled(a: Point, d: Point, k: f64) -> Point {
+    [a[0] + d[0] * k, a[1] + d[1] * k]
+}
+
+fn norm(a: Point) -> f64 {
+    a[0].hypot(a[1])
+}
+
+fn unit(a: Point) -> Point {
+    let n = norm(a).max(f64::EPSILON);
+    [a[0] / n, a[1] / n]
+}
+
+/// The marking points where one of `segments` (the parking_slot class's) ends on another,
+/// with the car at `centre` (an L's separator is the line leading away from the car).
+pub fn find_marking_points(segments: &[Segment], centre: Point, options: &PointOptions) -> Vec<MarkingPoint> {
+    let mut candidates = Vec::new();
+    for (i, entrance) in segments.iter().enumerate() {
+        for (j, separator) in segments.iter().enumerate() {
+            if i == j || entrance.angle_to(separator) < options.min_angle_deg || separator.length() < options.min_arm {
+                continue;
+            }
+            if let Some(point) = junction(entrance, separator, options) {
+                candidates.push(point);
+            }
+        }
+    }
+    // A T first, then an L whose separator leads away from the car: where two candidates
+    // are one point, the first is kept.
+    let away = |p: &MarkingPoint| dot(p.direction, unit(sub(p.position, centre)));
+    candidates.sort_by(|a, b| (a.shape != PointShape::T).cmp(&(b.shape != PointShape::T)).then(away(b).total_cmp(&away(a))));
+    let mut points: Vec<MarkingPoint> = Vec::new();
+    for candidate in candidates {
+        if points.iter().all(|p| norm(sub(p.position, candidate.position)) >= options.merge) {
+            points.push(candidate);
+        }
+    }
+    points
+}
+
+/// The marking point where `separator` ends on `entrance`'s line, if it does.
+fn junction(entrance: &Segment, separator: &Segment, options: &PointOptions) -> Option<MarkingPoint> {
+    let d = entrance.direction();
+    let s = separator.direction();
+    let denominator = cross(d, s);
+    if denominator.abs() < 1e-9 {
+        return None;
+    }
+    // The lines' intersection: entrance.a + t d = separator.a + u s.
+    let to_separator = sub(separator.a, entrance.a);
+    let t = cross(to_separator, s) / denominator;
+    let u = cross(to_separator, d) / denominator;
+    if t < -options.max_gap || t > entrance.length() + options.max_gap {
+        return None;
+    }
+    let position = add_scaled(entrance.a, d, t);
+    // The separator ends at the intersection (near `a` or near `b`) and leads away from it.
+    let direction = if u.abs() <= options.max_gap && (separator.length() - u) >= options.min_arm {
+        s
+    } else if (separator.length() - u).abs() <= options.max_gap && u >= options.min_arm {
+        [-s[0], -s[1]]
+    } else {
+        return None;
+    };
+    let arms = [t >= options.min_arm, entrance.length() - t >= options.min_arm];
+    let shape = match arms {
+        [true, true] => PointShape::T,
+        [false, false] => return None,
+        _ => PointShape::L,
+    };
+    Some(MarkingPoint { position, direction, shape })
+}
+
+/// The slots whose entrances join two of `points`, with depths from the back lines among
+/// `segments` where there are any. Each point opens at most one slot on each side of its
+/// separator (an L one), nearest partner first.
+pub fn pair_marking_points(points: &[MarkingPoint], segments: &[Segment], options: &PairOptions) -> Vec<PointSlot> {
+    let mut candidates: Vec<(f64, PointSlot)> = Vec::new();
+    for i in 0..points.len() {
+        for j in i + 1..points.len() {
+            if let Some(slot) = slot_of(points, i, j, options) {
+                candidates.push((norm(sub(points[j].position, points[i].position)), slot));
+            }
+        }
+    }
+    // A point in a row of perpendicular or slanted slots does not open a parallel one: a
+    // gap of two slot widths there is a missing mark, not a slot entered along its side.
+    let in_narrow_row: Vec<bool> = (0..points.len()).map(|k| candidates.iter().any(|(_, s)| s.kind != SlotKind::Parallel && s.points.contains(&k))).collect();
+    candidates.retain(|(_, s)| s.kind != SlotKind::Parallel || !s.points.iter().any(|&k| in_narrow_row[k]));
+    candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // (point, side) pairs already used: a separator bounds one slot on each side.
+    let mut used: Vec<(usize, bool)> = Vec::new();
+    let mut slots = Vec::new();
+    for (_, mut slot) in candidates {
+        let [p, q] = slot.points;
+        let side = |from: usize, to: usize| cross(slot.direction, sub(points[to].position, points[from].position)) > 0.0;
+        let ends = [(p, side(p, q)), (q, side(q, p))];
+        let l_used = |index: usize| points[index].shape == PointShape::L && used.iter().any(|(u, _)| *u == index);
+        if ends.iter().any(|end| used.contains(end)) || l_used(p) || l_used(q) {
+            continue;
+        }
+        used.extend(ends);
+        if let Some(depth) = back_line_depth(points, &slot, segments, options) {
+            (slot.depth, slot.depth_seen) = (depth, true);
+        }
+        slots.push(slot);
+    }
+    slots
+}
+
+/// The slot entered between points `i` and `j`, if their separators agree and the
+/// distance and angle fit a kind of slot with no other point between them.
+fn slot_of(points: &[MarkingPoint], i: usize, j: usize, options: &PairOptions) -> Option<PointSlot> {
+    let (p, q) = (&points[i], &points[j]);
+    let agreement = dot(p.direction, q.direction).clamp(-1.0, 1.0).acos().to_degrees();
+    if agreement > options.direction_tolerance_deg {
+        return None;
+    }
+    let direction = unit([p.direction[0] + q.direction[0], p.direction[1] + q.direction[1]]);
+    let entrance = sub(q.position, p.position);
+    let length = norm(entrance);
+    // The angle between the entrance line and the separators, 0..=90.
+    let angle = dot(unit(entrance), direction).abs().min(1.0).acos().to_degrees();
+    let within = |v: f64, (low, high): (f64, f64)| (low..=high).contains(&v);
+    let kind = if angle >= 90.0 - options.square_tolerance_deg {
+        if within(length, options.perpendicular_width) {
+            SlotKind::Perpendicular
+        } else if within(length, options.parallel_length) {
+            SlotKind::Parallel
+        } else {
+            return None;
+        }
+    } else if angle >= options.min_angle_deg && within(length * angle.to_radians().sin(), options.perpendicular_width) {
+        SlotKind::Slanted
+    } else {
+        return None;
+    };
+    let between = points.iter().enumerate().any(|(k, r)| {
+        if k == i || k == j {
+            return false;
+        }
+        let along = dot(sub(r.position, p.position), unit(entrance));
+        let off = cross(unit(entrance), sub(r.position, p.position)).abs();
+        along > options.between_tolerance && along < length - options.between_tolerance && off < options.between_tolerance
+    });
+    if between {
+        return None;
+    }
+    let depth = if kind == SlotKind::Parallel { options.default_depth_parallel } else { options.default_depth_perpendicular };
+    Some(PointSlot { points: [i, j], kind, direction, depth, depth_seen: false })
+}
+
+/// How far behind the entrance a back line runs: a slot-line segment parallel to the
+/// entrance, behind it along the separators, across at least half the slot's width.
+fn back_line_depth(points: &[MarkingPoint], slot: &PointSlot, segments: &[Segment], options: &PairOptions) -> Option<f64> {
+    let (p, q) = (points[slot.points[0]].position, points[slot.points[1]].position);
+    let entrance = Segment { a: p, b: q };
+    let width = entrance.length();
+    // Depth along the separators of a point x: its offset from the entrance line over the
+    // sine of the angle between separators and entrance.
+    let sine = cross(entrance.direction(), slot.direction).abs().max(0.2);
+    let into_sign = if cross(entrance.direction(), slot.direction) > 0.0 { 1.0 } else { -1.0 };
+    segments
+        .iter()
+        .filter(|s| s.angle_to(&entrance) < 10.0)
+        .filter_map(|s| {
+            let (offset_a, along_a) = entrance.offset_and_position(s.a);
+            let (offset_b, along_b) = entrance.offset_and_position(s.b);
+            let depth = into_sign * (offset_a + offset_b) / 2.0 / sine;
+            // Positions along the entrance once moved back along the separators.
+            let shift = depth * dot(slot.direction, entrance.direction());
+            let (low, high) = ((along_a - shift).min(along_b - shift), (along_a - shift).max(along_b - shift));
+            let overlap = high.min(width) - low.max(0.0);
+            (depth > width.min(options.default_depth_parallel) * 0.5 && depth <= options.max_depth && overlap >= width / 2.0).then_some(depth)
+        })
+        .min_by(f64::total_cmp)
+}
+
+impl PointSlot {
+    /// Entrance ends first, then the back corners: the corner order of [`super::slots::Slot`].
+    pub fn corners(&self, points: &[MarkingPoint]) -> [Point; 4] {
+        let (p, q) = (points[self.points[0]].position, points[self.points[1]].position);
+        [p, q, add_scaled(q, self.direction, self.depth), add_scaled(p, self.direction, self.depth)]
+    }
+
+    /// The angle between the entrance line and the separators, 0..=90 degrees.
+    pub fn angle_deg(&self, points: &[MarkingPoint]) -> f64 {
+        let entrance = unit(sub(points[self.points[1]].position, points[self.points[0]].position));
+        dot(entrance, self.direction).abs().min(1.0).acos().to_degrees()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// At 1 cm per pixel: the ground sizes of `LayoutOptions::default()`.
+    const POINTS: PointOptions = PointOptions { max_gap: 15.0, min_arm: 25.0, min_angle_deg: 30.0, merge: 30.0 };
+    const PAIRS: PairOptions = PairOptions {
+        perpendicular_width: (200.0, 350.0),
+        parallel_length: (480.0, 750.0),
+        direction_tolerance_deg: 12.0,
+        square_tolerance_deg: 12.0,
+        min_angle_deg: 30.0,
+        between_tolerance: 40.0,
+        default_depth_perpendicular: 500.0,
+        default_depth_parallel: 250.0,
+        max_depth: 750.0,
+    };
+
+    fn segment(a: Point, b: Point) -> Segment {
+        Segment { a, b }
+    }
+
+    /// A row of T marks (bar 100 along x, stem 60 down) at `xs` on y = 300, with the car above.
+    fn t_row(xs: &[f64]) -> Vec<Segment> {
+        xs.iter().flat_map(|&x| [segment([x - 50.0, 300.0], [x + 50.0, 300.0]), segment([x, 300.0], [x, 360.0])]).collect()
+    }
+
+    #[test]
+    fn a_row_of_t_marks_gives_points_into_the_slots_and_a_slot_between_neighbours() {
+        let segments = t_row(&[100.0, 350.0, 600.0, 850.0]);
+        let points = find_marking_points(&segments, [500.0, 100.0], &POINTS);
+        assert_eq!(points.len(), 4, "{points:?}");
+        for p in &points {
+            assert_eq!(p.shape, PointShape::T);
+            assert!((p.position[1] - 300.0).abs() < 1e-9 && (p.direction[1] - 1.0).abs() < 1e-9, "{p:?}");
+        }
+        let slots = pair_marking_points(&points, &segments, &PAIRS);
+        assert_eq!(slots.len(), 3, "neighbours only, never across a third point: {slots:?}");
+        for slot in &slots {
+            assert_eq!((slot.kind, slot.depth_seen, slot.depth), (SlotKind::Perpendicular, false, 500.0));
+            let [a, b, ..] = slot.corners(&points);
+            assert!(((a[0] - b[0]).abs() - 250.0).abs() < 1e-6);
+            assert!((slot.angle_deg(&points) - 90.0).abs() < 1e-6);
+        }
+    }
+
+    #[test]
+    fn l_marks_end_a_row_and_a_back_line_gives_the_depth() {
+        // An entrance line from x 100 to 600 with separators down at both ends (L) and in the
+        // middle (T), and a back line 480 below.
+        let mut segments = vec![segment([100.0, 300.0], [600.0, 300.0]), segment([100.0, 300.0], [100.0, 400.0]), segment([350.0, 300.0], [350.0, 400.0]), segment([600.0, 300.0], [600.0, 400.0])];
+        segments.push(segment([100.0, 780.0], [600.0, 780.0]));
+        let points = find_marking_points(&segments, [350.0, 100.0], &POINTS);
+        let mut shapes: Vec<(f64, PointShape)> = points.iter().map(|p| (p.position[0], p.shape)).collect();
+        shapes.sort_by(|a, b| a.0.total_cmp(&b.0));
+        assert_eq!(shapes, [(100.0, PointShape::L), (350.0, PointShape::T), (600.0, PointShape::L)]);
+        assert!(points.iter().all(|p| (p.direction[1] - 1.0).abs() < 1e-9), "an L's separator leads away from the car: {points:?}");
+        let slots = pair_marking_points(&points, &segments, &PAIRS);
+        assert_eq!(slots.len(), 2, "{slots:?}");
+        assert!(slots.iter().all(|s| s.depth_seen && (s.depth - 480.0).abs() < 1e-6), "{slots:?}");
+    }
+
+    #[test]
+    fn parallel_and_slanted_slots_are_told_apart_by_length_and_angle() {
+        // Parallel: T marks 600 apart, separators 200 long (the slot is entered along its long side).
+        let parallel: Vec<Segment> = [100.0, 700.0].iter().flat_map(|&x| [segment([x - 60.0, 300.0], [x + 60.0, 300.0]), segment([x, 300.0], [x, 500.0])]).collect();
+        let points = find_marking_points(&parallel, [400.0, 100.0], &POINTS);
+        let slots = pair_marking_points(&points, &parallel, &PAIRS);
+        assert_eq!(slots.len(), 1);
+        assert_eq!((slots[0].kind, slots[0].depth), (SlotKind::Parallel, 250.0));
+
+        // Slanted: separators at 45 degrees to the entrance line, 354 apart along it (250 across).
+        let (s, c) = 45f64.to_radians().sin_cos();
+        let slanted: Vec<Segment> = [100.0, 454.0, 808.0]
+            .iter()
+            .flat_map(|&x| [segment([x - 60.0, 300.0], [x + 60.0, 300.0]), segment([x, 300.0], [x + 150.0 * c, 300.0 + 150.0 * s])])
+            .collect();
+        let points = find_marking_points(&slanted, [450.0, 100.0], &POINTS);
+        assert_eq!(points.len(), 3, "{points:?}");
+        let slots = pair_marking_points(&points, &slanted, &PAIRS);
+        assert_eq!(slots.len(), 2, "{slots:?}");
+        assert!(slots.iter().all(|slot| slot.kind == SlotKind::Slanted && (slot.angle_deg(&points) - 45.0).abs() < 1e-6), "{slots:?}");
+    }
+
+    #[test]
+    fn a_missing_mark_leaves_a_gap_and_rows_facing_each_other_stay_apart() {
+        // Marks at 100, 350 and 850 (600 missing): the 350-850 gap is two slots wide, taken
+        // neither for a perpendicular slot nor for a parallel one in a row of perpendicular slots.
+        let segments = t_row(&[100.0, 350.0, 850.0]);
+        let points = find_marking_points(&segments, [500.0, 100.0], &POINTS);
+        let slots = pair_marking_points(&points, &segments, &PAIRS);
+        assert_eq!(slots.len(), 1, "{slots:?}");
+
+        // A second row across the aisle at y = 900, stems pointing up (away from the car at y 600):
+        // points of the two rows point opposite ways and never pair.
+        let mut both = t_row(&[100.0, 350.0]);
+        both.extend([100.0, 350.0].iter().flat_map(|&x| [segment([x - 50.0, 900.0], [x + 50.0, 900.0]), segment([x, 900.0], [x, 840.0])]));
+        let points = find_marking_points(&both, [225.0, 600.0], &POINTS);
+        assert_eq!(points.len(), 4, "{points:?}");
+        let slots = pair_marking_points(&points, &both, &PAIRS);
+        assert_eq!(slots.len(), 2, "one slot per row: {slots:?}");
+        for slot in &slots {
+            let [p, q] = slot.points;
+            assert_eq!(points[p].position[1], points[q].position[1], "{slot:?}");
+        }
+    }
+
+    #[test]
+    fn crossing_lines_and_lines_meeting_at_a_shallow_angle_make_no_point() {
+        let cross_mark = [segment([0.0, 100.0], [200.0, 100.0]), segment([100.0, 0.0], [100.0, 200.0])];
+        assert!(find_marking_points(&cross_mark, [100.0, -500.0], &POINTS).is_empty());
+        let shallow = [segment([0.0, 100.0], [200.0, 100.0]), segment([100.0, 100.0], [300.0, 150.0])];
+        assert!(find_marking_points(&shallow, [100.0, -500.0], &POINTS).is_empty());
+    }
+}
