@@ -13,7 +13,7 @@ use psvmark::model::infer::Predictor;
 use psvmark::layout::score::LayoutScore;
 use psvmark::dataset_file::DatasetFile;
 use psvmark::ground_scale::GroundScale;
-use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, SceneLayout, extract_layout};
+use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, SceneLayout, SlotSources, extract_layout};
 use psvmark::model::predict_folder::{BatchOutcome, predict_image};
 use psvmark::output_guard::{dataset_root, input_folders, refuse_input_folder};
 use std::path::{Path, PathBuf};
@@ -48,6 +48,9 @@ pub struct LayoutArgs {
     /// the slots and marking points, its labels the lanes)
     #[arg(long)]
     truth: Option<PathBuf>,
+    /// Which slot finders run: both (default), or lines / points alone to compare them
+    #[arg(long, value_enum, default_value_t = SlotSources::Both)]
+    slots: SlotSources,
     /// Write that score as JSON: the counts behind it (slots labelled, found and matched,
     /// entrance errors, lane lengths in cm per class), from which the table is computed
     #[arg(long, requires = "truth")]
@@ -82,7 +85,7 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         bar.inc(1);
         let Some((mask, image)) = source.read(stem, image_path.as_deref(), args.overlay, &classes, &mut outcome)? else { continue };
         let cm_per_px = GroundScale::resolve(args.scale.cm_per_px, settings.cm_per_px, mask.dimensions()).cm_per_px;
-        let layout = extract_layout(&mask, &classes, cm_per_px, &LayoutOptions::default());
+        let layout = extract_layout(&mask, &classes, cm_per_px, &LayoutOptions { slot_sources: args.slots, ..LayoutOptions::default() });
         if let Some(truth) = &truth {
             let labelled = truth.layout(stem, &mask, &classes, cm_per_px)?;
             score.add(&labelled, &layout);

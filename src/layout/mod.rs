@@ -76,6 +76,19 @@ pub struct LayoutOptions {
     pub parallel_entrance_cm: (f64, f64),
     /// Depths when no back line is seen (cm): perpendicular and slanted, parallel.
     pub default_depth_cm: (f64, f64),
+    pub slot_sources: SlotSources,
+}
+
+/// Which slot finders run: both (the default), or one alone for comparing them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum SlotSources {
+    /// Slots from pairs of separators and from pairs of marking points, each slot once.
+    #[default]
+    Both,
+    /// Only slots between two long separators.
+    Lines,
+    /// Only slots between two marking points.
+    Points,
 }
 
 impl Default for LayoutOptions {
@@ -93,6 +106,7 @@ impl Default for LayoutOptions {
             perpendicular_entrance_cm: (200.0, 350.0),
             parallel_entrance_cm: (480.0, 750.0),
             default_depth_cm: (500.0, 250.0),
+            slot_sources: SlotSources::Both,
         }
     }
 }
@@ -159,7 +173,11 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
                 entrance_points: Some(slot.points),
                 depth_seen: slot.depth_seen,
             });
-            layout.slots = merge_slots(from_points.collect(), between_separators, px(SAME_SLOT_CM));
+            layout.slots = match options.slot_sources {
+                SlotSources::Both => merge_slots(from_points.collect(), between_separators, px(SAME_SLOT_CM)),
+                SlotSources::Lines => between_separators,
+                SlotSources::Points => from_points.collect(),
+            };
         } else {
             let join = if class.name.contains("dashed") { options.dashed_join_cm } else { options.solid_join_cm };
             let lane_options = LaneOptions { max_join: px(join), max_turn_deg: LANE_TURN_DEG };

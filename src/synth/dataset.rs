@@ -8,6 +8,7 @@ use crate::classes::ClassTable;
 use crate::dataset::{PAPER_SPLIT_RATIOS, split_by_ratio, write_splits};
 use crate::error::Result;
 use crate::formats::label_file::LabelFile;
+use crate::formats::ps2::{Ps2Labels, SLOTS_DIR};
 use crate::formats::image_file::write_rgb;
 use crate::formats::mask_png::write_mask;
 use rayon::prelude::*;
@@ -29,13 +30,19 @@ pub fn render_labelled(seed: u64, index: usize, size: u32, classes: &ClassTable)
 
 /// Renders scene `index` of the dataset of `seed` with `renderer`, and its labels.
 pub fn render_labelled_with(renderer: &SceneRenderer, seed: u64, index: usize, classes: &ClassTable) -> (image::RgbImage, LabelFile) {
+    let (image, labels, _) = render_with_slots(renderer, seed, index, classes);
+    (image, labels)
+}
+
+/// [`render_labelled_with`], and the scene's marking points and slots.
+fn render_with_slots(renderer: &SceneRenderer, seed: u64, index: usize, classes: &ClassTable) -> (image::RgbImage, LabelFile, Ps2Labels) {
     let scene = renderer.render(scene_seed(seed, index));
     let size = renderer.size();
     let mut labels = LabelFile::new(format!("../images/{}.jpg", stem(index)), size, size);
     for region in scene.regions {
         labels.push_region(classes.name(region.class_index), region.points);
     }
-    (scene.image, labels)
+    (scene.image, labels, scene.slots)
 }
 
 /// A dataset of flat scenes.
@@ -46,12 +53,13 @@ pub fn write_dataset(out: &Path, count: usize, seed: u64, size: u32, classes: &C
 /// A dataset of scenes from `renderer` (flat, or through a rig whose stitch table and rays
 /// are built once for all scenes).
 pub fn write_dataset_with(out: &Path, count: usize, seed: u64, renderer: &SceneRenderer, classes: &ClassTable, on_image: &(dyn Fn() + Sync)) -> Result<()> {
-    for sub in ["images", "labels", "masks"] {
+    for sub in ["images", "labels", "masks", SLOTS_DIR] {
         create_dir(&out.join(sub))?;
     }
     (0..count).into_par_iter().try_for_each(|index| {
-        let (image, labels) = render_labelled_with(renderer, seed, index, classes);
+        let (image, labels, slots) = render_with_slots(renderer, seed, index, classes);
         let stem = stem(index);
+        slots.save(&out.join(SLOTS_DIR).join(format!("{stem}.json")))?;
         write_rgb(&out.join("images").join(format!("{stem}.jpg")), &image)?;
         write_mask(&out.join("masks").join(format!("{stem}.png")), &labels.to_mask(classes))?;
         labels.save(&out.join("labels").join(format!("{stem}.json")))?;

@@ -131,6 +131,38 @@ pub struct Layout {
     pub markings: Vec<Marking>,
     pub spaces: Vec<SlotSpace>,
     pub labels: LabelMask,
+    /// The marking points painted in view (image pixels) and the slots between them.
+    pub marks: Vec<TruthMark>,
+    pub slots: Vec<TruthSlot>,
+}
+
+/// A slot's entrance end as the generator designed it (a marking point where the row
+/// has an entrance line), in image pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TruthMark {
+    pub position: P,
+    /// Unit vector along the separator into the slot.
+    pub direction: P,
+    /// Whether the entrance line continues on both sides (T), else it ends there (L).
+    pub t_shaped: bool,
+}
+
+/// A slot entered between two of the layout's marks.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TruthSlot {
+    pub marks: [usize; 2],
+    /// 0 perpendicular, 1 parallel, 2 slanted.
+    pub kind: u8,
+    /// Between the entrance line and the separators, degrees (90 unless slanted).
+    pub angle_deg: f64,
+}
+
+/// One row's marks in the road frame (cm), before they are mapped and checked for view.
+struct RowMarks {
+    points: Vec<(P, bool)>,
+    into: P,
+    kind: u8,
+    angle_deg: f64,
 }
 
 /// Designs a scene around the ego car `car` (image pixels).
@@ -155,8 +187,38 @@ pub fn generate(rng: &mut Rng, size: usize, car: &Rect) -> Layout {
         markings.remove(designer.rng.int_range(0, markings.len() as i64 - 1) as usize);
     }
     let labels = label_mask(&markings, size);
+    let (marks, slots) = truth_marks(&designer.rows, &frame, &labels, car, size);
     let spaces = designer.spaces;
-    Layout { kind, frame, markings, spaces, labels }
+    Layout { kind, frame, markings, spaces, labels, marks, slots }
+}
+
+/// The rows' marking points that lie in view on labelled paint, outside the car, and the
+/// slots whose two marks both do.
+fn truth_marks(rows: &[RowMarks], frame: &RoadFrame, labels: &LabelMask, car: &Rect, size: usize) -> (Vec<TruthMark>, Vec<TruthSlot>) {
+    let (mut marks, mut slots) = (Vec::new(), Vec::new());
+    for row in rows {
+        let mut index_of = Vec::new();
+        for &(point, t_shaped) in &row.points {
+            let position = frame.to_image(point);
+            let ahead = frame.to_image(add(point, row.into));
+            let [x, y] = position;
+            let in_view = x >= 0.0 && y >= 0.0 && x < size as f64 && y < size as f64;
+            let on_paint = in_view && labels.labelled[y as usize * labels.width + x as usize];
+            let off_car = !(x > car.x0 && x < car.x1 && y > car.y0 && y < car.y1);
+            if on_paint && off_car {
+                index_of.push(Some(marks.len()));
+                marks.push(TruthMark { position, direction: normalize(sub(ahead, position)), t_shaped });
+            } else {
+                index_of.push(None);
+            }
+        }
+        for pair in index_of.windows(2) {
+            if let [Some(a), Some(b)] = *pair {
+                slots.push(TruthSlot { marks: [a, b], kind: row.kind, angle_deg: row.angle_deg });
+            }
+        }
+    }
+    (marks, slots)
 }
 
 fn label_mask(markings: &[Marking], size: usize) -> LabelMask {
@@ -201,6 +263,21 @@ struct SlotRow {
 }
 
 impl SlotRow {
+    /// Its slots' entrance ends, one per separator: T-shaped where the entrance line runs
+    /// on both sides (T marks, a rectangle's inner separators), else L-shaped (an L mark,
+    /// a row's end, or a separator with no entrance line at all).
+    fn marks(&self) -> RowMarks {
+        let t_shaped = |k: i64| match self.style {
+            SlotStyle::T => true,
+            SlotStyle::Rectangle => k != self.first && k != self.last,
+            _ => false,
+        };
+        let points = (self.first..=self.last).map(|k| (self.entrance(k), t_shaped(k))).collect();
+        let angle_deg = dot(self.along, self.into).abs().min(1.0).acos().to_degrees();
+        let kind = if angle_deg < 78.0 { 2 } else if self.pitch > 420.0 { 1 } else { 0 };
+        RowMarks { points, into: self.into, kind, angle_deg }
+    }
+
     fn entrance(&self, k: i64) -> P {
         add(self.start, mul(self.along, k as f64 * self.pitch))
     }
@@ -229,6 +306,7 @@ struct Designer<'a> {
     width: f64,
     strokes: Vec<Stroke>,
     spaces: Vec<SlotSpace>,
+    rows: Vec<RowMarks>,
 }
 
 impl<'a> Designer<'a> {
@@ -236,7 +314,7 @@ impl<'a> Designer<'a> {
         let style = PaintStyle::random(&mut rng);
         // 8-25 px at size 1000, thin ones more common (as in the PSV data).
         let width = frame.cm((8.0 + 17.0 * rng.uniform().powi(2)) * size as f64 / 1000.0);
-        Designer { rng, frame, size, style, width, strokes: Vec::new(), spaces: Vec::new() }
+        Designer { rng, frame, size, style, width, strokes: Vec::new(), spaces: Vec::new(), rows: Vec::new() }
     }
 
     fn stroke_width(&mut self) -> f64 {
@@ -385,6 +463,7 @@ impl<'a> Designer<'a> {
         if row.style == SlotStyle::Rectangle {
             stroke(vec![row.entrance(row.first), row.entrance(row.last)]);
         }
+        self.rows.push(row.marks());
         let clear_width = row.pitch * cross(row.along, row.into).abs() - width;
         for k in row.first..row.last {
             let centre = add(row.entrance(k), add(mul(row.along, row.pitch / 2.0), mul(row.into, row.depth / 2.0)));
@@ -444,6 +523,34 @@ impl<'a> Designer<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The generator's marking points lie on labelled paint, off the car, point into
+    /// their slots, and each slot joins two points of one row a slot's entrance apart.
+    #[test]
+    fn truth_marks_lie_on_paint_and_slots_join_neighbours() {
+        let (mut marks, mut slots, mut t_shaped) = (0, 0, 0);
+        for seed in 0..40 {
+            let mut rng = Rng::new(seed);
+            let car = Rect { x0: 400.0, y0: 300.0, x1: 600.0, y1: 700.0 };
+            let layout = generate(&mut rng, 1000, &car);
+            for mark in &layout.marks {
+                let [x, y] = mark.position;
+                assert!(layout.labels.labelled[y as usize * 1000 + x as usize], "seed {seed}: {mark:?} off the paint");
+                assert!(!(x > car.x0 && x < car.x1 && y > car.y0 && y < car.y1));
+                assert!((length(mark.direction) - 1.0).abs() < 1e-9);
+                t_shaped += usize::from(mark.t_shaped);
+            }
+            for slot in &layout.slots {
+                let [a, b] = slot.marks.map(|k| layout.marks[k]);
+                let entrance = length(sub(b.position, a.position));
+                assert!((150.0..800.0).contains(&entrance), "seed {seed}: {slot:?} {entrance}");
+                assert!(dot(a.direction, b.direction) > 0.99, "one row's separators run one way");
+                assert!(slot.kind <= 2 && (0.0..=90.0).contains(&slot.angle_deg));
+            }
+            (marks, slots) = (marks + layout.marks.len(), slots + layout.slots.len());
+        }
+        assert!(marks > 40 && slots > 20 && t_shaped > 10, "{marks} marks ({t_shaped} T), {slots} slots");
+    }
 
     /// A dashed lane is one label polygon holding all its painted dashes.
     #[test]

@@ -25,6 +25,8 @@ use distractors::Scene;
 use floor::FloorKind;
 use geom::Rect;
 use lighting::Lighting;
+use crate::formats::ps2::{Ps2Labels, Ps2Mark, Ps2Slot};
+use crate::layout::marking_points::{PointShape, SlotKind};
 use crate::rng::Rng;
 
 /// One labelled marking: class index (1 parking_slot, 2 white_solid, 3 white_dashed, 4 yellow_solid, 5 yellow_dashed)
@@ -37,6 +39,8 @@ pub struct SynthRegion {
 pub struct SynthScene {
     pub image: image::RgbImage,
     pub regions: Vec<SynthRegion>,
+    /// The marking points the generator painted and the slots between them, exactly.
+    pub slots: Ps2Labels,
 }
 
 /// Deterministic: the same (seed, size) always gives the same scene, bit for bit, on any machine.
@@ -99,6 +103,18 @@ fn marking_regions(layout: &markings::Layout) -> Vec<SynthRegion> {
     layout.markings.iter().map(|m| SynthRegion { class_index: m.class_index, points: m.outline() }).collect()
 }
 
+/// The slot labels: the marking points and slots the layout was designed with.
+fn slot_labels(layout: &markings::Layout) -> Ps2Labels {
+    let marks = layout
+        .marks
+        .iter()
+        .map(|m| Ps2Mark { position: m.position, direction: Some(m.direction), shape: Some(if m.t_shaped { PointShape::T } else { PointShape::L }) })
+        .collect();
+    let kinds = [SlotKind::Perpendicular, SlotKind::Parallel, SlotKind::Slanted];
+    let slots = layout.slots.iter().map(|s| Ps2Slot { marks: s.marks, kind: Some(kinds[s.kind as usize]), angle_deg: Some(s.angle_deg) }).collect();
+    Ps2Labels { marks, slots }
+}
+
 /// The scene and the ego car rectangle it was drawn around.
 fn render_with_car(seed: u64, size: u32) -> (SynthScene, Rect) {
     let size = size as usize;
@@ -108,7 +124,7 @@ fn render_with_car(seed: u64, size: u32) -> (SynthScene, Rect) {
     camera::darken_car_surroundings(&mut canvas, &mut rng.fork(), &car);
     camera::apply_camera_effects(&mut canvas, &mut rng.fork(), &car);
     camera::paint_ego_car(&mut canvas, &car);
-    (SynthScene { image: canvas.to_rgb_image(), regions: marking_regions(&layout) }, car)
+    (SynthScene { image: canvas.to_rgb_image(), regions: marking_regions(&layout), slots: slot_labels(&layout) }, car)
 }
 
 #[cfg(test)]

@@ -13,7 +13,7 @@
 use super::canvas::{Canvas, Rgb};
 use super::geom::Rect;
 use super::objects::{GroundBox, Look, Raised};
-use super::{Ground, SynthScene, marking_regions, paint_ground};
+use super::{Ground, SynthScene, marking_regions, paint_ground, slot_labels};
 use crate::rig::rig_file::{GroundRect, matrix3};
 use crate::rig::{CarFill, Placement, Rig, StitchTable, View};
 use crate::rng::{Rng, hash_unit};
@@ -123,7 +123,7 @@ impl RigRenderer {
         let optics: Vec<Optics> = (0..self.cameras.len()).map(|_| Optics::random(&mut camera_rng)).collect();
         let frames = self.frames(&world, &optics);
         let image = self.stitch(&frames);
-        (SynthScene { image, regions: marking_regions(&ground.layout) }, frames)
+        (SynthScene { image, regions: marking_regions(&ground.layout), slots: slot_labels(&ground.layout) }, frames)
     }
 
     /// The scene in the car frame: the ground's mipmap and every solid, the ego car's
