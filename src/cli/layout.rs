@@ -5,7 +5,7 @@ use psvmark::ClassTable;
 use psvmark::assets::default_model_path;
 use image::{GrayImage, RgbImage};
 use psvmark::dataset::{Dataset, MaskFolder, files_by_stem};
-use psvmark::formats::ps2::{Ps2Labels, SLOTS_DIR, is_ps2_file};
+use psvmark::formats::ps2::{PS2_EXTENSIONS, Ps2Labels, SLOTS_DIR, is_ps2_file};
 use std::collections::BTreeMap;
 use psvmark::formats::mask_png::write_png;
 use psvmark::formats::overlay::{colorize, overlay};
@@ -124,7 +124,7 @@ struct Truth {
 impl Truth {
     fn open(dir: &Path) -> anyhow::Result<Self> {
         let slot_files = |folder: &Path| -> anyhow::Result<Option<(PathBuf, BTreeMap<String, PathBuf>)>> {
-            let files = files_by_stem(folder, &["json"])?;
+            let files = files_by_stem(folder, &PS2_EXTENSIONS)?;
             Ok(files.values().next().is_some_and(|first| is_ps2_file(first)).then(|| (folder.to_path_buf(), files)))
         };
         if let Some(slots) = slot_files(dir)? {

@@ -5,6 +5,7 @@ pub mod image_file;
 pub mod label_file;
 pub mod labelme;
 pub mod mask_png;
+pub mod mat5;
 pub mod overlay;
 pub mod ps2;
 

@@ -96,8 +96,23 @@ impl Ps2Labels {
         if !object.contains_key("marks") {
             return Err(Error::invalid(path, "has no `marks`: not a ps2.0 label file"));
         }
+        Self::from_rows(rows(object.get("marks"), "marks", path)?, rows(object.get("slots"), "slots", path)?, path)
+    }
+
+    /// The benchmark's own MAT-file: `marks` (a row of x, y per mark, 1-based) and `slots`
+    /// (a row of two 1-based mark indices, then type and angle).
+    pub fn from_mat(path: &Path) -> Result<Self> {
+        let matrices = super::mat5::read_matrices(path)?;
+        let rows_of = |name: &str| matrices.get(name).map_or_else(Vec::new, |m| (0..m.rows).map(|r| m.row(r).to_vec()).collect());
+        if !matrices.contains_key("marks") {
+            return Err(Error::invalid(path, "has no `marks` matrix: not a ps2.0 label file"));
+        }
+        Self::from_rows(rows_of("marks"), rows_of("slots"), path)
+    }
+
+    fn from_rows(mark_rows: Vec<Vec<f64>>, slot_rows: Vec<Vec<f64>>, path: &Path) -> Result<Self> {
         let mut marks = Vec::new();
-        for (index, row) in rows(object.get("marks"), "marks", path)?.into_iter().enumerate() {
+        for (index, row) in mark_rows.into_iter().enumerate() {
             if row.len() < 2 {
                 return Err(Error::invalid(path, format!("marks[{index}] has {} numbers; a mark has at least x and y", row.len())));
             }
@@ -110,7 +125,7 @@ impl Ps2Labels {
             marks.push(Ps2Mark { position, direction, shape });
         }
         let mut slots = Vec::new();
-        for (index, row) in rows(object.get("slots"), "slots", path)?.into_iter().enumerate() {
+        for (index, row) in slot_rows.into_iter().enumerate() {
             if row.len() < 2 {
                 return Err(Error::invalid(path, format!("slots[{index}] has {} numbers; a slot names two marks", row.len())));
             }
@@ -128,7 +143,11 @@ impl Ps2Labels {
         Ok(Self { marks, slots })
     }
 
+    /// A `.mat` file of the benchmark, or a JSON file of the detectors.
     pub fn load(path: &Path) -> Result<Self> {
+        if is_mat(path) {
+            return Self::from_mat(path);
+        }
         let size = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
         if size > MAX_FILE_BYTES {
             return Err(Error::invalid(path, format!("is {size} bytes; a ps2.0 label file is at most {MAX_FILE_BYTES}")));
@@ -229,8 +248,19 @@ fn unit(a: Point) -> Point {
     [a[0] / n, a[1] / n]
 }
 
-/// Whether `path` holds ps2.0 labels rather than psvmark's: a JSON object with `marks`.
+fn is_mat(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e.eq_ignore_ascii_case("mat"))
+}
+
+/// The extensions of ps2.0 label files.
+pub const PS2_EXTENSIONS: [&str; 2] = ["json", "mat"];
+
+/// Whether `path` holds ps2.0 labels rather than psvmark's: a MAT-file, or a JSON object
+/// with `marks`.
 pub fn is_ps2_file(path: &Path) -> bool {
+    if is_mat(path) {
+        return path.is_file();
+    }
     let Ok(text) = std::fs::read_to_string(path) else { return false };
     serde_json::from_str::<Value>(text.trim_start_matches('\u{feff}')).is_ok_and(|v| v.get("marks").is_some() && v.get("format").is_none())
 }
@@ -296,6 +326,20 @@ mod tests {
         let again = Ps2Labels::from_layout(&layout);
         assert_eq!(again.slots.iter().map(|s| s.marks).collect::<Vec<_>>(), [[0, 1], [1, 2]]);
         assert_eq!(again.marks[2].position, [600.0, 700.0]);
+    }
+
+    #[test]
+    fn the_benchmarks_mat_files_are_read() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("p.mat");
+        let mat = super::super::mat5::tests::write_mat(&[("marks", 3, 2, vec![100.5, 700.5, 350.5, 700.5, 600.5, 700.5]), ("slots", 2, 4, vec![1.0, 2.0, 1.0, 90.0, 2.0, 3.0, 1.0, 90.0])], true);
+        std::fs::write(&file, mat).unwrap();
+        assert!(is_ps2_file(&file));
+        let labels = Ps2Labels::load(&file).unwrap();
+        assert_eq!(labels.marks.iter().map(|m| m.position).collect::<Vec<_>>(), [[100.0, 700.0], [350.0, 700.0], [600.0, 700.0]]);
+        assert_eq!(labels.slots[1], Ps2Slot { marks: [1, 2], kind: Some(SlotKind::Perpendicular), angle_deg: Some(90.0) });
+        std::fs::write(&file, super::super::mat5::tests::write_mat(&[("points", 1, 2, vec![1.0, 2.0])], false)).unwrap();
+        assert!(Ps2Labels::load(&file).unwrap_err().to_string().contains("has no `marks` matrix"));
     }
 
     #[test]
