@@ -180,23 +180,14 @@ fn print_score(score: &LayoutScore, classes: &ClassTable) {
         percent(score.slot_f1()),
         cm(score.mean_entrance_error_cm())
     );
-    println!(
-        "| ps2.0: both entrance ends within 16.7 cm | {} | {} | {} | {} | {} | | |",
-        score.slots_labelled,
-        score.slots_found,
-        score.slots_matched_by_points,
-        percent(score.slot_precision_by_points()),
-        percent(score.slot_recall_by_points())
-    );
+    let counts = |labels: usize, found: usize, matched: usize, precision: Option<f64>, recall: Option<f64>| {
+        format!("{labels} | {found} | {matched} | {} | {}", percent(precision), percent(recall))
+    };
+    let by_points = counts(score.slots_labelled, score.slots_found, score.slots_matched_by_points, score.slot_precision_by_points(), score.slot_recall_by_points());
+    println!("| ps2.0: both entrance ends within 16.7 cm | {by_points} | | |");
     println!("\n| marking points (ps2.0: within 16.7 cm and 10°) | labels | found | matched | precision | recall |\n|---|---:|---:|---:|---:|---:|");
-    println!(
-        "| | {} | {} | {} | {} | {} |",
-        score.points_labelled,
-        score.points_found,
-        score.points_matched,
-        percent(score.point_precision()),
-        percent(score.point_recall())
-    );
+    let points = counts(score.points_labelled, score.points_found, score.points_matched, score.point_precision(), score.point_recall());
+    println!("| | {points} |");
     println!("\n| lanes | labels (m) | found (m) | recall | precision |\n|---|---:|---:|---:|---:|");
     for class in classes.markings().filter(|c| c.name != PARKING_SLOT_CLASS) {
         let i = class.index as usize;

@@ -19,6 +19,7 @@
 
 use crate::error::{Error, Result};
 use crate::geometry::polygon::Point;
+use crate::geometry::vector::{dot, unit};
 use crate::layout::marking_points::{MarkingPoint, PointShape, SlotKind};
 use crate::layout::slots::Slot;
 use crate::layout::{LayoutOptions, SceneLayout};
@@ -73,7 +74,7 @@ fn kind_of_code(code: f64) -> Option<SlotKind> {
 }
 
 /// The rows of `value`: a list of lists, or one flat list (a single row).
-fn rows<'a>(value: Option<&'a Value>, key: &str, path: &Path) -> Result<Vec<Vec<f64>>> {
+fn rows(value: Option<&Value>, key: &str, path: &Path) -> Result<Vec<Vec<f64>>> {
     let Some(value) = value else { return Ok(Vec::new()) };
     let list = value.as_array().ok_or_else(|| Error::invalid(path, format!("`{key}` is not a list")))?;
     let number = |v: &Value, row: usize| v.as_f64().filter(|n| n.is_finite()).ok_or_else(|| Error::invalid(path, format!("{key}[{row}] holds {v}, not a finite number")));
@@ -237,15 +238,6 @@ impl Ps2Labels {
             .collect();
         Self { marks, slots }
     }
-}
-
-fn dot(a: Point, b: Point) -> f64 {
-    a[0] * b[0] + a[1] * b[1]
-}
-
-fn unit(a: Point) -> Point {
-    let n = a[0].hypot(a[1]).max(f64::EPSILON);
-    [a[0] / n, a[1] / n]
 }
 
 fn is_mat(path: &Path) -> bool {

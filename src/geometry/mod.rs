@@ -5,3 +5,4 @@ pub mod lane_band;
 pub mod polygon;
 pub mod polygonize;
 pub mod raster;
+pub mod vector;

@@ -7,6 +7,7 @@
 
 use super::segments::Segment;
 use crate::geometry::polygon::Point;
+use crate::geometry::vector::{add_scaled, cross, dot, norm, sub, unit};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PointShape {
@@ -117,31 +118,6 @@ pub struct PairOptions {
     pub default_depth_parallel: f64,
     /// A back line is a slot-line segment this far behind the entrance at most (px).
     pub max_depth: f64,
-}
-
-fn dot(a: Point, b: Point) -> f64 {
-    a[0] * b[0] + a[1] * b[1]
-}
-
-fn cross(a: Point, b: Point) -> f64 {
-    a[0] * b[1] - a[1] * b[0]
-}
-
-fn sub(a: Point, b: Point) -> Point {
-    [a[0] - b[0], a[1] - b[1]]
-}
-
-fn add_scaled(a: Point, d: Point, k: f64) -> Point {
-    [a[0] + d[0] * k, a[1] + d[1] * k]
-}
-
-fn norm(a: Point) -> f64 {
-    a[0].hypot(a[1])
-}
-
-fn unit(a: Point) -> Point {
-    let n = norm(a).max(f64::EPSILON);
-    [a[0] / n, a[1] / n]
 }
 
 /// The marking points where one of `segments` (the parking_slot class's) ends on another,

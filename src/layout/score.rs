@@ -140,22 +140,11 @@ fn matched_slots(labelled: &SceneLayout, found: &SceneLayout) -> Vec<(f64, usize
             }
         }
     }
-    candidates.sort_by(|a, b| a.0.total_cmp(&b.0));
-    let (mut used_labelled, mut used_found) = (vec![false; labelled.slots.len()], vec![false; found.slots.len()]);
-    candidates
-        .into_iter()
-        .filter(|&(_, i, j)| {
-            let free = !used_labelled[i] && !used_found[j];
-            if free {
-                (used_labelled[i], used_found[j]) = (true, true);
-            }
-            free
-        })
-        .collect()
+    one_to_one(candidates, labelled.slots.len(), found.slots.len())
 }
 
 /// One-to-one matches, nearest first, among `pairs` (distance, labelled, found).
-fn one_to_one(mut pairs: Vec<(f64, usize, usize)>, labelled: usize, found: usize) -> usize {
+fn one_to_one(mut pairs: Vec<(f64, usize, usize)>, labelled: usize, found: usize) -> Vec<(f64, usize, usize)> {
     pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
     let (mut used_labelled, mut used_found) = (vec![false; labelled], vec![false; found]);
     pairs
@@ -167,7 +156,7 @@ fn one_to_one(mut pairs: Vec<(f64, usize, usize)>, labelled: usize, found: usize
             }
             free
         })
-        .count()
+        .collect()
 }
 
 /// Marking points matched one to one within [`POINT_DISTANCE_CM`] and [`POINT_ANGLE_DEG`].
@@ -183,7 +172,7 @@ fn matched_points(labelled: &SceneLayout, found: &SceneLayout) -> usize {
             }
         }
     }
-    one_to_one(pairs, labelled.marking_points.len(), found.marking_points.len())
+    one_to_one(pairs, labelled.marking_points.len(), found.marking_points.len()).len()
 }
 
 /// Slots matched one to one whose two entrance ends are each within [`POINT_DISTANCE_CM`]
@@ -203,7 +192,7 @@ fn slots_matched_by_points(labelled: &SceneLayout, found: &SceneLayout) -> usize
             }
         }
     }
-    one_to_one(pairs, labelled.slots.len(), found.slots.len())
+    one_to_one(pairs, labelled.slots.len(), found.slots.len()).len()
 }
 
 /// Length (cm) of `of`'s lanes of `class`, and the part of it within [`LANE_DISTANCE_CM`]

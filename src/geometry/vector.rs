@@ -1,0 +1,47 @@
+//! 2-D vector arithmetic on points (image pixels).
+
+use super::polygon::Point;
+
+pub fn dot(a: Point, b: Point) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+/// The z component of the cross product: positive when `b` turns counter-clockwise from `a`
+/// in x-right, y-up axes (clockwise on screen, where y runs down).
+pub fn cross(a: Point, b: Point) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+pub fn sub(a: Point, b: Point) -> Point {
+    [a[0] - b[0], a[1] - b[1]]
+}
+
+/// `a + d * k`.
+pub fn add_scaled(a: Point, d: Point, k: f64) -> Point {
+    [a[0] + d[0] * k, a[1] + d[1] * k]
+}
+
+pub fn norm(a: Point) -> f64 {
+    a[0].hypot(a[1])
+}
+
+/// `a` scaled to length 1 (a zero vector stays zero).
+pub fn unit(a: Point) -> Point {
+    let n = norm(a).max(f64::EPSILON);
+    [a[0] / n, a[1] / n]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn products_and_lengths() {
+        assert_eq!(dot([1.0, 2.0], [3.0, 4.0]), 11.0);
+        assert_eq!(cross([1.0, 0.0], [0.0, 1.0]), 1.0);
+        assert_eq!(sub([3.0, 4.0], [1.0, 1.0]), [2.0, 3.0]);
+        assert_eq!(add_scaled([1.0, 1.0], [0.0, 1.0], 2.0), [1.0, 3.0]);
+        assert_eq!((norm([3.0, 4.0]), unit([3.0, 4.0])), (5.0, [0.6, 0.8]));
+        assert_eq!(unit([0.0, 0.0]), [0.0, 0.0]);
+    }
+}
