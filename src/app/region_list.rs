@@ -6,8 +6,8 @@ use super::region_painter::class_color;
 use crate::geometry::polygon::area;
 use egui::{RichText, Ui};
 
-/// Square pixels per square metre (1 px = 1 cm).
-const PX_PER_M2: f64 = 10_000.0;
+/// Square centimetres per square metre.
+const CM2_PER_M2: f64 = 10_000.0;
 
 impl PsvApp {
     pub(super) fn region_list_ui(&mut self, ui: &mut Ui, now: f64) {
@@ -32,7 +32,9 @@ impl PsvApp {
         if let Some((index, id, note)) = selected_note {
             self.note_ui(ui, index, id, note, now);
         }
-        let Some(labels) = self.session.as_ref().and_then(|session| session.labels()) else { return };
+        let Some(session) = self.session.as_ref() else { return };
+        let Some(labels) = session.labels() else { return };
+        let cm_per_px = session.ground_scale().cm_per_px;
         ui.label(format!("{} regions (last drawn on top)", labels.regions.len()));
         let mut select = None;
         let mut toggle: Option<(usize, bool)> = None;
@@ -46,7 +48,7 @@ impl PsvApp {
                     let (swatch, _) = ui.allocate_exact_size(egui::vec2(12.0, 12.0), egui::Sense::hover());
                     ui.painter().rect_filled(swatch, 2.0, class_color(&classes, class_index));
                     let px = area(&region.points);
-                    let text = format!("{} · {} pts · {px:.0} px · {:.2} m²", region.class, region.points.len(), px / PX_PER_M2);
+                    let text = format!("{} · {} pts · {px:.0} px · {:.2} m²", region.class, region.points.len(), px * cm_per_px * cm_per_px / CM2_PER_M2);
                     let selected = self.editor.selected_region() == Some(index);
                     let hover = region.note.as_ref().map_or_else(|| "Select this region".to_string(), |note| format!("Select this region\nnote: {note}"));
                     if ui.selectable_label(selected, text).on_hover_text(hover).clicked() {

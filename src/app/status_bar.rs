@@ -27,10 +27,12 @@ impl PsvApp {
 
     fn cursor_text(&self, ui: &Ui) -> Option<String> {
         let pos = ui.input(|i| i.pointer.hover_pos()).filter(|p| self.view.canvas.contains(*p))?;
-        let labels = self.session.as_ref()?.labels()?;
+        let session = self.session.as_ref()?;
+        let labels = session.labels()?;
         let [x, y] = self.view.to_image(pos);
         let (cx, cy) = (labels.width as f64 / 2.0, labels.height as f64 / 2.0);
-        Some(format!("px {x:6.1} {y:6.1} | car {:+5.0} cm {:+5.0} cm", x - cx, cy - y))
+        let cm = session.ground_scale().cm_per_px;
+        Some(format!("px {x:6.1} {y:6.1} | car {:+5.0} cm {:+5.0} cm", (x - cx) * cm, (cy - y) * cm))
     }
 
     fn save_state(&self) -> String {
