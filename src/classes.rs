@@ -46,6 +46,19 @@ impl ClassTable {
         if own.is_file() { Self::load(&own) } else { Ok(Self::default()) }
     }
 
+    /// The one class table of several datasets used together (a training mix, a pooled
+    /// score); datasets with different tables are refused.
+    pub fn for_datasets(dataset_dirs: &[std::path::PathBuf]) -> Result<Self> {
+        let Some((first, others)) = dataset_dirs.split_first() else { return Ok(Self::default()) };
+        let table = Self::for_dataset(first)?;
+        for other in others {
+            if Self::for_dataset(other)? != table {
+                return Err(Error::invalid(other, format!("has another class table than {}; datasets used together need one", first.display())));
+            }
+        }
+        Ok(table)
+    }
+
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let table: ClassTable = crate::formats::parse_json(text, path)?;
         table.validate(path)?;
@@ -123,5 +136,19 @@ mod tests {
         let text = serde_json::to_string(&t).unwrap();
         let err = ClassTable::parse(&text, Path::new("c.json")).unwrap_err().to_string();
         assert!(err.contains("twice"), "{err}");
+    }
+
+    #[test]
+    fn datasets_used_together_share_one_table() {
+        let dir = tempfile::tempdir().unwrap();
+        let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+        std::fs::create_dir_all(&a).unwrap();
+        std::fs::create_dir_all(&b).unwrap();
+        assert_eq!(ClassTable::for_datasets(&[a.clone(), b.clone()]).unwrap(), ClassTable::default());
+        let mut own = ClassTable::default();
+        own.classes[1].color = Some([1, 2, 3]);
+        std::fs::write(b.join("classes.json"), serde_json::to_string(&own).unwrap()).unwrap();
+        let err = ClassTable::for_datasets(&[a.clone(), b.clone()]).unwrap_err().to_string();
+        assert!(err.contains("has another class table than") && err.contains(&a.display().to_string()), "{err}");
     }
 }

@@ -5,6 +5,7 @@
 use crate::atomic::{create_dir, write_atomic};
 use crate::classes::ClassTable;
 use crate::dataset_file::DatasetFile;
+use crate::ground_scale::GroundScale;
 use crate::error::{Error, Result};
 use crate::formats::label_file::LabelFile;
 use crate::formats::mask_png::read_mask;
@@ -73,6 +74,13 @@ impl Dataset {
         };
         let images = files_by_stem(&images_dir, &IMAGE_EXTENSIONS)?;
         Ok(Self { root: root.to_path_buf(), labels_dir: root.join("labels"), masks_dir: root.join("masks"), images_dir, images, settings })
+    }
+
+    /// The ground scale of the images: `given` (`--cm-per-px`), else `dataset.json`'s, else
+    /// estimated from the size of `image` (one of them).
+    pub fn ground_scale(&self, given: Option<f64>, image: &Path) -> Result<GroundScale> {
+        let size = image::image_dimensions(image).map_err(|e| Error::image(image, e))?;
+        Ok(GroundScale::resolve(given, self.settings.cm_per_px, size))
     }
 
     pub fn label_path(&self, stem: &str) -> PathBuf {

@@ -33,6 +33,21 @@ pub struct DatasetFile {
     pub extra: Map<String, Value>,
 }
 
+/// `path` with each `folder/..` step removed, without looking at the file system
+/// (`labels/../images/a.jpg` is `images/a.jpg`; a leading `..` stays).
+pub fn without_parent_steps(path: &Path) -> PathBuf {
+    let mut out = PathBuf::new();
+    for part in path.components() {
+        match part {
+            Component::ParentDir if matches!(out.components().next_back(), Some(Component::Normal(_))) => {
+                out.pop();
+            }
+            other => out.push(other),
+        }
+    }
+    out
+}
+
 impl Default for DatasetFile {
     fn default() -> Self {
         Self { format: FORMAT.into(), version: VERSION, cm_per_px: None, images: None, extra: Map::new() }
@@ -81,17 +96,7 @@ impl DatasetFile {
 
     /// The image folder it names, taken from `root`, with `..` resolved lexically.
     pub fn images_dir(&self, root: &Path) -> Option<PathBuf> {
-        let images = self.images.as_deref()?;
-        Some(Path::new(images).components().fold(root.to_path_buf(), |mut path, part| {
-            match part {
-                Component::ParentDir if path.file_name().is_some() => {
-                    path.pop();
-                }
-                Component::CurDir => {}
-                other => path.push(other),
-            }
-            path
-        }))
+        Some(without_parent_steps(&root.join(self.images.as_deref()?)))
     }
 
     /// Writes it atomically; a file with nothing set but the format is still written, so

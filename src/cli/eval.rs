@@ -33,7 +33,7 @@ pub struct EvalArgs {
 
 pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.clone().unwrap_or_else(default_model_path);
-    let classes = ClassTable::for_dataset(&args.data[0])?;
+    let classes = ClassTable::for_datasets(&args.data)?;
     let temp = tempfile::tempdir()?;
     let pred_dir = args.pred_out.clone().unwrap_or_else(|| temp.path().to_path_buf());
     // Every dataset runs at its own ground scale; their labels and predictions are scored
@@ -41,8 +41,6 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let mut all_labels: Option<MaskFolder> = None;
     let mut all_stems = BTreeSet::new();
     for data in &args.data {
-        let theirs = ClassTable::for_dataset(data)?;
-        anyhow::ensure!(theirs == classes, "{} has another class table than {}; datasets scored together need one", data.display(), args.data[0].display());
         let dataset = Dataset::open(data)?;
         let stems = dataset.split_or_default(&args.split)?;
         anyhow::ensure!(!stems.is_empty(), "{}: the {} split has no images", data.display(), args.split);
@@ -57,7 +55,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             eprintln!("error: {unscorable:#}");
             return Ok(ExitCode::from(1));
         }
-        let scale = super::infer::dataset_ground_scale(args.scale.cm_per_px, &dataset, &images[0].1)?;
+        let scale = dataset.ground_scale(args.scale.cm_per_px, &images[0].1)?;
         let predictor = super::infer::at_ground_scale(args.inference.load(&model)?, args.scale.input_scale, scale)?;
         let bar = progress::bar(images.len(), "inferring");
         let outcome = predict_images(&predictor, &images, &pred_dir, None, &classes, &mut |_| {

@@ -8,7 +8,7 @@ use psvmark::model::infer::Predictor;
 use psvmark::model::weights::CheckpointInfo;
 use psvmark::model::predict_folder::predict_images;
 use psvmark::ground_scale::{GroundScale, ScaleSource, check_cm_per_px};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Args)]
@@ -47,7 +47,7 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let dataset = Dataset::open(&args.images)?;
     anyhow::ensure!(!dataset.images.is_empty(), "{}: no images (jpg or png) found", args.images.display());
     let images: Vec<(String, PathBuf)> = dataset.images.clone().into_iter().collect();
-    let scale = dataset_ground_scale(args.scale.cm_per_px, &dataset, &images[0].1)?;
+    let scale = dataset.ground_scale(args.scale.cm_per_px, &images[0].1)?;
     let predictor = at_ground_scale(loaded, args.scale.input_scale, scale)?;
     let classes = ClassTable::for_dataset(&args.images)?;
     let overlays = args.overlay.then(|| args.out.join("overlays"));
@@ -75,13 +75,6 @@ pub(super) fn at_ground_scale((predictor, info): (Predictor, CheckpointInfo), in
         eprintln!("ground scale: {scale}; the model runs at input scale {matching:.3} (it learnt {learnt:.3} cm per pixel at {model_scale})");
     }
     predictor.with_input_scale(matching)
-}
-
-/// The ground scale of a dataset's images: `--cm-per-px`, else its dataset.json's, else the
-/// estimate for its first image.
-pub(super) fn dataset_ground_scale(given: Option<f64>, dataset: &Dataset, first_image: &Path) -> anyhow::Result<GroundScale> {
-    let size = image::image_dimensions(first_image).map_err(|e| psvmark::Error::image(first_image, e))?;
-    Ok(GroundScale::resolve(given, dataset.settings.cm_per_px, size))
 }
 
 /// `--cm-per-px`: a ground scale a top view can have.

@@ -217,7 +217,7 @@ fn model_source(args: &LayoutArgs, images: &Path) -> anyhow::Result<(MaskSource,
     let dataset = Dataset::open(images)?;
     let items: Items = dataset.images.iter().map(|(stem, path)| (stem.clone(), Some(path.clone()))).collect();
     let Some((_, Some(first))) = items.first() else { anyhow::bail!("{}: no images (jpg or png) found", images.display()) };
-    let scale = super::infer::dataset_ground_scale(args.scale.cm_per_px, &dataset, first)?;
+    let scale = dataset.ground_scale(args.scale.cm_per_px, first)?;
     let predictor = super::infer::at_ground_scale(loaded, args.scale.input_scale, scale)?;
     Ok((MaskSource::Model(Box::new(predictor)), items))
 }

@@ -74,11 +74,7 @@ fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
 pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let config = ModelConfig::from_json_file(&args.config)?;
     check_trainable(&config).with_context(|| format!("{}", args.config.display()))?;
-    let classes = ClassTable::for_dataset(&args.data[0])?;
-    for other in &args.data[1..] {
-        let theirs = ClassTable::for_dataset(other)?;
-        anyhow::ensure!(theirs == classes, "{} has another class table than {}; a mix needs one", other.display(), args.data[0].display());
-    }
+    let classes = ClassTable::for_datasets(&args.data)?;
     let train_set = DatasetSamples::splits(&args.data, "train", &classes)?;
     let val_set = DatasetSamples::splits(&args.data, "val", &classes)?;
     // The ground scale it learns: the config's, else the starting checkpoint's or the resumed

@@ -17,7 +17,7 @@ use crate::formats::image_file::{MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE};
 use serde::{Deserialize, Serialize};
 use serde_json::{Map, Value};
 use std::collections::HashSet;
-use crate::dataset_file::DatasetFile;
+use crate::dataset_file::{DatasetFile, without_parent_steps};
 use std::path::{Component, Path, PathBuf};
 
 pub const LABEL_FORMAT: &str = "psvmark.labels";
@@ -243,21 +243,10 @@ impl LabelFile {
         write_atomic(path, text.as_bytes())
     }
 
-    /// The image this label belongs to, resolved against the label file's folder.
     /// The image this file labels: `image` taken from the label file's folder, with each
     /// `folder/..` step removed (`labels/../images/a.jpg` is `images/a.jpg`).
     pub fn image_path(&self, label_path: &Path) -> PathBuf {
-        let joined = label_path.parent().unwrap_or(Path::new(".")).join(&self.image);
-        let mut path = PathBuf::new();
-        for part in joined.components() {
-            match part {
-                Component::ParentDir if matches!(path.components().next_back(), Some(Component::Normal(_))) => {
-                    path.pop();
-                }
-                other => path.push(other),
-            }
-        }
-        path
+        without_parent_steps(&label_path.parent().unwrap_or(Path::new(".")).join(&self.image))
     }
 
     /// `image_path`, only where it stays inside the dataset: the folder above the label

@@ -19,7 +19,7 @@
 
 use crate::error::{Error, Result};
 use crate::geometry::polygon::Point;
-use crate::geometry::vector::{dot, unit};
+use crate::geometry::vector::{dot, line_angle_deg, sub, unit};
 use crate::layout::marking_points::{MarkingPoint, PointShape, SlotKind};
 use crate::layout::slots::Slot;
 use crate::layout::{LayoutOptions, SceneLayout};
@@ -218,7 +218,7 @@ impl Ps2Labels {
                 let [p, q] = slot.marks.map(|k| &marking_points[k]);
                 let direction = unit([p.direction[0] + q.direction[0], p.direction[1] + q.direction[1]]);
                 let entrance_cm = (q.position[0] - p.position[0]).hypot(q.position[1] - p.position[1]) * cm_per_px;
-                let angle = dot(unit([q.position[0] - p.position[0], q.position[1] - p.position[1]]), direction).abs().min(1.0).acos().to_degrees();
+                let angle = line_angle_deg(sub(q.position, p.position), direction);
                 let kind = slot.kind.unwrap_or(SlotKind::of_shape(entrance_cm, angle));
                 let depth = if kind == SlotKind::Parallel { options.default_depth_cm.1 } else { options.default_depth_cm.0 } / cm_per_px;
                 let along = |from: Point| [from[0] + direction[0] * depth, from[1] + direction[1] * depth];

@@ -31,6 +31,11 @@ pub fn unit(a: Point) -> Point {
     [a[0] / n, a[1] / n]
 }
 
+/// The angle between the lines along `a` and `b`, 0..=90 degrees (either may be unnormalised).
+pub fn line_angle_deg(a: Point, b: Point) -> f64 {
+    dot(unit(a), unit(b)).abs().min(1.0).acos().to_degrees()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -43,5 +48,7 @@ mod tests {
         assert_eq!(add_scaled([1.0, 1.0], [0.0, 1.0], 2.0), [1.0, 3.0]);
         assert_eq!((norm([3.0, 4.0]), unit([3.0, 4.0])), (5.0, [0.6, 0.8]));
         assert_eq!(unit([0.0, 0.0]), [0.0, 0.0]);
+        assert!((line_angle_deg([2.0, 0.0], [-1.0, 1.0]) - 45.0).abs() < 1e-9, "lines, not directions");
+        assert_eq!(line_angle_deg([0.0, 3.0], [1.0, 0.0]), 90.0);
     }
 }

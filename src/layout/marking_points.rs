@@ -7,7 +7,7 @@
 
 use super::segments::Segment;
 use crate::geometry::polygon::Point;
-use crate::geometry::vector::{add_scaled, cross, dot, norm, sub, unit};
+use crate::geometry::vector::{add_scaled, cross, dot, line_angle_deg, norm, sub, unit};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PointShape {
@@ -229,7 +229,7 @@ fn slot_of(points: &[MarkingPoint], i: usize, j: usize, options: &PairOptions) -
     let entrance = sub(q.position, p.position);
     let length = norm(entrance);
     // The angle between the entrance line and the separators, 0..=90.
-    let angle = dot(unit(entrance), direction).abs().min(1.0).acos().to_degrees();
+    let angle = line_angle_deg(entrance, direction);
     let within = |v: f64, (low, high): (f64, f64)| (low..=high).contains(&v);
     let kind = if angle >= 90.0 - options.square_tolerance_deg {
         if within(length, options.perpendicular_width) {
@@ -294,8 +294,7 @@ impl PointSlot {
 
     /// The angle between the entrance line and the separators, 0..=90 degrees.
     pub fn angle_deg(&self, points: &[MarkingPoint]) -> f64 {
-        let entrance = unit(sub(points[self.points[1]].position, points[self.points[0]].position));
-        dot(entrance, self.direction).abs().min(1.0).acos().to_degrees()
+        line_angle_deg(sub(points[self.points[1]].position, points[self.points[0]].position), self.direction)
     }
 }
 

@@ -3,6 +3,7 @@
 //! segments are merged (step 3: "partition and merge similar lines").
 
 use crate::geometry::polygon::{Point, principal_axis};
+use crate::geometry::vector::line_angle_deg;
 use image::GrayImage;
 use imageproc::hough::{LineDetectionOptions, PolarLine, detect_lines};
 
@@ -37,8 +38,7 @@ impl Segment {
 
     /// The angle between the two segments' lines, 0..=90 degrees.
     pub fn angle_to(&self, other: &Segment) -> f64 {
-        let (d, e) = (self.direction(), other.direction());
-        (d[0] * e[0] + d[1] * e[1]).abs().min(1.0).acos().to_degrees()
+        line_angle_deg(self.direction(), other.direction())
     }
 }
 

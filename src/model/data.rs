@@ -10,7 +10,6 @@ use super::train::SampleSource;
 use crate::classes::ClassTable;
 use crate::dataset::Dataset;
 use crate::formats::image_file::read_rgb;
-use crate::ground_scale::GroundScale;
 use crate::formats::label_file::LabelFile;
 use crate::formats::mask_png::read_mask;
 use anyhow::{Context, ensure};
@@ -40,7 +39,10 @@ impl DatasetSamples {
     /// The labelled images of `stems` (images without mask or label file are an error).
     pub fn new(dataset: &Dataset, stems: &[String], classes: &ClassTable) -> anyhow::Result<Self> {
         let mut items = Vec::with_capacity(stems.len());
-        let cm_per_px = dataset_ground_scale(dataset, stems)?.cm_per_px;
+        let cm_per_px = match stems.first().and_then(|stem| dataset.images.get(stem)) {
+            Some(first) => dataset.ground_scale(None, first)?.cm_per_px,
+            None => crate::ground_scale::PSV_CM_PER_PX,
+        };
         for stem in stems {
             let image = dataset.images.get(stem).with_context(|| format!("{}: split names `{stem}`, which has no image", dataset.root.display()))?;
             let (mask, label) = (dataset.mask_path(stem), dataset.label_path(stem));
@@ -82,15 +84,6 @@ impl DatasetSamples {
     pub fn first_ground_scale(&self) -> Option<f64> {
         self.items.first().map(|sample| sample.cm_per_px)
     }
-}
-
-/// The ground scale of `dataset`: its dataset.json's, else estimated from the first of `stems`.
-fn dataset_ground_scale(dataset: &Dataset, stems: &[String]) -> anyhow::Result<GroundScale> {
-    let size = match stems.first().and_then(|stem| dataset.images.get(stem)) {
-        Some(image) => image::image_dimensions(image).map_err(|e| crate::Error::image(image, e))?,
-        None => (1000, 1000),
-    };
-    Ok(GroundScale::resolve(None, dataset.settings.cm_per_px, size))
 }
 
 impl SampleSource for DatasetSamples {
