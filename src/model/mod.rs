@@ -7,6 +7,7 @@ pub mod backend;
 pub mod cache;
 pub mod config;
 pub mod data;
+pub mod finetune;
 pub mod infer;
 pub mod loss;
 pub mod network;
