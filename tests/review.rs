@@ -27,7 +27,7 @@ fn click_label(h: &mut egui_kittest::Harness<'_, psvmark::app::PsvApp>, label: &
 fn fake_prediction(root: &std::path::Path, stem: &str) {
     let model = default_model_path();
     let mut cache = PredictionCache::open(root, "default", &model, RunSettings::psv(FlipAveraging::Mirror)).unwrap();
-    cache.store(stem, &read_mask(&root.join(format!("masks/{stem}.png"))).unwrap()).unwrap();
+    cache.store(stem, &read_mask(&root.join(format!("masks/{stem}.png"))).unwrap(), None).unwrap();
 }
 
 fn default_cache(root: &std::path::Path, flips: FlipAveraging) -> PredictionCache {

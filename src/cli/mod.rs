@@ -10,6 +10,7 @@ mod bench_stitch;
 mod calibrate;
 mod convert;
 mod eval;
+mod finetune;
 mod infer;
 mod inference;
 mod layout;
@@ -53,6 +54,8 @@ enum Command {
     Layout(layout::LayoutArgs),
     /// Fit one logit offset per class that corrects the class-weighted cost's bias (by mIoU on a labelled split) into a checkpoint
     Calibrate(calibrate::CalibrateArgs),
+    /// Fine-tune a model on a dataset's accepted and done labels, calibrate it, and write it (the labeling loop, headless)
+    Finetune(finetune::FinetuneArgs),
     /// Double a checkpoint's channels without changing its outputs, to train a bigger model from a smaller one (use with train --init)
     Widen(widen::WidenArgs),
     /// Average the weights of checkpoints of one run (stochastic weight averaging), then calibrate the mean
@@ -93,6 +96,7 @@ pub fn run() -> ExitCode {
         Command::Eval(args) => eval::run(args),
         Command::Layout(args) => layout::run(args),
         Command::Calibrate(args) => calibrate::run(args),
+        Command::Finetune(args) => finetune::run(args),
         Command::Widen(args) => widen::run(args),
         Command::Average(args) => average::run(args),
         Command::Precision(args) => precision::run(args),

@@ -7,10 +7,12 @@
 //! FNV-1a hash) of the checkpoint, the flip averaging and the scale unless it is 1 cm per
 //! pixel (e.g. `a5f3c0-…e1 mirror`, `a5f3c0-…e1 mirror 1.6667cm`). Masks without an entry
 //! (written by `infer`, or by an older model) are never trusted, never deleted:
-//! they are overwritten when the model runs on that image again.
+//! they are overwritten when the model runs on that image again. The stamp file also keeps
+//! each prediction's uncertainty score (see `uncertainty.rs`), fresh with its mask.
 
 use super::infer::{Predictor, RunSettings};
-use super::predict_folder::{BatchOutcome, predict_image};
+use super::predict_folder::BatchOutcome;
+use anyhow::Context;
 use crate::atomic::{create_dir, write_atomic};
 use crate::dataset::{MaskFolder, MaskKind};
 use crate::error::{Error, Result};
@@ -29,6 +31,9 @@ const STAMP_FILE: &str = ".psvmark-cache.json";
 struct Stamps {
     /// Stem -> stamp (model fingerprint and flip averaging) of what wrote its mask.
     masks: BTreeMap<String, String>,
+    /// Stem -> how unsure the model that wrote its mask was of it.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    uncertainty: BTreeMap<String, f64>,
 }
 
 #[derive(Debug, Clone)]
@@ -80,11 +85,26 @@ impl PredictionCache {
         self.is_fresh(stem).then(|| read_mask(&self.mask_path(stem)))
     }
 
-    /// Writes `mask` as the prediction of `stem` (atomically), then records it as fresh.
-    pub fn store(&mut self, stem: &str, mask: &GrayImage) -> Result<()> {
+    /// The uncertainty score of `stem`'s fresh prediction, when it was recorded.
+    pub fn uncertainty(&self, stem: &str) -> Option<f64> {
+        self.is_fresh(stem).then(|| self.stamps.uncertainty.get(stem).copied()).flatten()
+    }
+
+    /// The uncertainty of every fresh prediction that has one, by stem.
+    pub fn uncertainties(&self) -> BTreeMap<String, f64> {
+        self.stamps.uncertainty.iter().filter(|(stem, _)| self.is_fresh(stem)).map(|(stem, score)| (stem.clone(), *score)).collect()
+    }
+
+    /// Writes `mask` as the prediction of `stem` (atomically), then records it as fresh,
+    /// with its uncertainty score when there is one.
+    pub fn store(&mut self, stem: &str, mask: &GrayImage, uncertainty: Option<f64>) -> Result<()> {
         create_dir(&self.dir)?;
         write_mask(&self.mask_path(stem), mask)?;
         self.stamps.masks.insert(stem.to_string(), self.stamp.clone());
+        match uncertainty {
+            Some(score) => self.stamps.uncertainty.insert(stem.to_string(), score),
+            None => self.stamps.uncertainty.remove(stem),
+        };
         let text = serde_json::to_string_pretty(&self.stamps).expect("stamps always serialize");
         write_atomic(&self.dir.join(STAMP_FILE), text.as_bytes())
     }
@@ -111,7 +131,8 @@ impl PredictionCache {
             if !reused
                 && let Some(image) = outcome.read_image(path)
             {
-                self.store(stem, &predict_image(predictor, path, &image)?)?;
+                let (mask, uncertainty) = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+                self.store(stem, &mask, Some(uncertainty))?;
                 outcome.written += 1;
             }
             if !on_image(stem, reused) {
@@ -136,8 +157,10 @@ mod tests {
         assert_eq!(cache.dir, dir.path().join("predictions/m"));
         assert!(cache.load("a").is_none());
         let mask = GrayImage::from_raw(2, 1, vec![0, 3]).unwrap();
-        cache.store("a", &mask).unwrap();
+        cache.store("a", &mask, Some(0.25)).unwrap();
         assert_eq!(cache.load("a").unwrap().unwrap(), mask);
+        assert_eq!((cache.uncertainty("a"), cache.uncertainty("b")), (Some(0.25), None));
+        assert_eq!(cache.uncertainties().len(), 1);
         // A mask that `infer` wrote is not trusted.
         write_mask(&cache.mask_path("b"), &mask).unwrap();
         assert!(!cache.is_fresh("b"));
@@ -162,6 +185,7 @@ mod tests {
         std::fs::write(&model, b"weights v2").unwrap();
         let changed = reopen(FlipAveraging::Mirror);
         assert!(!changed.is_fresh("a"));
+        assert_eq!(changed.uncertainty("a"), None, "a stale prediction's score is stale too");
         assert!(changed.mask_path("a").is_file());
         assert_eq!(MaskFolder::open(&changed.dir).unwrap().files.len(), 2, "the stamp file is not a mask");
     }

@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::{
     config::ModelConfig,
     network::{Outputs, SegmentationNet, StageDone},
+    uncertainty::uncertainty,
     weights::{CheckpointInfo, load_checkpoint},
 };
 
@@ -211,6 +212,13 @@ impl RunSettings {
 }
 
 /// `x` flipped along height and/or width (its own inverse).
+/// The mean of the views' logits.
+fn average(views: Vec<Tensor<4>>) -> Tensor<4> {
+    let count = views.len();
+    let sum = views.into_iter().reduce(|a, b| a + b).expect("at least the image itself");
+    if count > 1 { sum.mul_scalar(1.0 / count as f32) } else { sum }
+}
+
 fn flipped(x: Tensor<4>, (vertical, horizontal): (bool, bool)) -> Tensor<4> {
     let x = if vertical { x.flip([2]) } else { x };
     if horizontal { x.flip([3]) } else { x }
@@ -316,6 +324,12 @@ impl Predictor {
 
     /// Flip-averaged logits at the network input size.
     fn network_size_logits(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
+        Ok(average(self.view_logits(image, stage_done)?))
+    }
+
+    /// The logits of the image and of each flipped copy (flipped back), at the network
+    /// input size.
+    fn view_logits(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Vec<Tensor<4>>> {
         let (width, height) = image.dimensions();
         ensure!(
             width > 0 && height > 0,
@@ -325,15 +339,31 @@ impl Predictor {
         stage_done("resize input");
         let input = images_to_tensor(&[resized], &self.device);
         stage_done("to tensor");
-        let extra = self.flip_averaging.extra_flips();
-        let mut logits = self.network_logits(input.clone(), stage_done);
-        for &flip in extra {
-            logits = logits + flipped(self.network_logits(flipped(input.clone(), flip), stage_done), flip);
+        let mut views = vec![self.network_logits(input.clone(), stage_done)];
+        for &flip in self.flip_averaging.extra_flips() {
+            views.push(flipped(self.network_logits(flipped(input.clone(), flip), stage_done), flip));
         }
-        if !extra.is_empty() {
-            logits = logits.mul_scalar(1.0 / (1 + extra.len()) as f32);
+        Ok(views)
+    }
+
+    /// The index mask of network-size logits at `width` x `height`.
+    fn mask_at(&self, logits: Tensor<4>, width: u32, height: u32) -> GrayImage {
+        if self.resize_in_argmax {
+            argmax_resized(logits, width, height)
+        } else {
+            argmax_masks(resize_bilinear(logits, [height as usize, width as usize])).remove(0)
         }
-        Ok(logits)
+    }
+
+    /// [`Self::predict`] and how unsure the model is of it ([`uncertainty`]), from the
+    /// same network passes.
+    pub fn predict_with_uncertainty(&self, image: &RgbImage) -> anyhow::Result<(GrayImage, f64)> {
+        let views = self.view_logits(image, &mut |_| {})?;
+        let averaged = average(views.clone());
+        let values = |logits: Tensor<4>| logits.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32");
+        let view_values: Vec<Vec<f32>> = views.into_iter().map(values).collect();
+        let score = uncertainty(&values(averaged.clone()), &view_values, self.config.num_classes);
+        Ok((self.mask_at(averaged, image.width(), image.height()), score))
     }
 
     /// Index mask (class per pixel) of the image's own size.
@@ -343,11 +373,7 @@ impl Predictor {
 
     /// [`Self::predict`], calling `stage_done` after each stage (the last is `argmax`).
     pub fn predict_in_stages(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<GrayImage> {
-        let mask = if self.resize_in_argmax {
-            argmax_resized(self.network_size_logits(image, stage_done)?, image.width(), image.height())
-        } else {
-            argmax_masks(self.predict_logits_in_stages(image, stage_done)?).remove(0)
-        };
+        let mask = self.mask_at(self.network_size_logits(image, stage_done)?, image.width(), image.height());
         stage_done("argmax");
         Ok(mask)
     }

@@ -15,5 +15,6 @@ pub mod precision;
 pub mod predict_folder;
 pub mod tensor_file;
 pub mod train;
+pub mod uncertainty;
 pub mod weights;
 pub mod widen;

@@ -100,7 +100,7 @@ mod tests {
         let images = images_with_a_broken_one(dir.path());
         let device = Device::flex();
         let config = ModelConfig { width: None, channels: Some([2, 2, 2, 2, 2]), input_scale: 1.0, ..Default::default() };
-        let predictor = Predictor::new(SegmentationNet::new(&config, &device), config, device);
+        let predictor = Predictor::new(SegmentationNet::new(&config, &device), config.clone(), device.clone());
 
         let out = dir.path().join("pred");
         let mut seen = Vec::new();
@@ -122,5 +122,10 @@ mod tests {
         let outcome = cache.predict_missing(&predictor, &images, &mut |_, _| true).unwrap();
         assert_eq!((outcome.written, outcome.skipped.len()), (2, 1));
         assert!(cache.is_fresh("a") && cache.is_fresh("c") && !cache.is_fresh("broken"));
+        assert!(cache.uncertainty("a").is_some_and(|score| (0.0..=1.0).contains(&score)), "the cache keeps each prediction's uncertainty");
+        // The mask that comes with the score is the plain prediction, with flips too.
+        let image = read_rgb(&images[0].1).unwrap();
+        let mirrored = Predictor::new(SegmentationNet::new(&config, &device), config.clone(), device.clone()).with_flip_averaging(FlipAveraging::AllFlips);
+        assert_eq!(mirrored.predict_with_uncertainty(&image).unwrap().0, mirrored.predict(&image).unwrap());
     }
 }

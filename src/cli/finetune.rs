@@ -1,0 +1,105 @@
+use super::progress;
+use clap::Args;
+use psvmark::assets::default_model_path;
+use psvmark::model::backend::Backend;
+use psvmark::model::finetune::{FinetuneEvent, FinetuneRequest, FinetuneSettings, can_resume, finetune, next_model_path, run_dir};
+use psvmark::model::train::TrainEvent;
+use psvmark::report::percent;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+#[derive(Args)]
+pub struct FinetuneArgs {
+    /// Dataset folder; its accepted and done labels train (never the test split)
+    #[arg(long)]
+    data: PathBuf,
+    /// Model to start from; default: the bundled model
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// Checkpoint to write; default: <data>/models/<dataset>-<n>.safetensors with the next free n
+    #[arg(long)]
+    out: Option<PathBuf>,
+    #[arg(long, default_value_t = FinetuneSettings::default().epochs)]
+    epochs: usize,
+    #[arg(long, default_value_t = FinetuneSettings::default().batch_size)]
+    batch: usize,
+    /// Adam learning rate at the start (cosine down to a tenth of it)
+    #[arg(long, default_value_t = FinetuneSettings::default().learning_rate)]
+    lr: f64,
+    /// Random training crop, in pixels
+    #[arg(long, default_value_t = FinetuneSettings::default().crop)]
+    crop: u32,
+    /// Share of the finished images held back to validate when there is no val split
+    #[arg(long, default_value_t = FinetuneSettings::default().val_share)]
+    val_share: f64,
+    /// Skip the calibration of the logit offsets on the validation images
+    #[arg(long)]
+    no_calibrate: bool,
+    #[arg(long, default_value_t = FinetuneSettings::default().seed)]
+    seed: u64,
+    /// Start afresh even when an interrupted run of --out could go on
+    #[arg(long)]
+    restart: bool,
+    #[arg(long, default_value = "flex")]
+    backend: Backend,
+}
+
+pub fn run(args: FinetuneArgs) -> anyhow::Result<ExitCode> {
+    let out = args.out.clone().unwrap_or_else(|| next_model_path(&args.data));
+    anyhow::ensure!(!out.is_dir(), "{}: is a folder; --out names the checkpoint file to write", out.display());
+    let settings = FinetuneSettings {
+        epochs: args.epochs,
+        batch_size: args.batch,
+        learning_rate: args.lr,
+        crop: args.crop,
+        val_share: args.val_share,
+        calibrate: !args.no_calibrate,
+        seed: args.seed,
+    };
+    let resume = !args.restart && can_resume(&out);
+    if resume {
+        println!("going on with the interrupted run in {} (--restart starts afresh)", run_dir(&out).display());
+    }
+    let request = FinetuneRequest {
+        root: args.data.clone(),
+        base_model: args.model.clone().unwrap_or_else(default_model_path),
+        out,
+        settings,
+        backend: args.backend,
+        resume,
+        cancel: None,
+    };
+    let bar = progress::bar(0, "epoch");
+    let outcome = finetune(&request, &mut |event| match event {
+        FinetuneEvent::Started { set, .. } => bar.suspend(|| {
+            let validation = if set.val_from_split { "the val split" } else { "held back" };
+            println!("fine-tuning on {} finished images, validating on {} ({validation})", set.train.len(), set.val.len());
+        }),
+        FinetuneEvent::Train(TrainEvent::Step { epoch, step, steps_per_epoch, loss, images_per_sec }) => {
+            bar.set_length(steps_per_epoch as u64);
+            bar.set_position(step as u64);
+            bar.set_message(format!("epoch {epoch} loss {loss:.4} {images_per_sec:.1} img/s"));
+        }
+        FinetuneEvent::Train(TrainEvent::Validated { epoch, miou, .. }) => bar.suspend(|| println!("epoch {epoch}: val mIoU {} %", percent(miou))),
+        FinetuneEvent::Train(TrainEvent::Checkpoint { .. }) => {}
+        FinetuneEvent::Calibrating { done, total } => {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            bar.set_message("calibrating");
+        }
+    })?;
+    bar.finish_and_clear();
+    if let Some((before, after)) = outcome.calibration {
+        println!("calibrated on the validation images: mIoU {} % -> {} %", percent(before), percent(after));
+    }
+    let model = outcome.model.expect("a fine-tune without a cancel flag finishes");
+    println!(
+        "wrote {} ({} epochs, best val mIoU {} % at epoch {}, {:.0} s)",
+        model.display(),
+        outcome.training.epochs_completed,
+        percent(outcome.training.best_miou),
+        outcome.training.best_epoch.map_or("–".into(), |e| e.to_string()),
+        outcome.seconds
+    );
+    Ok(ExitCode::SUCCESS)
+}
