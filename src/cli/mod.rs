@@ -2,6 +2,7 @@
 //! in its own file and only calls library functions.
 
 mod ablate;
+mod agreement;
 mod app;
 mod average;
 mod bench;
@@ -40,6 +41,8 @@ enum Command {
     App(app::AppArgs),
     /// Score predictions against labels: mIoU, pixel accuracy, confusion matrix (JSON, CSV, Markdown, HTML)
     Report(report::ReportArgs),
+    /// Agreement between two labelers of the same images: per-image and per-class IoU, most disagreement first (all report formats)
+    Agreement(agreement::AgreementArgs),
     /// Write a synthetic PSV dataset (images, polygon labels, masks, 6:1:3 splits)
     Synth(synth::SynthArgs),
     /// Convert labels between psvmark, LabelMe, index masks and COCO
@@ -89,6 +92,7 @@ pub fn run() -> ExitCode {
     finish(match command {
         Command::App(args) => app::run(args),
         Command::Report(args) => report::run(args),
+        Command::Agreement(args) => agreement::run(args),
         Command::Synth(args) => synth::run(args),
         Command::Convert(args) => convert::run(args),
         Command::Train(args) => train::run(args),

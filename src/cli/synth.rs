@@ -5,6 +5,7 @@ use psvmark::ClassTable;
 use psvmark::rig::Rig;
 use psvmark::synth::SceneRenderer;
 use psvmark::synth::dataset::write_dataset_with;
+use psvmark::synth::style::SynthStyle;
 use psvmark::synth::through_rig::RigRenderer;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -27,6 +28,9 @@ pub struct SynthArgs {
     /// stitcher (slower, artefacts from geometry); without a path, the bundled virtual rig
     #[arg(long, value_name = "RIG", num_args = 0..=1)]
     rig: Option<Option<PathBuf>>,
+    /// The look of the scenes: day (the generator's own), or night (dark, noisy, lamp-lit)
+    #[arg(long, value_enum, default_value_t)]
+    style: SynthStyle,
 }
 
 pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
@@ -41,7 +45,7 @@ pub fn run(args: SynthArgs) -> anyhow::Result<ExitCode> {
         }
     };
     let bar = progress::bar(args.count, "rendering");
-    write_dataset_with(&args.out, args.count, args.seed, &renderer, &classes, &|| bar.inc(1))?;
+    write_dataset_with(&args.out, args.count, args.seed, &renderer, args.style, &classes, &|| bar.inc(1))?;
     bar.finish_and_clear();
     let through = if args.rig.is_some() { " through the rig" } else { "" };
     println!("wrote {} scenes ({}x{}){through} to {}", args.count, args.size, args.size, args.out.display());

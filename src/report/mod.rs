@@ -4,6 +4,7 @@
 //! Images are scored in parallel and streamed: only one confusion matrix and one
 //! small row per image are kept, never the masks.
 
+pub mod agreement;
 mod csv;
 mod html;
 mod markdown;

@@ -2,6 +2,7 @@
 //! `images/<stem>.jpg`, `labels/<stem>.json`, `masks/<stem>.png`, `splits/` 6:1:3.
 
 use super::SceneRenderer;
+use super::style::SynthStyle;
 use crate::rng::mix64;
 use crate::atomic::create_dir;
 use crate::classes::ClassTable;
@@ -47,17 +48,18 @@ fn render_with_slots(renderer: &SceneRenderer, seed: u64, index: usize, classes:
 
 /// A dataset of flat scenes.
 pub fn write_dataset(out: &Path, count: usize, seed: u64, size: u32, classes: &ClassTable, on_image: &(dyn Fn() + Sync)) -> Result<()> {
-    write_dataset_with(out, count, seed, &SceneRenderer::Flat { size }, classes, on_image)
+    write_dataset_with(out, count, seed, &SceneRenderer::Flat { size }, SynthStyle::Day, classes, on_image)
 }
 
 /// A dataset of scenes from `renderer` (flat, or through a rig whose stitch table and rays
-/// are built once for all scenes).
-pub fn write_dataset_with(out: &Path, count: usize, seed: u64, renderer: &SceneRenderer, classes: &ClassTable, on_image: &(dyn Fn() + Sync)) -> Result<()> {
+/// are built once for all scenes) in `style`.
+pub fn write_dataset_with(out: &Path, count: usize, seed: u64, renderer: &SceneRenderer, style: SynthStyle, classes: &ClassTable, on_image: &(dyn Fn() + Sync)) -> Result<()> {
     for sub in ["images", "labels", "masks", SLOTS_DIR] {
         create_dir(&out.join(sub))?;
     }
     (0..count).into_par_iter().try_for_each(|index| {
-        let (image, labels, slots) = render_with_slots(renderer, seed, index, classes);
+        let (mut image, labels, slots) = render_with_slots(renderer, seed, index, classes);
+        style.apply(&mut image, scene_seed(seed, index) ^ 0x5747_4c45);
         let stem = stem(index);
         slots.save(&out.join(SLOTS_DIR).join(format!("{stem}.json")))?;
         write_rgb(&out.join("images").join(format!("{stem}.jpg")), &image)?;

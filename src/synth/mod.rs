@@ -9,6 +9,7 @@
 //! Labels are the marking polygons themselves, so they are exact by construction.
 
 pub mod dataset;
+pub mod style;
 pub mod through_rig;
 mod camera;
 mod canvas;
