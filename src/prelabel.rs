@@ -279,6 +279,16 @@ pub fn click_savings(reference: &LabelFile, machine: &[Region]) -> ClickCount {
     }
 }
 
+/// [`click_savings`] of pre-labeling `image` with `prediction` (an index mask) the way the
+/// app does, against the finished `labels`.
+pub fn prelabel_clicks(labels: &LabelFile, prediction: &GrayImage, image: &image::RgbImage, classes: &ClassTable) -> ClickCount {
+    let ego_car = ego_car_mask(image.width(), image.height(), image.pixels().map(|p| p.0));
+    let polygons = prelabel_polygons(prediction, &ego_car, classes, &PrelabelOptions::default());
+    let mut machine = LabelFile::new(&labels.image, labels.width, labels.height);
+    add_prelabels(&mut machine, &polygons, classes, "model:measure");
+    click_savings(labels, &machine.regions)
+}
+
 /// IoU of two sorted pixel-index lists.
 fn iou(a: &[u32], b: &[u32]) -> f64 {
     let (mut i, mut j, mut both) = (0, 0, 0usize);

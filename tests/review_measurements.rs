@@ -16,7 +16,7 @@ use psvmark::formats::mask_png::read_mask;
 use psvmark::model::cache::PredictionCache;
 use psvmark::model::infer::{FlipAveraging, RunSettings};
 use psvmark::assets::default_model_path;
-use psvmark::prelabel::{ClickCount, PrelabelOptions, add_prelabels, click_savings, ego_car_mask, prelabel_polygons};
+use psvmark::prelabel::{ClickCount, prelabel_clicks};
 use std::time::Instant;
 
 #[test]
@@ -44,14 +44,6 @@ fn frame_times_while_the_model_runs_on_the_sample_set() {
     );
 }
 
-fn count_for(labels: &LabelFile, prediction: &image::GrayImage, image: &image::RgbImage, classes: &ClassTable) -> ClickCount {
-    let ego_car = ego_car_mask(image.width(), image.height(), image.pixels().map(|p| p.0));
-    let polygons = prelabel_polygons(prediction, &ego_car, classes, &PrelabelOptions::default());
-    let mut machine = LabelFile::new(&labels.image, labels.width, labels.height);
-    add_prelabels(&mut machine, &polygons, classes, "model:measure");
-    click_savings(labels, &machine.regions)
-}
-
 #[test]
 #[ignore = "a measurement; run with --ignored --nocapture"]
 fn clicks_saved_by_pre_labeling_on_the_sample_set() {
@@ -70,7 +62,7 @@ fn clicks_saved_by_pre_labeling_on_the_sample_set() {
         let image = image::open(root.join(format!("images/{stem}.jpg"))).unwrap().to_rgb8();
         let predicted = cache.load(&stem).unwrap().unwrap();
         let truth = read_mask(&root.join(format!("masks/{stem}.png"))).unwrap();
-        let counts = [count_for(&labels, &predicted, &image, &classes), count_for(&labels, &truth, &image, &classes)];
+        let counts = [prelabel_clicks(&labels, &predicted, &image, &classes), prelabel_clicks(&labels, &truth, &image, &classes)];
         println!(
             "{stem:<14} {:>8} | {:>14} {:>5} {:>7} {:>5} | {:>14} {:>5} {:>7} {:>5}",
             counts[0].from_scratch, counts[0].with_prelabel, counts[0].kept, counts[0].deleted, counts[0].drawn,

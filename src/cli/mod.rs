@@ -6,6 +6,7 @@ mod agreement;
 mod app;
 mod average;
 mod bench;
+mod bench_loop;
 mod bench_model;
 mod bench_stitch;
 mod calibrate;
@@ -73,6 +74,8 @@ enum Command {
     Ablate(ablate::AblateArgs),
     /// Benchmark the report pipeline and the rasterizer on synthetic data
     Bench(bench::BenchArgs),
+    /// Measure the labeling loop: a simulated labeler pre-labels, fixes and fine-tunes on a new domain; clicks and mIoU with and without fine-tuning
+    BenchLoop(bench_loop::BenchLoopArgs),
     /// Benchmark stitching the real four-camera rig against OpenCV in Python
     BenchStitch(bench_stitch::BenchStitchArgs),
     /// Benchmark a model: inference on one 1000x1000 image and a training step, per backend
@@ -108,6 +111,7 @@ pub fn run() -> ExitCode {
         Command::Stitch(args) => stitch::run(args),
         Command::Ablate(args) => ablate::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::BenchLoop(args) => bench_loop::run(args),
         Command::BenchStitch(args) => bench_stitch::run(args),
         Command::BenchModel(args) => bench_model::run(args),
     })

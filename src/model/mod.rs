@@ -9,6 +9,7 @@ pub mod config;
 pub mod data;
 pub mod finetune;
 pub mod infer;
+pub mod labeling_loop;
 pub mod loss;
 pub mod network;
 pub mod precision;
