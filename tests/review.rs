@@ -314,3 +314,61 @@ fn the_ground_scale_is_shown_set_in_dataset_json_and_runs_the_model_at_it() {
     h.get_by_label("1.000 cm/px, estimated: 10 m across the image");
     assert_eq!(h.state().run_settings().cm_per_px, 1.0);
 }
+
+/// Marks the labels of `stems` accepted on disk, as a reviewer would have.
+fn accept_on_disk(root: &std::path::Path, stems: &[&str]) {
+    for stem in stems {
+        let path = root.join(format!("labels/{stem}.json"));
+        let mut labels = psvmark::formats::label_file::LabelFile::load(&path, &ClassTable::default()).unwrap();
+        labels.review.status = ReviewStatus::Accepted;
+        labels.save(&path).unwrap();
+    }
+}
+
+#[test]
+fn fine_tune_on_the_finished_labels_see_progress_and_pre_label_with_the_new_model() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    accept_on_disk(root, &["synth_000000", "synth_000001", "synth_000002"]);
+    // The next image to label has none yet.
+    std::fs::remove_file(root.join("labels/synth_000003.json")).unwrap();
+    // Small settings, as the user would set them in the panel; they are read from the settings file.
+    let settings = tempfile::tempdir().unwrap();
+    let settings_path = settings.path().join("settings.json");
+    std::fs::write(&settings_path, r#"{"finetune": {"epochs": 1, "batch_size": 2, "crop": 128, "calibrate": true}}"#).unwrap();
+    let mut h = review_harness_with_settings(root, Some(settings_path.clone()));
+    click_label(&mut h, "Models");
+    h.get_by_label_contains("3 images done or accepted");
+    click_label(&mut h, "Fine-tune default on this dataset");
+    assert!(h.state().reviewer.finetune.as_ref().unwrap().is_running());
+    // Its progress shows while it trains; Cancel is there.
+    let start = std::time::Instant::now();
+    let mut saw_progress = false;
+    while h.state().reviewer.finetune.as_ref().unwrap().is_running() {
+        assert!(start.elapsed().as_secs() < 600, "the fine-tune did not finish");
+        saw_progress |= h.query_by_label_contains("epoch 1 / 1").is_some() || h.query_by_label_contains("calibrating").is_some();
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        h.step();
+    }
+    h.run_steps(3);
+    assert!(saw_progress, "the progress bar showed the epoch or the calibration");
+    let message = h.state().message.clone().unwrap_or_default();
+    let dataset = root.canonicalize().unwrap().file_name().unwrap().to_string_lossy().to_string();
+    let name = format!("{dataset}-1");
+    assert!(message.starts_with(&format!("fine-tuned {name} on 2 images")), "{message}");
+    // The new model is in the list, selected, with what it saw; the settings remember it.
+    let entry = h.state().reviewer.models.selected().unwrap().clone();
+    assert_eq!(entry.name, name);
+    assert!(entry.details().iter().any(|(key, value)| key == "finetune" && value.contains("labels_seen 2")), "{:?}", entry.details());
+    assert!(root.join(format!("models/{name}.safetensors")).is_file());
+    assert!(psvmark::app::settings::Settings::load(&settings_path).models.iter().any(|m| m.ends_with(format!("{name}.safetensors"))));
+    // Pre-label the next image with it.
+    h.state_mut().go_to_image(3);
+    h.run_steps(2);
+    click_label(&mut h, "Review");
+    click_label(&mut h, &format!("Pre-label with {name}"));
+    wait_for_job(&mut h);
+    assert!(h.state_mut().prediction(&name).is_some());
+    let labels = h.state().session.as_ref().unwrap().labels().unwrap().clone();
+    assert!(!labels.regions.is_empty() && labels.regions.iter().all(|r| r.source.as_deref() == Some(format!("model:{name}").as_str())), "{:?}", labels.regions.first());
+}

@@ -21,6 +21,8 @@ pub mod models;
 mod model_panel;
 mod numbers;
 mod dataset_panel;
+pub mod finetune_job;
+mod finetune_panel;
 mod compare_view;
 mod prediction_layer;
 pub mod review_actions;

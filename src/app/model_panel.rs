@@ -16,6 +16,8 @@ impl PsvApp {
             ui.separator();
             self.model_run_ui(ui);
             ui.separator();
+            self.finetune_ui(ui);
+            ui.separator();
             self.prediction_style_ui(ui);
             ui.separator();
             self.compare_choice_ui(ui);

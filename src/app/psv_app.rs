@@ -375,6 +375,7 @@ impl PsvApp {
             }
         }
         self.poll_job(&ctx, now);
+        self.poll_finetune(&ctx);
         egui::Panel::top("toolbar").show(ui, |ui| self.toolbar_ui(ui, now));
         egui::Panel::bottom("status_bar").show(ui, |ui| self.status_bar_ui(ui));
         if self.reviewer.numbers_tab != NumbersTab::Hidden {

@@ -2,6 +2,7 @@
 //! shown, the compare view, the numbers and their filters, and the review being
 //! written. Plain data plus caches; the review panels draw it.
 
+use super::finetune_job::FinetuneJob;
 use super::jobs::{Job, ScoreFilter};
 use super::models::ModelList;
 use crate::classes::NUM_CLASSES;
@@ -159,6 +160,8 @@ pub struct Reviewer {
     /// The ground scale being typed in the Models tab, applied with its button.
     pub scale_draft: Option<f64>,
     pub job: Option<Job>,
+    /// The fine-tune of the Models tab, running or the last one.
+    pub finetune: Option<FinetuneJob>,
     /// Stem the current job pre-labels when its prediction arrives.
     pub prelabel_when_done: Option<String>,
     pub style: LayerStyle,
@@ -192,6 +195,7 @@ impl Reviewer {
             flips,
             scale_draft: None,
             job: None,
+            finetune: None,
             prelabel_when_done: None,
             style: LayerStyle::default(),
             compare: Compare::default(),

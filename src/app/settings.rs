@@ -3,6 +3,7 @@
 
 use crate::atomic::{create_dir, write_atomic};
 use crate::classes::NUM_CLASSES;
+use crate::model::finetune::FinetuneSettings;
 use crate::model::infer::FlipAveraging;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -22,6 +23,8 @@ pub struct Settings {
     pub models: Vec<PathBuf>,
     /// The test-time flips the app's predictions use.
     pub flip_averaging: FlipAveraging,
+    /// How the Models tab fine-tunes.
+    pub finetune: FinetuneSettings,
 }
 
 impl Default for Settings {
@@ -35,6 +38,7 @@ impl Default for Settings {
             models: Vec::new(),
             // What `psvmark infer` and `eval` run by default.
             flip_averaging: FlipAveraging::Mirror,
+            finetune: FinetuneSettings::default(),
         }
     }
 }

@@ -148,6 +148,20 @@ pub fn can_resume(model: &Path) -> bool {
     resumed_config(&run_dir(model)).is_some() && !model.exists()
 }
 
+/// The checkpoints of `root`'s models folder whose fine-tune was interrupted and can go on.
+pub fn interrupted_runs(root: &Path) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(root.join(MODELS_DIR)) else { return Vec::new() };
+    let mut models: Vec<PathBuf> = entries
+        .flatten()
+        .map(|entry| entry.path())
+        .filter(|path| path.is_dir() && path.extension().is_some_and(|e| e == "run"))
+        .map(|run| run.with_extension("safetensors"))
+        .filter(|model| can_resume(model))
+        .collect();
+    models.sort();
+    models
+}
+
 /// One fine-tune: the dataset, the model it starts from, the checkpoint it writes.
 #[derive(Debug, Clone)]
 pub struct FinetuneRequest {
@@ -389,5 +403,6 @@ mod tests {
         assert!(!can_resume(&out), "a finished fine-tune is not resumed");
         std::fs::remove_file(&out).unwrap();
         assert!(can_resume(&out));
+        assert_eq!(interrupted_runs(&root), [out.clone()]);
     }
 }
