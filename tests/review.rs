@@ -75,7 +75,7 @@ fn run_the_default_model_overlay_error_view_table_review_and_export() {
     assert_eq!(report.images.len(), 3);
     let order = |h: &egui_kittest::Harness<'_, psvmark::app::PsvApp>| {
         let state = h.state();
-        state.reviewer.sort.apply(&state.reviewer.reports["default"].images).iter().map(|r| r.stem.clone()).collect::<Vec<_>>()
+        state.reviewer.sort.apply(&state.reviewer.reports["default"].images, &Default::default()).iter().map(|r| r.stem.clone()).collect::<Vec<_>>()
     };
     assert_eq!(order(&h)[0], "synth_000000", "the real prediction is the worst");
     click_label(&mut h, "mIoU ^");
@@ -338,6 +338,7 @@ fn fine_tune_on_the_finished_labels_see_progress_and_pre_label_with_the_new_mode
     std::fs::write(&settings_path, r#"{"finetune": {"epochs": 1, "batch_size": 2, "crop": 128, "calibrate": true}}"#).unwrap();
     let mut h = review_harness_with_settings(root, Some(settings_path.clone()));
     click_label(&mut h, "Models");
+    click_label(&mut h, "Fine-tune on this dataset");
     h.get_by_label_contains("3 images done or accepted");
     click_label(&mut h, "Fine-tune default on this dataset");
     assert!(h.state().reviewer.finetune.as_ref().unwrap().is_running());
@@ -371,4 +372,82 @@ fn fine_tune_on_the_finished_labels_see_progress_and_pre_label_with_the_new_mode
     assert!(h.state_mut().prediction(&name).is_some());
     let labels = h.state().session.as_ref().unwrap().labels().unwrap().clone();
     assert!(!labels.regions.is_empty() && labels.regions.iter().all(|r| r.source.as_deref() == Some(format!("model:{name}").as_str())), "{:?}", labels.regions.first());
+}
+
+#[test]
+fn sort_by_uncertainty_and_ctrl_enter_follows_it_after_running_the_model() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    let mut h = review_harness(root);
+    click_label(&mut h, "Models");
+    click_label(&mut h, "Run on all images");
+    wait_for_job(&mut h);
+    // Every fresh prediction has its score, shown in the list.
+    let scores = default_cache(root, FlipAveraging::Mirror).uncertainties();
+    assert_eq!(scores.len(), 10);
+    let (most, score) = scores.iter().max_by(|a, b| a.1.total_cmp(b.1)).map(|(s, v)| (s.clone(), *v)).unwrap();
+    h.get_by_label_contains(&format!("{most}  ("));
+    assert!(h.query_by_label_contains(&format!("u {score:.2}")).is_some());
+    h.get_by_label("order").click();
+    h.run_steps(2);
+    h.get_by_label("most uncertain first").click();
+    h.run_steps(2);
+    let order: Vec<String> = {
+        let state = h.state_mut();
+        let order = state.image_order();
+        let session = state.session.as_ref().unwrap();
+        order.iter().map(|&i| session.entries[i].stem.clone()).collect()
+    };
+    assert_eq!(order[0], most);
+    assert!(order.windows(2).all(|pair| scores[&pair[0]] >= scores[&pair[1]]), "{order:?}");
+    // Ctrl+Enter marks the image done and goes to the next most uncertain one.
+    h.state_mut().open_stem(&order[0]);
+    h.run_steps(2);
+    key_with(&mut h, Modifiers::COMMAND, Key::Enter);
+    assert_eq!(h.state().session.as_ref().unwrap().entry().stem, order[1]);
+    assert!(saved(root, &order[0]).done);
+    // The per-image table has the column and sorts by it, most uncertain first.
+    click_label(&mut h, "Per-image table");
+    click_label(&mut h, "uncertainty");
+    assert_eq!(h.state().reviewer.sort, psvmark::app::reviewer::Sort { column: psvmark::app::reviewer::Column::Uncertainty, ascending: false });
+}
+
+#[test]
+fn a_second_labelers_folder_gives_per_image_agreement_and_their_disagreement_in_the_error_view() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    // The second labeler left out one region of synth_000004 and never labelled synth_000009.
+    let second = tempfile::tempdir().unwrap();
+    for entry in std::fs::read_dir(root.join("labels")).unwrap() {
+        let path = entry.unwrap().path();
+        let stem = path.file_stem().unwrap().to_string_lossy().to_string();
+        if stem == "synth_000009" {
+            continue;
+        }
+        let mut labels = psvmark::formats::label_file::LabelFile::load(&path, &ClassTable::default()).unwrap();
+        if stem == "synth_000004" {
+            labels.regions.remove(0);
+        }
+        labels.save(&second.path().join(path.file_name().unwrap())).unwrap();
+    }
+    let mut h = review_harness(root);
+    h.state_mut().open_second_labels(second.path());
+    h.run_steps(2);
+    click_label(&mut h, "Models");
+    h.get_by_label_contains("agreement with the second labeler");
+    click_label(&mut h, "Error view: where they disagree");
+    assert!(h.state().reviewer.style.error_view);
+    click_label(&mut h, "Agreement table");
+    let summary = h.state().reviewer.compare.agreement.clone().unwrap().map(|r| (r.summary.images, r.skipped.len()));
+    assert_eq!(summary, Ok((9, 1)));
+    h.get_by_label_contains("9 images labelled by both");
+    h.get_by_label_contains("1 labelled by only one");
+    let report = h.state().reviewer.compare.agreement.clone().unwrap().unwrap();
+    assert_eq!(report.images[0].stem, "synth_000004", "most disagreement first");
+    assert!(report.images[0].miou.unwrap() < 1.0 && report.images[1..].iter().all(|row| row.miou == Some(1.0)));
+    // Opening it from the table shows where they disagree.
+    click_label(&mut h, "synth_000004");
+    assert_eq!(h.state().session.as_ref().unwrap().entry().stem, "synth_000004");
+    h.run_steps(2);
+    assert!(h.state().reviewer.has_layer("error-view"));
 }

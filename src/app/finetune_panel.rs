@@ -14,8 +14,16 @@ use egui_plot::{Line, Plot, PlotPoints, Points};
 use std::path::PathBuf;
 
 impl PsvApp {
+    /// Folded away until it is opened or a fine-tune runs, so the tab stays short.
     pub(super) fn finetune_ui(&mut self, ui: &mut Ui) {
-        ui.label(RichText::new("Fine-tune on this dataset").strong());
+        let running = self.reviewer.finetune.as_ref().is_some_and(FinetuneJob::is_running);
+        egui::CollapsingHeader::new(RichText::new("Fine-tune on this dataset").strong())
+            .id_salt("finetune_section")
+            .open(running.then_some(true))
+            .show(ui, |ui| self.finetune_section_ui(ui));
+    }
+
+    fn finetune_section_ui(&mut self, ui: &mut Ui) {
         let Some(session) = &self.session else { return };
         let finished = session.entries.iter().filter(|e| matches!(e.status, Status::Done | Status::Accepted)).count();
         let root = session.root().to_path_buf();
@@ -24,20 +32,20 @@ impl PsvApp {
         let mut settings = self.settings.finetune.clone();
         ui.add_enabled_ui(!running, |ui| {
             egui::Grid::new("finetune_settings").num_columns(2).show(ui, |ui| {
-                ui.label("epochs");
-                ui.add(egui::DragValue::new(&mut settings.epochs).range(1..=200));
+                let label = ui.label("epochs");
+                ui.add(egui::DragValue::new(&mut settings.epochs).range(1..=200)).labelled_by(label.id);
                 ui.end_row();
-                ui.label("batch");
-                ui.add(egui::DragValue::new(&mut settings.batch_size).range(1..=32));
+                let label = ui.label("batch");
+                ui.add(egui::DragValue::new(&mut settings.batch_size).range(1..=32)).labelled_by(label.id);
                 ui.end_row();
-                ui.label("learning rate").on_hover_text("Adam's rate at the start; it falls along half a cosine to a tenth of it");
-                ui.add(egui::DragValue::new(&mut settings.learning_rate).range(1e-6..=1e-2).speed(1e-6).max_decimals(6));
+                let label = ui.label("learning rate").on_hover_text("Adam's rate at the start; it falls along half a cosine to a tenth of it");
+                ui.add(egui::DragValue::new(&mut settings.learning_rate).range(1e-6..=1e-2).speed(1e-6).max_decimals(6)).labelled_by(label.id);
                 ui.end_row();
-                ui.label("crop").on_hover_text("Side of the random training crop, in pixels");
-                ui.add(egui::DragValue::new(&mut settings.crop).range(64..=1024).speed(8).suffix(" px"));
+                let label = ui.label("crop").on_hover_text("Side of the random training crop, in pixels");
+                ui.add(egui::DragValue::new(&mut settings.crop).range(64..=1024).speed(8).suffix(" px")).labelled_by(label.id);
                 ui.end_row();
-                ui.label("validation share").on_hover_text("Share of the finished images held back to validate, when the dataset has no val split");
-                ui.add(egui::DragValue::new(&mut settings.val_share).range(0.0..=0.5).speed(0.01));
+                let label = ui.label("validation share").on_hover_text("Share of the finished images held back to validate, when the dataset has no val split");
+                ui.add(egui::DragValue::new(&mut settings.val_share).range(0.0..=0.5).speed(0.01)).labelled_by(label.id);
                 ui.end_row();
             });
             ui.checkbox(&mut settings.calibrate, "calibrate on the validation images").on_hover_text("Sweep the logit offsets afterwards, as psvmark calibrate does");

@@ -1,8 +1,8 @@
-//! The left panel: every image with its status and region count, a filter, and
-//! previous / next.
+//! The left panel: every image with its status, region count and the chosen model's
+//! uncertainty, a filter, the order (by name or most uncertain first), and previous / next.
 
 use super::actions::Action;
-use super::psv_app::{PsvApp, hint};
+use super::psv_app::{ImageOrder, PsvApp, hint};
 use super::session::Status;
 use egui::{Color32, RichText, Ui};
 
@@ -40,6 +40,21 @@ impl PsvApp {
                 .response
                 .on_hover_text("Show only images with this status");
         });
+        let model = self.reviewer.models.selected().map_or_else(|| "the model".to_string(), |m| m.name.clone());
+        egui::ComboBox::new("image_order", "order")
+            .selected_text(match self.filter.order {
+                ImageOrder::Name => "by name".to_string(),
+                ImageOrder::MostUncertain => "most uncertain first".to_string(),
+            })
+            .show_ui(ui, |ui| {
+                ui.selectable_value(&mut self.filter.order, ImageOrder::Name, "by name");
+                ui.selectable_value(&mut self.filter.order, ImageOrder::MostUncertain, "most uncertain first");
+            })
+            .response
+            .on_hover_text(format!(
+                "The order of the list, which Next, Previous and Ctrl+Enter follow. Most uncertain first: the images {model} is least sure of \
+                 (run it on all images first), the ones whose labels teach a fine-tune most"
+            ));
         ui.horizontal(|ui| {
             if ui.button("< Previous").on_hover_text(hint(ui, Action::PreviousImage)).clicked() {
                 self.apply(Action::PreviousImage, now);
@@ -49,9 +64,12 @@ impl PsvApp {
             }
         });
         ui.separator();
+        let order = self.image_order();
+        let scores = self.uncertainties().unwrap_or_default();
         let Some(session) = self.session.as_ref() else { return };
         let needle = self.filter.text.to_lowercase();
-        let shown: Vec<usize> = (0..session.entries.len())
+        let shown: Vec<usize> = order
+            .into_iter()
             .filter(|&i| {
                 let entry = &session.entries[i];
                 entry.stem.to_lowercase().contains(&needle) && self.filter.status.is_none_or(|s| s == entry.status)
@@ -62,7 +80,8 @@ impl PsvApp {
         egui::ScrollArea::vertical().auto_shrink(false).show_rows(ui, row_height, shown.len(), |ui, rows| {
             for &index in &shown[rows] {
                 let entry = &session.entries[index];
-                let text = RichText::new(format!("{}  ({})", entry.stem, entry.regions)).color(status_color(entry.status));
+                let uncertainty = scores.get(&entry.stem).map_or(String::new(), |score| format!("  u {score:.2}"));
+                let text = RichText::new(format!("{}  ({}){uncertainty}", entry.stem, entry.regions)).color(status_color(entry.status));
                 let row = ui.selectable_label(index == session.current, text).on_hover_text(entry.status_text());
                 if row.clicked() {
                     clicked = Some(index);

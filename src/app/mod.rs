@@ -39,7 +39,7 @@ mod status_bar;
 mod toolbar;
 pub mod view;
 
-pub use psv_app::{ImageFilter, Mode, PsvApp};
+pub use psv_app::{ImageFilter, ImageOrder, Mode, PsvApp};
 
 use std::path::Path;
 

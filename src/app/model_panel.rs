@@ -171,6 +171,27 @@ impl PsvApp {
         {
             self.open_second_labels(&folder);
         }
+        if self.reviewer.compare.second_labels.is_none() {
+            return;
+        }
+        match &self.reviewer.compare.agreement {
+            Some(Ok(report)) => ui.label(format!("agreement with the second labeler: mIoU {} % over {} images", crate::report::percent(report.summary.miou), report.summary.images)),
+            Some(Err(error)) => ui.label(format!("no agreement: {error}")),
+            None => ui.label(""),
+        };
+        ui.horizontal(|ui| {
+            if ui.button("Agreement table").on_hover_text("Per image and per class, the images the two labelers disagree on most first").clicked() {
+                self.reviewer.numbers_tab = NumbersTab::Agreement;
+            }
+            let style = &mut self.reviewer.style;
+            if ui
+                .checkbox(&mut style.error_of_second_labels, "Error view: where they disagree")
+                .on_hover_text("The error view compares the labels with the second labeler's instead of the model: red only these labels have, blue only the second labeler's")
+                .changed()
+            {
+                style.error_view |= style.error_of_second_labels;
+            }
+        });
     }
 }
 

@@ -92,11 +92,16 @@ impl PsvApp {
         }
         let Some(model) = self.reviewer.models.selected().map(|m| m.name.clone()) else { return false };
         if style.error_view {
-            let (Some(pred), Some((label, generation))) = (self.prediction(&model), self.label_mask()) else { return false };
+            let (other, pred) = if style.error_of_second_labels {
+                ("the second labels".to_string(), self.source_mask(&Source::SecondLabels).map(|(mask, _)| mask))
+            } else {
+                (model.clone(), self.prediction(&model))
+            };
+            let (Some(pred), Some((label, generation))) = (pred, self.label_mask()) else { return false };
             let stem = self.session.as_ref().map(|s| s.entry().stem.clone());
-            let key = key_of((&model, stem, generation, style.error_class, self.reviewer.mask_generation));
+            let key = key_of((&other, stem, generation, style.error_class, self.reviewer.mask_generation));
             if label.dimensions() != pred.dimensions() {
-                self.message = Some(format!("{model}'s prediction is {:?} but the labels are {:?}", pred.dimensions(), label.dimensions()));
+                self.message = Some(format!("{other} are {:?} but the labels are {:?}", pred.dimensions(), label.dimensions()));
                 return false;
             }
             let texture = self.layer_texture(ctx, "error-view", key, || error_rgba(&label, &pred, style.error_class));

@@ -24,6 +24,17 @@ const COPY_OFFSET_PX: f64 = 10.0;
 pub struct ImageFilter {
     pub text: String,
     pub status: Option<Status>,
+    pub order: ImageOrder,
+}
+
+/// The order of the image list, which Next and Previous (and Ctrl+Enter) follow.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ImageOrder {
+    #[default]
+    Name,
+    /// The chosen model's most uncertain predictions first (active learning); images it
+    /// has not predicted last, by name.
+    MostUncertain,
 }
 
 /// What the window shows: the labeler, or the Rig view (camera calibration).
@@ -169,10 +180,38 @@ impl PsvApp {
     }
 
     fn step_image(&mut self, step: isize) {
-        if let Some(session) = self.session.as_mut() {
-            session.step(step);
+        if self.filter.order == ImageOrder::Name {
+            if let Some(session) = self.session.as_mut() {
+                session.step(step);
+            }
+            self.after_labels_replaced();
+            return;
         }
-        self.after_labels_replaced();
+        let order = self.image_order();
+        let Some(session) = self.session.as_ref() else { return };
+        let position = order.iter().position(|&index| index == session.current).unwrap_or(0);
+        let target = position.saturating_add_signed(step).min(order.len().saturating_sub(1));
+        if let Some(&index) = order.get(target) {
+            self.go_to_image(index);
+        }
+    }
+
+    /// Every image's index in the list's order.
+    pub fn image_order(&mut self) -> Vec<usize> {
+        let count = self.session.as_ref().map_or(0, |s| s.entries.len());
+        let mut order: Vec<usize> = (0..count).collect();
+        if self.filter.order == ImageOrder::MostUncertain {
+            let scores = self.uncertainties().unwrap_or_default();
+            let Some(session) = self.session.as_ref() else { return order };
+            let score = |index: usize| scores.get(&session.entries[index].stem).copied();
+            order.sort_by(|&a, &b| match (score(a), score(b)) {
+                (Some(x), Some(y)) => y.total_cmp(&x).then(a.cmp(&b)),
+                (Some(_), None) => std::cmp::Ordering::Less,
+                (None, Some(_)) => std::cmp::Ordering::Greater,
+                (None, None) => a.cmp(&b),
+            });
+        }
+        order
     }
 
     /// Applies an edit to the current labels (undoable); `None` when nothing is editable.

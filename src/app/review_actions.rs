@@ -144,6 +144,7 @@ impl PsvApp {
                 JobEvent::Progress { .. } => {}
                 JobEvent::Predicted { model, stem } => {
                     self.reviewer.caches.remove(&model);
+                    self.reviewer.uncertainty.remove(&model);
                     let key = (model, stem);
                     self.reviewer.predictions.remove(&key);
                     self.reviewer.layouts.remove(&key);
@@ -182,6 +183,16 @@ impl PsvApp {
             self.reviewer.caches.insert(model.to_string(), cache);
         }
         self.reviewer.caches.get(model)
+    }
+
+    /// The selected model's uncertainty scores of its fresh predictions, by stem.
+    pub fn uncertainties(&mut self) -> Option<Arc<std::collections::BTreeMap<String, f64>>> {
+        let model = self.reviewer.models.selected()?.name.clone();
+        if !self.reviewer.uncertainty.contains_key(&model) {
+            let scores = Arc::new(self.cache(&model)?.uncertainties());
+            self.reviewer.uncertainty.insert(model.clone(), scores);
+        }
+        self.reviewer.uncertainty.get(&model).cloned()
     }
 
     /// The fresh prediction of `model` for the current image, read once.
@@ -256,9 +267,22 @@ impl PsvApp {
                 self.reviewer.predictions.retain(|(source, _), _| source != SECOND_LABELS_KEY);
                 self.reviewer.mask_generation += 1;
                 self.reviewer.compare.second_labels = Some(labels);
+                self.compute_agreement();
             }
             Err(error) => self.message = Some(error.to_string()),
         }
+    }
+
+    /// Scores the labels against the second labeler's (`psvmark agreement`).
+    pub fn compute_agreement(&mut self) {
+        let Some(second) = self.reviewer.compare.second_labels.clone() else { return };
+        let Some(session) = self.session.as_mut() else { return };
+        // The labels are read from disk.
+        session.save_now();
+        let classes = session.classes.clone();
+        let result = jobs::dataset_labels(session.root())
+            .and_then(|labels| crate::report::agreement::agreement(&labels, &second, &classes, &|| {}).map_err(|e| e.to_string()));
+        self.reviewer.compare.agreement = Some(result);
     }
 
     /// Pre-labeling needs an editable image that has no regions yet.

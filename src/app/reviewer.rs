@@ -31,11 +31,14 @@ pub struct LayerStyle {
     pub error_class: Option<u8>,
     /// The parking slots and lanes found in the prediction (`layout`), drawn as lines.
     pub show_layout: bool,
+    /// The error view compares the labels with the second labeler's instead of the model's
+    /// prediction: where the two labelers disagree.
+    pub error_of_second_labels: bool,
 }
 
 impl Default for LayerStyle {
     fn default() -> Self {
-        Self { show_overlay: false, opacity: 0.6, outline: false, hidden_classes: [false; NUM_CLASSES], error_view: false, error_class: None, show_layout: false }
+        Self { show_overlay: false, opacity: 0.6, outline: false, hidden_classes: [false; NUM_CLASSES], error_view: false, error_class: None, show_layout: false, error_of_second_labels: false }
     }
 }
 
@@ -64,11 +67,13 @@ pub struct Compare {
     /// Swipe divider as a fraction of the canvas width.
     pub divider: f32,
     pub second_labels: Option<MaskFolder>,
+    /// The labels scored against the second labeler's, or why they could not be.
+    pub agreement: Option<Result<Report, String>>,
 }
 
 impl Default for Compare {
     fn default() -> Self {
-        Self { mode: CompareMode::Off, left: Source::Labels, right: Source::Labels, divider: 0.5, second_labels: None }
+        Self { mode: CompareMode::Off, left: Source::Labels, right: Source::Labels, divider: 0.5, second_labels: None, agreement: None }
     }
 }
 
@@ -78,6 +83,8 @@ pub enum Column {
     MeanIou,
     PixelAccuracy,
     ClassIou(usize),
+    /// The model's uncertainty about the image (see `model::uncertainty`).
+    Uncertainty,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -94,14 +101,15 @@ impl Default for Sort {
 }
 
 impl Sort {
-    /// `rows` in this order; rows without a value go last either way.
-    pub fn apply<'a>(&self, rows: &'a [ImageRow]) -> Vec<&'a ImageRow> {
+    /// `rows` in this order, with `uncertainty` by stem; rows without a value go last either way.
+    pub fn apply<'a>(&self, rows: &'a [ImageRow], uncertainty: &BTreeMap<String, f64>) -> Vec<&'a ImageRow> {
         let mut sorted: Vec<&ImageRow> = rows.iter().collect();
         let value = |row: &ImageRow| match self.column {
             Column::Stem => None,
             Column::MeanIou => row.miou,
             Column::PixelAccuracy => row.pixel_accuracy,
             Column::ClassIou(c) => row.iou[c],
+            Column::Uncertainty => uncertainty.get(&row.stem).copied(),
         };
         sorted.sort_by(|a, b| {
             let order = match self.column {
@@ -120,11 +128,12 @@ impl Sort {
     }
 
     /// Clicking a column header: sort by it, or flip the order when it is already the column.
+    /// Uncertainty starts with the most uncertain, the others with the worst.
     pub fn click(&mut self, column: Column) {
         if self.column == column {
             self.ascending ^= true;
         } else {
-            *self = Sort { column, ascending: true };
+            *self = Sort { column, ascending: column != Column::Uncertainty };
         }
     }
 }
@@ -141,6 +150,8 @@ pub enum NumbersTab {
     Hidden,
     PerImage,
     Dataset,
+    /// The agreement between the labels and the second labeler's.
+    Agreement,
 }
 
 /// The labels' index mask, rasterised again only when the regions change.
@@ -177,6 +188,8 @@ pub struct Reviewer {
     pub comment: String,
     pub export_dir: Option<PathBuf>,
     pub(super) caches: HashMap<String, PredictionCache>,
+    /// Each model's uncertainty scores of its fresh predictions, by stem (read with its cache).
+    pub(super) uncertainty: HashMap<String, Arc<BTreeMap<String, f64>>>,
     /// Loaded predictions by (model, stem); `None` = no fresh prediction.
     pub(super) predictions: HashMap<(String, String), Option<Arc<GrayImage>>>,
     /// Slots and lanes of loaded predictions by (model, stem), found when first shown.
@@ -208,6 +221,7 @@ impl Reviewer {
             comment: String::new(),
             export_dir: None,
             caches: HashMap::new(),
+            uncertainty: HashMap::new(),
             predictions: HashMap::new(),
             layouts: HashMap::new(),
             label_mask: LabelMask::default(),
@@ -235,6 +249,7 @@ impl Reviewer {
     pub fn forget_predictions(&mut self) {
         self.reports.clear();
         self.caches.clear();
+        self.uncertainty.clear();
         self.predictions.clear();
         self.layouts.clear();
         self.mask_generation += 1;
@@ -245,6 +260,7 @@ impl Reviewer {
         self.forget_predictions();
         self.label_mask = LabelMask::default();
         self.compare.second_labels = None;
+        self.compare.agreement = None;
         self.textures.clear();
     }
 }
@@ -261,11 +277,14 @@ mod tests {
     fn sorting_is_worst_first_by_default_flips_on_a_second_click_and_puts_missing_values_last() {
         let rows = [row("b", Some(0.5)), row("a", None), row("c", Some(0.2))];
         let mut sort = Sort::default();
-        let stems = |sort: &Sort| sort.apply(&rows).iter().map(|r| r.stem.clone()).collect::<Vec<_>>();
+        let uncertainty = BTreeMap::from([("a".to_string(), 0.9), ("c".to_string(), 0.1)]);
+        let stems = |sort: &Sort| sort.apply(&rows, &uncertainty).iter().map(|r| r.stem.clone()).collect::<Vec<_>>();
         assert_eq!(stems(&sort), ["c", "b", "a"]);
         sort.click(Column::MeanIou);
         assert_eq!(stems(&sort), ["b", "c", "a"]);
         sort.click(Column::Stem);
         assert_eq!(stems(&sort), ["a", "b", "c"]);
+        sort.click(Column::Uncertainty);
+        assert_eq!(stems(&sort), ["a", "c", "b"], "most uncertain first, unscored last");
     }
 }
