@@ -10,6 +10,7 @@
 mod app_support;
 
 use app_support::*;
+use egui_kittest::kittest::Queryable;
 use psvmark::ClassTable;
 use psvmark::formats::label_file::LabelFile;
 use psvmark::formats::mask_png::read_mask;
@@ -37,6 +38,40 @@ fn frame_times_while_the_model_runs_on_the_sample_set() {
     times.sort_by(f64::total_cmp);
     println!(
         "{} frames during {total:.1} s of inference: median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        times.len(),
+        times[times.len() / 2],
+        times[times.len() * 99 / 100],
+        times[times.len() - 1]
+    );
+}
+
+#[test]
+#[ignore = "a measurement; run with --ignored --nocapture"]
+fn frame_times_while_a_fine_tune_trains_on_the_sample_set() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    for stem in (0..6).map(|i| format!("synth_{i:06}")) {
+        let path = root.join(format!("labels/{stem}.json"));
+        let mut labels = LabelFile::load(&path, &ClassTable::default()).unwrap();
+        labels.done = true;
+        labels.save(&path).unwrap();
+    }
+    let mut h = review_harness(root);
+    h.get_by_label("Models").click();
+    h.run_steps(2);
+    h.state_mut().start_finetune(psvmark::model::finetune::next_model_path(root), false);
+    let mut times = Vec::new();
+    let start = Instant::now();
+    while h.state().reviewer.finetune.as_ref().unwrap().is_running() {
+        let frame = Instant::now();
+        h.step();
+        times.push(frame.elapsed().as_secs_f64() * 1000.0);
+        std::thread::sleep(std::time::Duration::from_millis(16));
+    }
+    let total = start.elapsed().as_secs_f64();
+    times.sort_by(f64::total_cmp);
+    println!(
+        "{} frames during {total:.1} s of fine-tuning (default settings, 6 done images): median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
         times.len(),
         times[times.len() / 2],
         times[times.len() * 99 / 100],

@@ -32,13 +32,12 @@ pub struct FinetuneJob {
     pub calibrating: Option<(usize, usize)>,
     /// How it ended; `None` while it runs.
     pub outcome: Option<Result<FinetuneOutcome, String>>,
-    /// The longest gap between two frames while it ran, in ms: how responsive the app
-    /// stayed (a frame is drawn at least every 100 ms while it runs).
-    pub slowest_frame_ms: f64,
+    /// The longest frame the app drew while it ran (eframe's CPU time of a frame), in ms:
+    /// how responsive the app stayed.
+    pub slowest_frame_ms: Option<f32>,
     started: Instant,
     /// Steps done when this job started (a resumed run's earlier epochs), and when.
     first_step: Option<(usize, Instant)>,
-    last_frame: Option<Instant>,
     cancel: Arc<AtomicBool>,
     messages: Receiver<Message>,
 }
@@ -59,10 +58,9 @@ impl FinetuneJob {
             val_miou: Vec::new(),
             calibrating: None,
             outcome: None,
-            slowest_frame_ms: 0.0,
+            slowest_frame_ms: None,
             started: Instant::now(),
             first_step: None,
-            last_frame: None,
             cancel,
             messages,
         };
@@ -113,14 +111,11 @@ impl FinetuneJob {
         self.started.elapsed().as_secs_f64()
     }
 
-    /// Takes in what the worker sent since the last frame and notes the frame's time.
-    /// Returns the outcome when it has just finished.
-    pub fn poll(&mut self) -> Option<&Result<FinetuneOutcome, String>> {
-        let now = Instant::now();
-        if let Some(last) = self.last_frame.replace(now)
-            && self.is_running()
-        {
-            self.slowest_frame_ms = self.slowest_frame_ms.max((now - last).as_secs_f64() * 1000.0);
+    /// Takes in what the worker sent since the last frame, and the last frame's CPU time
+    /// when the platform measured it. Returns the outcome when it has just finished.
+    pub fn poll(&mut self, frame_ms: Option<f32>) -> Option<&Result<FinetuneOutcome, String>> {
+        if let Some(ms) = frame_ms.filter(|_| self.is_running()) {
+            self.slowest_frame_ms = Some(self.slowest_frame_ms.map_or(ms, |slowest| slowest.max(ms)));
         }
         let mut finished = false;
         for message in self.messages.try_iter().collect::<Vec<_>>() {

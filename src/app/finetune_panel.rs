@@ -104,7 +104,7 @@ impl PsvApp {
         if job.is_running() {
             ctx.request_repaint_after(std::time::Duration::from_millis(100));
         }
-        let Some(result) = job.poll() else { return };
+        let Some(result) = job.poll(self.frame_ms) else { return };
         let (message, model) = match result {
             Ok(outcome) => match &outcome.model {
                 Some(model) => (
@@ -140,7 +140,8 @@ fn finetune_progress_ui(ui: &mut Ui, job: &FinetuneJob) {
         (_, false) => format!("{} steps in {}", job.steps_done, duration(job.seconds_running())),
     };
     ui.add(egui::ProgressBar::new(job.fraction()).text(text).animate(job.is_running()));
-    ui.label(RichText::new(format!("{} images train, {} validate · slowest frame {:.0} ms", job.train_images, job.val_images, job.slowest_frame_ms)).weak());
+    let slowest = job.slowest_frame_ms.map_or(String::new(), |ms| format!(" · slowest frame {ms:.1} ms"));
+    ui.label(RichText::new(format!("{} images train, {} validate{slowest}", job.train_images, job.val_images)).weak());
     ui.columns(2, |columns| {
         Plot::new("finetune_loss").height(110.0).allow_drag(false).allow_zoom(false).allow_scroll(false).show(&mut columns[0], |plot| {
             plot.line(Line::new("training loss", PlotPoints::from(job.losses.clone())));

@@ -66,7 +66,8 @@ pub struct PsvApp {
     pub(super) texture: Option<(PathBuf, bool, TextureHandle)>,
     clipboard: Vec<Region>,
     clipboard_stem: String,
-    /// CPU time of the previous frame in ms (eframe measures it), for the status bar.
+    /// CPU time of the previous frame in ms (eframe measures it), for the status bar and
+    /// the fine-tune's slowest frame.
     pub(super) frame_ms: Option<f32>,
 }
 

@@ -293,7 +293,7 @@ mod tests {
         for (stem, status, done) in labels {
             RgbImage::new(8, 8).save(dir.path().join(format!("images/{stem}.png"))).unwrap();
             let Some(status) = status else { continue };
-            let mut label = LabelFile::new(&format!("../images/{stem}.png"), 8, 8);
+            let mut label = LabelFile::new(format!("../images/{stem}.png"), 8, 8);
             label.push_region("parking_slot", vec![[0.0, 0.0], [4.0, 0.0], [4.0, 8.0]]);
             label.done = *done;
             label.review.status = *status;
@@ -370,7 +370,7 @@ mod tests {
             RgbImage::from_fn(64, 64, |x, _| if white(x) { image::Rgb([235, 235, 235]) } else { image::Rgb([90, 90, 90]) })
                 .save(root.join(format!("images/{stem}.png")))
                 .unwrap();
-            let mut label = LabelFile::new(&format!("../images/{stem}.png"), 64, 64);
+            let mut label = LabelFile::new(format!("../images/{stem}.png"), 64, 64);
             let (x0, x1) = (left as f64, (left + 6) as f64);
             label.push_region("white_solid", vec![[x0, 0.0], [x1, 0.0], [x1, 64.0], [x0, 64.0]]);
             label.review.status = ReviewStatus::Accepted;
@@ -403,6 +403,6 @@ mod tests {
         assert!(!can_resume(&out), "a finished fine-tune is not resumed");
         std::fs::remove_file(&out).unwrap();
         assert!(can_resume(&out));
-        assert_eq!(interrupted_runs(&root), [out.clone()]);
+        assert_eq!(interrupted_runs(&root), std::slice::from_ref(&out));
     }
 }

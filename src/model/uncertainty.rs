@@ -73,7 +73,7 @@ mod tests {
         // does not dilute it.
         assert!((uncertainty(&torn, std::slice::from_ref(&torn), 3) - 1.0).abs() < 1e-3);
         let empty = logits([[9.0, 0.0, 0.0], [9.0, 0.0, 0.0]]);
-        assert_eq!(uncertainty(&empty, &[empty.clone()], 3), 0.0);
+        assert_eq!(uncertainty(&empty, std::slice::from_ref(&empty), 3), 0.0);
         // Views that disagree on the class add doubt even when the average looks sure.
         let view_a = logits([[0.0, 20.0, 0.0], [9.0, 0.0, 0.0]]);
         let view_b = logits([[0.0, 0.0, 2.0], [9.0, 0.0, 0.0]]);

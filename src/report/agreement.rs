@@ -37,7 +37,7 @@ mod tests {
     fn labeler(root: &std::path::Path, slots: &[(&str, f64)]) {
         std::fs::create_dir_all(root).unwrap();
         for (stem, right) in slots {
-            let mut label = LabelFile::new(&format!("../images/{stem}.png"), 10, 10);
+            let mut label = LabelFile::new(format!("../images/{stem}.png"), 10, 10);
             label.push_region("parking_slot", vec![[0.0, 0.0], [*right, 0.0], [*right, 10.0], [0.0, 10.0]]);
             label.save(&root.join(format!("{stem}.json"))).unwrap();
         }
