@@ -36,7 +36,7 @@ impl Default for ClassTable {
 
 impl ClassTable {
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::formats::read_text_file(path, "class table")?;
         Self::parse(&text, path)
     }
 

@@ -55,7 +55,7 @@ impl LabelledImage {
     /// Labels must have their image's size: a mask or overlay of another size is wrong.
     fn check_image_size(&self) -> Result<()> {
         let Some(image) = &self.image else { return Ok(()) };
-        let (width, height) = image::image_dimensions(image).map_err(|e| Error::image(image, e))?;
+        let (width, height) = crate::formats::image_file::image_size(image)?;
         self.labels.check_image_size(&self.source, width, height)
     }
 }

@@ -79,7 +79,7 @@ impl Dataset {
     /// The ground scale of the images: `given` (`--cm-per-px`), else `dataset.json`'s, else
     /// estimated from the size of `image` (one of them).
     pub fn ground_scale(&self, given: Option<f64>, image: &Path) -> Result<GroundScale> {
-        let size = image::image_dimensions(image).map_err(|e| Error::image(image, e))?;
+        let size = crate::formats::image_file::image_size(image)?;
         Ok(GroundScale::resolve(given, self.settings.cm_per_px, size))
     }
 
@@ -130,7 +130,7 @@ impl Dataset {
         if !path.exists() {
             return Ok(None);
         }
-        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
+        let text = crate::formats::read_text_file(&path, "split file")?;
         let stems = text.lines().map(str::trim).filter(|l| !l.is_empty()).map(String::from).collect();
         Ok(Some((path, stems)))
     }
@@ -255,7 +255,7 @@ impl MaskFolder {
         let path = &self.files[stem];
         match self.kind {
             MaskKind::Polygons => LabelFile::load(path, classes).map(|label| (label.width, label.height)),
-            MaskKind::IndexMasks => image::image_dimensions(path).map_err(|e| Error::image(path, e)),
+            MaskKind::IndexMasks => crate::formats::image_file::image_size(path),
         }
     }
 

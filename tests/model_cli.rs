@@ -52,7 +52,15 @@ fn train_infer_eval_resume_end_to_end() {
 
     let model = run.join("last.safetensors");
     let pred = dir.path().join("pred");
-    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&pred), "--overlay"]).assert().success();
+    let order = dir.path().join("order.csv");
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&pred), "--overlay", "--uncertainty", arg(&order)]).assert().success();
+    // --uncertainty: every image once, most uncertain first, each score in 0..=1
+    let rows: Vec<(String, f64)> = std::fs::read_to_string(&order).unwrap().lines().skip(1).map(|line| {
+        let (stem, score) = line.split_once(',').unwrap();
+        (stem.to_string(), score.parse().unwrap())
+    }).collect();
+    assert_eq!(rows.len(), 20);
+    assert!(rows.windows(2).all(|pair| pair[0].1 >= pair[1].1) && rows.iter().all(|(_, score)| (0.0..=1.0).contains(score)), "{rows:?}");
     assert_eq!(std::fs::read_dir(&pred).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count(), 20);
     assert!(pred.join("overlays/synth_000003.png").is_file());
     let mask = psvmark::formats::mask_png::read_mask(&pred.join("synth_000003.png")).unwrap();
@@ -362,4 +370,81 @@ fn ablate_trains_the_family_and_prints_the_papers_tables_from_any_folder() {
         assert!(stdout.contains(&format!("| {row} |")), "{row} missing from {stdout}");
     }
     assert!(out.join("ablation.md").is_file());
+}
+
+/// Training killed with SIGKILL at moments spread over a run (in steps, between epochs,
+/// while checkpoints and resume files are written) always leaves complete files: the
+/// resume state names a pair of weights and moments that exist, every checkpoint on disk
+/// loads, and `train --resume` (or a fresh start, when no epoch finished) ends with the
+/// checkpoint an uninterrupted run of the same seed writes: the same tensors bit for bit and
+/// the same metadata (safetensors writes its metadata keys in hash order, so not the same bytes).
+#[test]
+fn training_killed_at_any_moment_resumes_to_the_uninterrupted_result() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, config) = setup(dir.path());
+    let train_args = |run: &Path| -> Vec<String> {
+        ["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(run)]
+            .into_iter()
+            .chain(["--epochs", "8", "--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2", "--seed", "11"])
+            .map(String::from)
+            .collect()
+    };
+    let whole = dir.path().join("whole");
+    let out = psvmark().args(train_args(&whole)).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let killed = dir.path().join("killed");
+    let state = killed.join("resume/state.json");
+    let binary = assert_cmd::cargo::cargo_bin("psvmark");
+    let (mut kills, mut delay_ms) = (0, 40u64);
+    loop {
+        let mut command = std::process::Command::new(&binary);
+        command.args(train_args(&killed)).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null());
+        if state.is_file() {
+            command.arg("--resume");
+        }
+        let mut child = command.spawn().unwrap();
+        std::thread::sleep(std::time::Duration::from_millis(delay_ms));
+        match child.try_wait().unwrap() {
+            Some(status) if status.success() => break,
+            Some(status) => panic!("training failed on its own after {kills} kills ({status}); run it by hand to see why"),
+            None => {}
+        }
+        child.kill().unwrap(); // SIGKILL
+        child.wait().unwrap();
+        kills += 1;
+        // What a crash leaves: a state naming a complete pair, checkpoints that load.
+        if state.is_file() {
+            let saved: Value = serde_json::from_str(&std::fs::read_to_string(&state).unwrap()).expect("state.json is complete");
+            let epoch = saved["epochs_completed"].as_u64().unwrap();
+            for file in [format!("model-{epoch}.bpk"), format!("optimizer-{epoch}.bpk")] {
+                assert!(killed.join("resume").join(&file).is_file(), "state.json names epoch {epoch} but {file} is missing");
+            }
+        }
+        for checkpoint in ["last.safetensors", "best.safetensors"].map(|name| killed.join(name)).iter().filter(|path| path.exists()) {
+            let device = psvmark::model::backend::Backend::Flex.device();
+            psvmark::model::weights::load_checkpoint(checkpoint, &device).unwrap_or_else(|e| panic!("after kill {kills}: {e:#}"));
+        }
+        // Kill later each time (a prime step, so kills fall at ever other points of an epoch).
+        delay_ms += 37;
+        assert!(kills < 200, "training never finished between kills");
+    }
+    assert!(kills >= 3, "only {kills} kills: the run finished too soon to test anything");
+    for name in ["last.safetensors", "best.safetensors"] {
+        let (a, b) = (std::fs::read(whole.join(name)).unwrap(), std::fs::read(killed.join(name)).unwrap());
+        let (a, b) = (safetensors::SafeTensors::deserialize(&a).unwrap(), safetensors::SafeTensors::deserialize(&b).unwrap());
+        let sorted_names = |file: &safetensors::SafeTensors| {
+            let mut names = file.names();
+            names.sort();
+            names
+        };
+        assert_eq!(sorted_names(&a), sorted_names(&b));
+        for tensor in sorted_names(&a) {
+            assert!(a.tensor(tensor).unwrap().data() == b.tensor(tensor).unwrap().data(), "{name}: {tensor} after {kills} kills differs from the uninterrupted run's");
+        }
+        // The same metadata (metrics of the same epoch), in whatever order the keys were written.
+        let metadata = |bytes: &[u8]| safetensors::SafeTensors::read_metadata(bytes).unwrap().1.metadata().clone();
+        let (a, b) = (std::fs::read(whole.join(name)).unwrap(), std::fs::read(killed.join(name)).unwrap());
+        assert_eq!(metadata(&a), metadata(&b), "{name}");
+    }
 }

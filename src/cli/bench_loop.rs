@@ -1,7 +1,6 @@
 use clap::Args;
 use psvmark::assets::default_model_path;
 use psvmark::model::backend::Backend;
-use psvmark::model::finetune::FinetuneSettings;
 use psvmark::model::infer::{FlipAveraging, RunSettings};
 use psvmark::model::labeling_loop::{LoopOptions, Strategy, markdown, simulate};
 use std::path::PathBuf;
@@ -24,9 +23,8 @@ pub struct BenchLoopArgs {
     /// Clicks are also reported over the images labelled after this many
     #[arg(long, default_value_t = 20)]
     after: usize,
-    /// Fine-tune epochs (the fine-tune default otherwise)
-    #[arg(long, default_value_t = FinetuneSettings::default().epochs)]
-    epochs: usize,
+    #[command(flatten)]
+    settings: super::finetune::SettingsArgs,
     /// Markdown table to write as well
     #[arg(long)]
     md: Option<PathBuf>,
@@ -37,7 +35,7 @@ pub fn run(args: BenchLoopArgs) -> anyhow::Result<ExitCode> {
     let cm_per_px = psvmark::dataset::Dataset::open(&args.data)?.settings.cm_per_px.unwrap_or(psvmark::ground_scale::PSV_CM_PER_PX);
     let options = LoopOptions {
         every: args.every,
-        settings: FinetuneSettings { epochs: args.epochs, ..FinetuneSettings::default() },
+        settings: args.settings.settings(),
         run: RunSettings { flips: FlipAveraging::Mirror, cm_per_px },
         backend: Backend::Flex,
     };

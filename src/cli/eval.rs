@@ -58,7 +58,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         let scale = dataset.ground_scale(args.scale.cm_per_px, &images[0].1)?;
         let predictor = super::infer::at_ground_scale(args.inference.load(&model)?, args.scale.input_scale, scale)?;
         let bar = progress::bar(images.len(), "inferring");
-        let outcome = predict_images(&predictor, &images, &pred_dir, None, &classes, &mut |_| {
+        let outcome = predict_images(&predictor, &images, &pred_dir, None, &classes, false, &mut |_| {
             bar.inc(1);
             true
         })?;
@@ -101,7 +101,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
 fn check_image_sizes(images: &[(String, PathBuf)], labels: &MaskFolder, classes: &ClassTable) -> anyhow::Result<()> {
     for (stem, image) in images {
         let Some(label) = labels.files.get(stem) else { continue };
-        let image_size = image::image_dimensions(image).map_err(|e| psvmark::Error::image(image, e))?;
+        let image_size = psvmark::formats::image_file::image_size(image)?;
         let label_size = labels.dimensions(stem, classes)?;
         anyhow::ensure!(
             image_size == label_size,

@@ -19,6 +19,19 @@ pub struct FinetuneArgs {
     /// Checkpoint to write; default: <data>/models/<dataset>-<n>.safetensors with the next free n
     #[arg(long)]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    settings: SettingsArgs,
+    /// Start afresh even when an interrupted run of --out could go on
+    #[arg(long)]
+    restart: bool,
+    #[arg(long, default_value = "flex")]
+    backend: Backend,
+}
+
+/// The fine-tune settings on the command line (`finetune`, `bench-loop`), defaulting to
+/// [`FinetuneSettings::default`].
+#[derive(Args)]
+pub struct SettingsArgs {
     #[arg(long, default_value_t = FinetuneSettings::default().epochs)]
     epochs: usize,
     #[arg(long, default_value_t = FinetuneSettings::default().batch_size)]
@@ -37,25 +50,26 @@ pub struct FinetuneArgs {
     no_calibrate: bool,
     #[arg(long, default_value_t = FinetuneSettings::default().seed)]
     seed: u64,
-    /// Start afresh even when an interrupted run of --out could go on
-    #[arg(long)]
-    restart: bool,
-    #[arg(long, default_value = "flex")]
-    backend: Backend,
+}
+
+impl SettingsArgs {
+    pub fn settings(&self) -> FinetuneSettings {
+        FinetuneSettings {
+            epochs: self.epochs,
+            batch_size: self.batch,
+            learning_rate: self.lr,
+            crop: self.crop,
+            val_share: self.val_share,
+            calibrate: !self.no_calibrate,
+            seed: self.seed,
+        }
+    }
 }
 
 pub fn run(args: FinetuneArgs) -> anyhow::Result<ExitCode> {
     let out = args.out.clone().unwrap_or_else(|| next_model_path(&args.data));
     anyhow::ensure!(!out.is_dir(), "{}: is a folder; --out names the checkpoint file to write", out.display());
-    let settings = FinetuneSettings {
-        epochs: args.epochs,
-        batch_size: args.batch,
-        learning_rate: args.lr,
-        crop: args.crop,
-        val_share: args.val_share,
-        calibrate: !args.no_calibrate,
-        seed: args.seed,
-    };
+    let settings = args.settings.settings();
     let resume = !args.restart && can_resume(&out);
     if resume {
         println!("going on with the interrupted run in {} (--restart starts afresh)", run_dir(&out).display());

@@ -25,6 +25,10 @@ pub struct InferArgs {
     /// Also write colour overlays to <out>/overlays/
     #[arg(long)]
     overlay: bool,
+    /// Also score each image's uncertainty and write them to this CSV, most uncertain
+    /// first: the order to label them in
+    #[arg(long)]
+    uncertainty: Option<PathBuf>,
     #[command(flatten)]
     inference: InferenceArgs,
     #[command(flatten)]
@@ -52,12 +56,19 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let classes = ClassTable::for_dataset(&args.images)?;
     let overlays = args.overlay.then(|| args.out.join("overlays"));
     let bar = progress::bar(images.len(), "inferring");
-    let outcome = predict_images(&predictor, &images, &args.out, overlays.as_deref(), &classes, &mut |_| {
+    let outcome = predict_images(&predictor, &images, &args.out, overlays.as_deref(), &classes, args.uncertainty.is_some(), &mut |_| {
         bar.inc(1);
         true
     })?;
     bar.finish_and_clear();
     println!("wrote {} masks to {}", outcome.written, args.out.display());
+    if let Some(path) = &args.uncertainty {
+        let mut scores = outcome.uncertainty.clone();
+        scores.sort_by(|a, b| b.1.total_cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
+        let csv: String = std::iter::once("image,uncertainty\n".to_string()).chain(scores.iter().map(|(stem, score)| format!("{stem},{score:.4}\n"))).collect();
+        psvmark::atomic::write_atomic(path, csv.as_bytes())?;
+        println!("wrote the uncertainty of {} images to {}, most uncertain first", scores.len(), path.display());
+    }
     Ok(progress::finish_batch(&outcome.skipped))
 }
 

@@ -39,6 +39,11 @@ pub fn check_image_size(path: &Path, width: u32, height: u32) -> Result<()> {
     Ok(())
 }
 
+/// An image's size from its header, without decoding it.
+pub fn image_size(path: &Path) -> Result<(u32, u32)> {
+    image::image_dimensions(path).map_err(|e| Error::image(path, e))
+}
+
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let format = image::guess_format(&bytes).map_err(|e| Error::image(path, e))?;
@@ -76,12 +81,12 @@ fn jpeg_is_complete(bytes: &[u8]) -> bool {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     /// A PNG of a few dozen bytes that declares `width` x `height` pixels: its header, the
     /// start of a compressed stream, the end.
-    fn png_declaring(width: u32, height: u32) -> Vec<u8> {
+    pub(crate) fn png_declaring(width: u32, height: u32) -> Vec<u8> {
         let mut bytes = Vec::new();
         let mut encoder = png::Encoder::new(&mut bytes, width, height);
         encoder.set_color(png::ColorType::Grayscale);
@@ -104,6 +109,20 @@ mod tests {
         // Under the side limit but over the area limit.
         std::fs::write(&path, png_declaring(15_000, 15_000)).unwrap();
         assert!(read_rgb(&path).unwrap_err().to_string().contains("100 megapixels"));
+    }
+
+    #[test]
+    fn a_jpeg_declaring_huge_dimensions_is_refused_before_decoding() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("huge.jpg");
+        RgbImage::from_pixel(16, 16, image::Rgb([90, 90, 90])).save(&path).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        // The baseline frame header (FF C0): length, precision, then height and width.
+        let frame = bytes.windows(2).position(|pair| pair == [0xFF, 0xC0]).expect("a baseline JPEG");
+        bytes[frame + 5..frame + 9].copy_from_slice(&[0xFD, 0xE8, 0xFD, 0xE8]); // 65000 x 65000
+        std::fs::write(&path, &bytes).unwrap();
+        let error = read_rgb(&path).unwrap_err().to_string();
+        assert!(error.contains("huge.jpg") && error.contains("declares 65000 x 65000 pixels"), "{error}");
     }
 
     #[test]

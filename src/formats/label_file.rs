@@ -25,8 +25,8 @@ pub const LABEL_VERSION: u32 = 1;
 /// Limits of one label file (the image it describes has the image limits: its masks are
 /// allocated from the label's size, so a corrupt size must fail here rather than exhaust
 /// memory); real PSV labels have tens of regions of tens of points.
-/// Beyond them a file is broken or hostile, and is refused with the limit named.
-pub const MAX_LABEL_FILE_BYTES: u64 = 64 << 20;
+/// Beyond them a file is broken or hostile, and is refused with the limit named (its size
+/// limit is [`super::MAX_TEXT_FILE_BYTES`]).
 pub const MAX_REGIONS: usize = 5_000;
 pub const MAX_POLYGON_POINTS: usize = 100_000;
 /// A vertex may lie far outside its image (synthetic lanes run on for a few image sizes
@@ -154,11 +154,7 @@ impl LabelFile {
 
     /// Reads and validates a label file; every problem names the file (and the region).
     pub fn load(path: &Path, classes: &ClassTable) -> Result<Self> {
-        let bytes = std::fs::metadata(path).map_err(|e| Error::io(path, e))?.len();
-        if bytes > MAX_LABEL_FILE_BYTES {
-            return Err(Error::invalid(path, format!("the label file is {} MB, over psvmark's limit of {} MB", bytes >> 20, MAX_LABEL_FILE_BYTES >> 20)));
-        }
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = super::read_text_file(path, "label file")?;
         Self::parse(&text, path, classes)
     }
 
@@ -499,7 +495,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("huge.json");
         let file = std::fs::File::create(&path).unwrap();
-        file.set_len(MAX_LABEL_FILE_BYTES + 1).unwrap();
+        file.set_len(super::super::MAX_TEXT_FILE_BYTES + 1).unwrap();
         let err = LabelFile::load(&path, &ClassTable::default()).unwrap_err().to_string();
         assert!(err.contains("huge.json") && err.contains("over psvmark's limit of 64 MB"), "{err}");
     }

@@ -46,7 +46,7 @@ fn polygon() -> String {
 }
 
 pub fn read(path: &Path) -> Result<LabelMeFile> {
-    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let text = crate::formats::read_text_file(path, "LabelMe file")?;
     super::parse_json(&text, path)
 }
 

@@ -153,7 +153,7 @@ impl Ps2Labels {
         if size > MAX_FILE_BYTES {
             return Err(Error::invalid(path, format!("is {size} bytes; a ps2.0 label file is at most {MAX_FILE_BYTES}")));
         }
-        Self::from_json(&std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?, path)
+        Self::from_json(&crate::formats::read_text_file(path, "ps2.0 slot file")?, path)
     }
 
     /// The JSON text: every mark with its direction (a point 50 px along it; the entrance's

@@ -9,7 +9,7 @@
 use super::train::SampleSource;
 use crate::classes::ClassTable;
 use crate::dataset::Dataset;
-use crate::formats::image_file::read_rgb;
+use crate::formats::image_file::{image_size, read_rgb};
 use crate::formats::label_file::LabelFile;
 use crate::formats::mask_png::read_mask;
 use anyhow::{Context, ensure};
@@ -93,21 +93,22 @@ impl SampleSource for DatasetSamples {
 
     fn load(&self, index: usize) -> anyhow::Result<(RgbImage, GrayImage)> {
         let sample = &self.items[index];
-        let image = read_rgb(&sample.image)?;
         let (mask, truth_path) = match &sample.truth {
             Truth::Polygons(path) => (LabelFile::load(path, &self.classes)?.to_mask(&self.classes), path),
             Truth::IndexMask(path) => (read_mask(path)?, path),
         };
+        // From the header, before any pixel is decoded: an image far larger than its
+        // truth costs nothing to refuse.
+        let (width, height) = image_size(&sample.image)?;
         ensure!(
-            image.dimensions() == mask.dimensions(),
-            "{}: image is {}x{} but its truth {} is {}x{}",
+            (width, height) == mask.dimensions(),
+            "{}: image is {width}x{height} but its truth {} is {}x{}",
             sample.image.display(),
-            image.width(),
-            image.height(),
             truth_path.display(),
             mask.width(),
             mask.height()
         );
+        let image = read_rgb(&sample.image)?;
         let factor = self.model_cm_per_px.map_or(1.0, |model| sample.cm_per_px / model);
         if (factor - 1.0).abs() < 1e-9 {
             return Ok((image, mask));
@@ -123,6 +124,24 @@ impl SampleSource for DatasetSamples {
 mod tests {
     use super::*;
     use crate::formats::mask_png::write_mask;
+
+    #[test]
+    fn an_image_far_larger_than_its_label_is_refused_from_its_header() {
+        let dir = tempfile::tempdir().unwrap();
+        let root = dir.path();
+        std::fs::create_dir_all(root.join("images")).unwrap();
+        std::fs::create_dir_all(root.join("labels")).unwrap();
+        // 9000 x 9000 is within the image limits, but its pixels are not there to decode:
+        // only a check of the header before decoding gives the size error.
+        let declared = crate::formats::image_file::tests::png_declaring(9000, 9000);
+        std::fs::write(root.join("images/big.png"), declared).unwrap();
+        LabelFile::new("../images/big.png", 96, 96).save(&root.join("labels/big.json")).unwrap();
+        let dataset = Dataset::open(root).unwrap();
+        let classes = ClassTable::default();
+        let samples = DatasetSamples::new(&dataset, &["big".to_string()], &classes).unwrap();
+        let error = samples.load(0).unwrap_err().to_string();
+        assert!(error.contains("big.png: image is 9000x9000 but its truth") && error.contains("is 96x96"), "{error}");
+    }
 
     #[test]
     fn polygon_labels_win_over_masks_and_a_missing_truth_is_named() {

@@ -20,6 +20,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::time::Instant;
 
+/// The file that marks a strategy's folder as the simulation's own, to clear on the next run.
+const MADE_BY_SIMULATION: &str = ".made-by-bench-loop";
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Strategy {
     NoFinetune,
@@ -109,9 +112,16 @@ pub fn simulate(source: &Path, base_model: &Path, work: &Path, strategy: Strateg
     // The labeler's dataset: the same images, labels appearing as they are finished.
     let root = work.join(strategy.folder());
     if root.exists() {
+        // Only a folder an earlier simulation made is cleared, never one that was there.
+        anyhow::ensure!(
+            root.join(MADE_BY_SIMULATION).is_file(),
+            "{} exists and was not made by a simulation; choose another work folder",
+            root.display()
+        );
         std::fs::remove_dir_all(&root).with_context(|| format!("cannot clear {}", root.display()))?;
     }
     std::fs::create_dir_all(root.join("labels"))?;
+    std::fs::write(root.join(MADE_BY_SIMULATION), "").with_context(|| format!("cannot write in {}", root.display()))?;
     let images_dir = root.join("images");
     std::fs::create_dir_all(&images_dir)?;
     for path in dataset.images.values() {
@@ -212,4 +222,53 @@ pub fn markdown(results: &[LoopResult], after: usize) -> String {
         ));
     }
     text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::config::{Architecture, ModelConfig};
+    use crate::model::infer::FlipAveraging;
+    use crate::model::network::SegmentationNet;
+    use crate::model::weights::{CheckpointInfo, save_checkpoint};
+
+    #[test]
+    fn simulates_each_strategy_and_never_clears_a_folder_it_did_not_make() {
+        let dir = tempfile::tempdir().unwrap();
+        let source = dir.path().join("scenes");
+        crate::synth::dataset::write_dataset(&source, 6, 3, 96, &ClassTable::default(), &|| {}).unwrap();
+        let config = ModelConfig { arch: Architecture::VhHfcn, vh_kernel: 3, width: None, channels: Some([4, 8, 8, 16, 16]), input_scale: 1.0, ..Default::default() };
+        let base = dir.path().join("base.safetensors");
+        let info = CheckpointInfo { config: config.clone(), class_table_json: serde_json::to_string(&ClassTable::default()).unwrap(), metrics_json: "{}".into() };
+        save_checkpoint(&base, &SegmentationNet::new(&config, &Backend::Flex.device()), &info).unwrap();
+        let settings = FinetuneSettings { epochs: 1, batch_size: 2, crop: 64, learning_rate: 1e-2, calibrate: false, ..Default::default() };
+        let options = LoopOptions { every: 2, settings, run: RunSettings::psv(FlipAveraging::Off), backend: Backend::Flex };
+        let work = dir.path().join("work");
+        let mut results = Vec::new();
+        for strategy in Strategy::ALL {
+            let result = simulate(&source, &base, &work, strategy, &options, &mut |_| {}).unwrap();
+            assert_eq!(result.images.len(), 6, "{}", strategy.name());
+            assert!(result.images.iter().all(|image| image.from_scratch > 0 && image.with_prelabel > 0));
+            let mut stems: Vec<&str> = result.images.iter().map(|image| image.stem.as_str()).collect();
+            stems.sort();
+            stems.dedup();
+            assert_eq!(stems.len(), 6, "each image is labelled once");
+            // Fine-tunes after 2 and 4 images (none after the last); the rest scored after 0, 2, 4.
+            let expected_finetunes = if strategy == Strategy::NoFinetune { 0 } else { 2 };
+            assert_eq!(result.finetunes.len(), expected_finetunes, "{}", strategy.name());
+            assert_eq!(result.remaining_miou.keys().copied().collect::<Vec<_>>(), [0, 2, 4]);
+            results.push(result);
+        }
+        let table = markdown(&results, 2);
+        assert_eq!(table.lines().count(), 5, "{table}");
+        assert!(table.contains("| fine-tune, most uncertain first |") && table.contains("clicks per image after 2"), "{table}");
+
+        // A strategy folder that was there before is never cleared.
+        let foreign = dir.path().join("other");
+        std::fs::create_dir_all(foreign.join("list-order")).unwrap();
+        std::fs::write(foreign.join("list-order/notes.txt"), "mine").unwrap();
+        let error = simulate(&source, &base, &foreign, Strategy::ListOrder, &options, &mut |_| {}).unwrap_err().to_string();
+        assert!(error.contains("was not made by a simulation"), "{error}");
+        assert_eq!(std::fs::read_to_string(foreign.join("list-order/notes.txt")).unwrap(), "mine");
+    }
 }

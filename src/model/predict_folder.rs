@@ -26,6 +26,8 @@ pub struct BatchOutcome {
     pub written: usize,
     /// Images that could not be read, each with its error.
     pub skipped: Vec<crate::Error>,
+    /// Each predicted image's uncertainty score (when asked for), by stem.
+    pub uncertainty: Vec<(String, f64)>,
 }
 
 impl BatchOutcome {
@@ -36,14 +38,16 @@ impl BatchOutcome {
 }
 
 /// Predicts every `(stem, image path)` into `out/<stem>.png`, and into
-/// `overlays/<stem>.png` when given, skipping images that cannot be read. `on_image`
-/// runs after each image; returning `false` stops early (cancel).
+/// `overlays/<stem>.png` when given, skipping images that cannot be read, and scores each
+/// image's uncertainty when `uncertainty` is set. `on_image` runs after each image;
+/// returning `false` stops early (cancel).
 pub fn predict_images(
     predictor: &Predictor,
     images: &[(String, PathBuf)],
     out: &Path,
     overlays: Option<&Path>,
     classes: &ClassTable,
+    uncertainty: bool,
     on_image: &mut dyn FnMut(&str) -> bool,
 ) -> anyhow::Result<BatchOutcome> {
     let image_folders: BTreeSet<&Path> = images.iter().filter_map(|(_, image)| image.parent()).collect();
@@ -58,7 +62,13 @@ pub fn predict_images(
     let mut outcome = BatchOutcome::default();
     for (stem, path) in images {
         if let Some(image) = outcome.read_image(path) {
-            let mask = predict_image(predictor, path, &image)?;
+            let mask = if uncertainty {
+                let (mask, score) = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+                outcome.uncertainty.push((stem.clone(), score));
+                mask
+            } else {
+                predict_image(predictor, path, &image)?
+            };
             write_mask(&out.join(format!("{stem}.png")), &mask)?;
             if let Some(dir) = overlays {
                 let blended = overlay(&image, &mask, classes, 0.6);
@@ -104,7 +114,7 @@ mod tests {
 
         let out = dir.path().join("pred");
         let mut seen = Vec::new();
-        let outcome = predict_images(&predictor, &images, &out, Some(&out.join("overlays")), &ClassTable::default(), &mut |stem| {
+        let outcome = predict_images(&predictor, &images, &out, Some(&out.join("overlays")), &ClassTable::default(), false, &mut |stem| {
             seen.push(stem.to_string());
             true
         })

@@ -8,7 +8,8 @@
 //! pair of weights and moments from that same epoch. With `resume: true` training goes on
 //! after the last completed epoch with the Adam state restored. The data order and the
 //! augmentation of each epoch depend only on (seed, epoch), so a resumed run sees the same
-//! batches as an uninterrupted one (not checked bit for bit).
+//! batches as an uninterrupted one, and ends with the same weights bit for bit
+//! (`tests/model_cli.rs` kills a training process a dozen times to check it).
 
 use std::{
     path::{Path, PathBuf},

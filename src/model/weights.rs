@@ -317,6 +317,19 @@ mod tests {
     }
 
     #[test]
+    fn a_file_cut_at_any_byte_is_a_clear_error_never_a_panic() {
+        let dir = tempfile::tempdir().unwrap();
+        let (path, _) = saved(dir.path());
+        let bytes = std::fs::read(&path).unwrap();
+        for cut in 0..bytes.len() {
+            let error = load_checkpoint_bytes(&path, bytes[..cut].to_vec(), &Device::flex())
+                .err()
+                .unwrap_or_else(|| panic!("a file cut at byte {cut} of {} loaded", bytes.len()));
+            assert!(format!("{error:#}").contains("model.safetensors"), "cut at {cut}: {error:#}");
+        }
+    }
+
+    #[test]
     fn foreign_safetensors_file_is_a_clear_error() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("foreign.safetensors");

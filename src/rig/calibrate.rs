@@ -43,7 +43,7 @@ impl PointsFile {
     }
 
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::formats::read_text_file(path, "points file")?;
         let file: PointsFile = crate::formats::parse_json(&text, path)?;
         if file.format != POINTS_FORMAT || file.version != 1 {
             return Err(Error::invalid(path, format!("expected format {POINTS_FORMAT:?} version 1, found {:?} version {}", file.format, file.version)));

@@ -49,7 +49,7 @@ pub struct FileStorage {
 
 impl FileStorage {
     pub fn read(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::formats::read_text_file(path, "OpenCV YAML file")?;
         Self::parse(&text).map_err(|problem| Error::invalid(path, problem))
     }
 

@@ -225,7 +225,7 @@ impl Camera {
 
 impl Rig {
     pub fn load(path: &Path) -> Result<Rig> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::formats::read_text_file(path, "rig file")?;
         let rig: Rig = crate::formats::parse_json(&text, path)?;
         rig.validate().map_err(|problem| Error::invalid(path, problem))?;
         Ok(rig)
