@@ -8,6 +8,7 @@ use egui::{Key, Modifiers};
 use egui_kittest::kittest::Queryable;
 use psvmark::app::editor::Tool;
 use psvmark::ClassTable;
+use psvmark::formats::label_file::LabelFile;
 
 const CTRL: Modifiers = Modifiers::COMMAND;
 const CTRL_SHIFT: Modifiers = Modifiers { shift: true, ..Modifiers::COMMAND };
@@ -236,6 +237,41 @@ fn label_file_changed_by_another_program_is_reloaded_not_overwritten() {
     let labels = saved(dir.path(), "img_0");
     assert_eq!(labels.regions.len(), 2);
     assert_eq!(labels.regions[1].class, "yellow_dashed");
+}
+
+#[test]
+fn two_windows_on_one_dataset_never_overwrite_each_other_and_mine_can_be_kept_as_a_copy() {
+    let dir = image_folder(1);
+    let mut first = harness(dir.path());
+    let mut second = harness(dir.path());
+    // The second window finishes a polygon (one frame: younger than the autosave delay),
+    // then the first draws one and saves it.
+    for point in [[200.0, 100.0], [260.0, 100.0], [260.0, 160.0]] {
+        click(&mut second, point);
+    }
+    second.key_press(Key::Enter);
+    second.step();
+    draw_polygon(&mut first, &[[10.0, 10.0], [60.0, 10.0], [60.0, 60.0]]);
+    settle(&mut first);
+    let firsts = saved(dir.path(), "img_0");
+    assert_eq!(firsts.regions.len(), 1);
+    // The second window's save finds a file it never read: it asks instead of writing.
+    settle(&mut second);
+    assert_eq!(saved(dir.path(), "img_0"), firsts, "the first window's labels are not overwritten");
+    second.get_by_label("Save mine as a copy").click();
+    second.run();
+    let copy = dir.path().join("labels/conflicts/img_0-1.json");
+    let mine = LabelFile::load(&copy, &ClassTable::default()).unwrap();
+    assert_eq!(mine.regions.len(), 1);
+    assert_eq!(mine.regions[0].points[0], [200.0, 100.0]);
+    assert!(mine.image_path(&copy).is_file(), "the copy still names its image: {}", mine.image);
+    assert_eq!(second.state().session.as_ref().unwrap().labels().unwrap(), &firsts, "the other window's labels are loaded");
+    assert!(second.state().message.as_deref().unwrap_or_default().contains("conflicts"), "{:?}", second.state().message);
+    settle(&mut second);
+    assert_eq!(saved(dir.path(), "img_0"), firsts);
+    // The copy is no image's labels: the dataset still has one image.
+    let reopened = harness(dir.path());
+    assert_eq!(reopened.state().session.as_ref().unwrap().dataset.images.len(), 1);
 }
 
 #[test]

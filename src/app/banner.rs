@@ -2,7 +2,7 @@
 //! file, a file changed by another program, or a mask that can become polygons.
 
 use super::psv_app::PsvApp;
-use super::document::Problem;
+use super::document::{Problem, Resolution};
 use egui::{Color32, Ui};
 
 impl PsvApp {
@@ -21,10 +21,13 @@ impl PsvApp {
                 Some(Problem::Conflict) => {
                     ui.label("Another program changed this label file while you had unsaved edits.");
                     if ui.button("Keep mine").on_hover_text("Overwrite the file with your edits").clicked() {
-                        self.resolve_conflict(true);
+                        self.resolve_conflict(Resolution::KeepMine);
                     }
                     if ui.button("Load theirs").on_hover_text("Drop your edits and load the file from disk").clicked() {
-                        self.resolve_conflict(false);
+                        self.resolve_conflict(Resolution::LoadTheirs);
+                    }
+                    if ui.button("Save mine as a copy").on_hover_text("Keep your edits in labels/conflicts/ and load the file from disk").clicked() {
+                        self.resolve_conflict(Resolution::SaveMineAsCopy);
                     }
                 }
                 Some(Problem::SaveFailed(error)) => {
@@ -40,9 +43,9 @@ impl PsvApp {
         });
     }
 
-    fn resolve_conflict(&mut self, keep_mine: bool) {
-        if let Some(session) = self.session.as_mut() {
-            session.resolve_conflict(keep_mine);
+    fn resolve_conflict(&mut self, resolution: Resolution) {
+        if let Some(message) = self.session.as_mut().and_then(|session| session.resolve_conflict(resolution)) {
+            self.message = Some(message);
         }
         self.after_labels_replaced();
     }

@@ -164,4 +164,33 @@ impl Document {
         self.problem = None;
         self.save();
     }
+
+    /// Settles a conflict keeping both: our edits go to a new file beside the label's
+    /// folder (`labels/conflicts/<stem>-<n>.json`, never a file that exists), then the
+    /// other program's file is loaded. Returns the copy's path.
+    pub fn save_my_version_as_copy(&mut self, classes: &ClassTable) -> crate::Result<PathBuf> {
+        let folder = self.label_path.parent().unwrap_or(std::path::Path::new(".")).join(CONFLICTS_DIR);
+        create_dir(&folder)?;
+        let copy = (1..).map(|n| folder.join(format!("{}-{n}.json", self.stem))).find(|path| !path.exists()).expect("a free name");
+        let mut mine = self.labels.clone();
+        // The copy lies one folder deeper than the label: its image reference follows.
+        if !mine.image.starts_with('/') {
+            mine.image = format!("../{}", mine.image);
+        }
+        mine.save(&copy)?;
+        self.load(classes);
+        Ok(copy)
+    }
+}
+
+/// Where "Save mine as a copy" puts the labeler's edits, inside the labels folder (its
+/// files are not any image's labels: the dataset reads only the folder's own files).
+pub const CONFLICTS_DIR: &str = "conflicts";
+
+/// How the labeler settles a [`Problem::Conflict`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Resolution {
+    KeepMine,
+    LoadTheirs,
+    SaveMineAsCopy,
 }

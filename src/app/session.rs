@@ -2,7 +2,7 @@
 //! being edited with its label document, and per-image undo histories that live
 //! as long as the app runs.
 
-use super::document::Document;
+use super::document::{Document, Resolution};
 use super::history::{History, Snapshot};
 use super::image_cache::{Decoded, ImageCache};
 use crate::classes::ClassTable;
@@ -312,15 +312,30 @@ impl Session {
     }
 
     /// Settles a save conflict one way or the other.
-    pub fn resolve_conflict(&mut self, keep_mine: bool) {
-        let Some(doc) = self.doc.as_mut() else { return };
-        if keep_mine {
-            doc.keep_my_version();
-        } else {
-            doc.take_disk_version(&self.classes);
-            self.histories.remove(&doc.stem);
-        }
+    /// Settles a conflict; returns what the labeler should be told, if anything.
+    pub fn resolve_conflict(&mut self, resolution: Resolution) -> Option<String> {
+        let doc = self.doc.as_mut()?;
+        let message = match resolution {
+            Resolution::KeepMine => {
+                doc.keep_my_version();
+                self.refresh_entry();
+                return None;
+            }
+            Resolution::LoadTheirs | Resolution::SaveMineAsCopy => {
+                let saved = (resolution == Resolution::SaveMineAsCopy).then(|| doc.save_my_version_as_copy(&self.classes));
+                if resolution == Resolution::LoadTheirs {
+                    doc.take_disk_version(&self.classes);
+                }
+                match saved {
+                    Some(Err(error)) => return Some(format!("could not save your edits as a copy, nothing changed: {error}")),
+                    Some(Ok(copy)) => Some(format!("your edits are in {}; the other program's file is loaded", copy.display())),
+                    None => None,
+                }
+            }
+        };
+        self.histories.remove(&doc.stem);
         self.refresh_entry();
+        message
     }
 
     fn mask_path(&self) -> PathBuf {
