@@ -5,6 +5,7 @@
 //! image -> model -> prediction -> overlay / slots. The CLI and the app are thin
 //! front ends over these modules.
 
+#[cfg(feature = "app")]
 pub mod app;
 pub mod assets;
 pub mod atomic;
@@ -26,6 +27,7 @@ pub mod review;
 pub mod rig;
 pub mod rng;
 pub mod synth;
+pub mod untrusted;
 
 pub use classes::{ClassTable, NUM_CLASSES};
 pub use error::{Error, Result};

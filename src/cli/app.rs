@@ -19,8 +19,14 @@ pub fn has_display() -> bool {
     ["DISPLAY", "WAYLAND_DISPLAY"].iter().any(|v| std::env::var_os(v).is_some_and(|s| !s.is_empty()))
 }
 
+#[cfg(feature = "app")]
 pub fn run(args: AppArgs) -> anyhow::Result<ExitCode> {
     let dir = args.dir.unwrap_or_else(psvmark::assets::samples_dir);
     psvmark::app::run(Some(&dir), &args.models, args.rig.as_deref()).map_err(|e| anyhow::anyhow!("cannot open the app window: {e}"))?;
     Ok(ExitCode::SUCCESS)
+}
+
+#[cfg(not(feature = "app"))]
+pub fn run(_: AppArgs) -> anyhow::Result<ExitCode> {
+    anyhow::bail!("this psvmark was built without the app (cargo feature `app`); every other command works")
 }

@@ -45,15 +45,19 @@ pub fn image_size(path: &Path) -> Result<(u32, u32)> {
 }
 
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    let format = image::guess_format(&bytes).map_err(|e| Error::image(path, e))?;
+    decode_rgb(&std::fs::read(path).map_err(|e| Error::io(path, e))?, path)
+}
+
+/// [`read_rgb`] of a file's bytes; errors name `path`.
+pub fn decode_rgb(bytes: &[u8], path: &Path) -> Result<RgbImage> {
+    let format = image::guess_format(bytes).map_err(|e| Error::image(path, e))?;
     // The JPEG decoder fills a cut-off file's missing rows in silently.
-    if format == image::ImageFormat::Jpeg && !jpeg_is_complete(&bytes) {
+    if format == image::ImageFormat::Jpeg && !jpeg_is_complete(bytes) {
         return Err(Error::invalid(path, "truncated JPEG: its image data ends without an end-of-image marker"));
     }
-    let (width, height) = image::ImageReader::with_format(std::io::Cursor::new(&bytes), format).into_dimensions().map_err(|e| Error::image(path, e))?;
+    let (width, height) = image::ImageReader::with_format(std::io::Cursor::new(bytes), format).into_dimensions().map_err(|e| Error::image(path, e))?;
     check_image_size(path, width, height)?;
-    Ok(image::load_from_memory_with_format(&bytes, format).map_err(|e| Error::image(path, e))?.to_rgb8())
+    Ok(image::load_from_memory_with_format(bytes, format).map_err(|e| Error::image(path, e))?.to_rgb8())
 }
 
 /// Whether a JPEG's first scan is followed by an end-of-image marker (FF D9). The segments

@@ -13,7 +13,11 @@ use std::path::Path;
 /// Decoded with the png crate directly: no colour conversion, and palette
 /// indices are kept instead of being expanded to RGB as the image crate would.
 pub fn read_mask(path: &Path) -> Result<GrayImage> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    decode_mask(std::fs::read(path).map_err(|e| Error::io(path, e))?, path)
+}
+
+/// [`read_mask`] of a file's bytes; errors name `path`.
+pub fn decode_mask(bytes: Vec<u8>, path: &Path) -> Result<GrayImage> {
     let undecodable = |e: png::DecodingError| Error::invalid(path, format!("cannot decode PNG: {e}"));
     let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::IDENTITY);

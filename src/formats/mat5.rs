@@ -103,10 +103,11 @@ pub fn read_matrices(path: &Path) -> Result<BTreeMap<String, Matrix>> {
     if bytes.len() > MAX_BYTES {
         return Err(Error::invalid(path, format!("is {} bytes; a MAT-file of labels is at most {MAX_BYTES}", bytes.len())));
     }
-    parse(&bytes, path)
+    parse_matrices(&bytes, path)
 }
 
-fn parse(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, Matrix>> {
+/// [`read_matrices`] of a file's bytes; errors name `path`.
+pub fn parse_matrices(bytes: &[u8], path: &Path) -> Result<BTreeMap<String, Matrix>> {
     let endian = bytes.get(126..128).ok_or_else(|| Error::invalid(path, "not a MAT-file: shorter than its 128-byte header"))?;
     let big_endian = match endian {
         b"IM" => false,
@@ -212,7 +213,7 @@ pub mod tests {
         let marks = vec![100.5, 300.0, 350.5, 300.0, 600.25, 301.0];
         for compress in [false, true] {
             let bytes = write_mat(&[("marks", 3, 2, marks.clone()), ("slots", 2, 4, vec![1.0, 2.0, 1.0, 90.0, 2.0, 3.0, 1.0, 90.0])], compress);
-            let matrices = parse(&bytes, Path::new("a.mat")).unwrap();
+            let matrices = parse_matrices(&bytes, Path::new("a.mat")).unwrap();
             assert_eq!((matrices["marks"].rows, matrices["marks"].columns), (3, 2));
             assert_eq!(matrices["marks"].row(2), [600.25, 301.0]);
             assert_eq!(matrices["slots"].row(1), [2.0, 3.0, 1.0, 90.0], "small integers stored as bytes");
@@ -225,14 +226,14 @@ pub mod tests {
         assert!(parse(b"short", path).unwrap_err().to_string().contains("shorter than its 128-byte header"));
         let mut hdf5 = vec![b' '; 128];
         hdf5[126..].copy_from_slice(b"xx");
-        assert!(parse(&hdf5, path).unwrap_err().to_string().contains("HDF5"));
+        assert!(parse_matrices(&hdf5, path).unwrap_err().to_string().contains("HDF5"));
         let whole = write_mat(&[("marks", 1, 2, vec![1.5, 2.5])], false);
         for cut in [136, 150, whole.len() - 3] {
-            assert!(parse(&whole[..cut], path).is_err(), "cut at {cut}");
+            assert!(parse_matrices(&whole[..cut], path).is_err(), "cut at {cut}");
         }
         let mut bad_zlib = write_mat(&[("marks", 1, 2, vec![1.5, 2.5])], true);
         let last = bad_zlib.len() - 9;
         bad_zlib[136..last].fill(0xAB);
-        assert!(parse(&bad_zlib, path).unwrap_err().to_string().contains("does not inflate"));
+        assert!(parse_matrices(&bad_zlib, path).unwrap_err().to_string().contains("does not inflate"));
     }
 }

@@ -103,7 +103,11 @@ impl Ps2Labels {
     /// The benchmark's own MAT-file: `marks` (a row of x, y per mark, 1-based) and `slots`
     /// (a row of two 1-based mark indices, then type and angle).
     pub fn from_mat(path: &Path) -> Result<Self> {
-        let matrices = super::mat5::read_matrices(path)?;
+        Self::from_matrices(super::mat5::read_matrices(path)?, path)
+    }
+
+    /// [`Self::from_mat`] of the matrices of a MAT-file; errors name `path`.
+    pub fn from_matrices(matrices: std::collections::BTreeMap<String, super::mat5::Matrix>, path: &Path) -> Result<Self> {
         let rows_of = |name: &str| matrices.get(name).map_or_else(Vec::new, |m| (0..m.rows).map(|r| m.row(r).to_vec()).collect());
         if !matrices.contains_key("marks") {
             return Err(Error::invalid(path, "has no `marks` matrix: not a ps2.0 label file"));

@@ -102,7 +102,7 @@ pub fn load_checkpoint(
 }
 
 /// [`load_checkpoint`] of a file already read into `bytes`; errors name `path`.
-pub(super) fn load_checkpoint_bytes(
+pub fn load_checkpoint_bytes(
     path: &Path,
     bytes: Vec<u8>,
     device: &Device,
