@@ -135,7 +135,15 @@ pub fn output_folders(format: TargetFormat, out: &Path) -> Vec<PathBuf> {
 
 /// Writes `items` in `format` under `out`; returns the number of files written.
 pub fn write_target(format: TargetFormat, items: &[LabelledImage], out: &Path, classes: &ClassTable) -> Result<usize> {
-    create_dir(out)?;
+    // Copied images never replace a file (only missing ones are copied); the rest is claimed.
+    let per_image = |pattern: fn(&str) -> String| items.iter().map(|item| pattern(&item.stem)).collect::<Vec<_>>();
+    let files = match format {
+        TargetFormat::Psvmark => per_image(|stem| format!("labels/{stem}.json")),
+        TargetFormat::Labelme => per_image(|stem| format!("{stem}.json")),
+        TargetFormat::Masks | TargetFormat::Overlay => per_image(|stem| format!("{stem}.png")),
+        TargetFormat::Coco => vec!["annotations.json".to_string()],
+    };
+    crate::output_guard::claim_outputs(out, files)?;
     match format {
         TargetFormat::Psvmark => {
             let labels_dir = out.join("labels");

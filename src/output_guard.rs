@@ -1,5 +1,7 @@
 //! Outputs never replace inputs: a command refuses to write into a folder it reads from,
-//! since what it writes there would replace, or be read back as, its own input.
+//! since what it writes there would replace, or be read back as, its own input. And a
+//! command writing files into an output folder replaces only files psvmark wrote there
+//! ([`claim_outputs`]): a folder of someone's own files is never overwritten.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -54,9 +56,62 @@ pub fn refuse_file_in_input_folder(file: &Path, inputs: &BTreeSet<PathBuf>) -> R
     Ok(())
 }
 
+/// The list, in an output folder, of the files psvmark wrote there (one path relative to
+/// the folder per line).
+pub const WRITTEN_LIST: &str = ".psvmark-written";
+
+/// Claims the files `names` (paths relative to `dir`) for a command to write, creating
+/// `dir`: refused, naming the file, when one of them is there and psvmark did not write it.
+/// The claim is recorded in `dir`'s [`WRITTEN_LIST`] before anything is written, so a run
+/// that was cut short, or the same command again, may replace them.
+pub fn claim_outputs(dir: &Path, names: impl IntoIterator<Item = String>) -> Result<()> {
+    crate::atomic::create_dir(dir)?;
+    let list = dir.join(WRITTEN_LIST);
+    let mut written: BTreeSet<String> = match std::fs::read_to_string(&list) {
+        Ok(text) => text.lines().map(str::to_string).collect(),
+        Err(error) if error.kind() == std::io::ErrorKind::NotFound => BTreeSet::new(),
+        Err(error) => return Err(Error::io(&list, error)),
+    };
+    let before = written.len();
+    for name in names {
+        if written.contains(&name) {
+            continue;
+        }
+        let path = dir.join(&name);
+        if path.symlink_metadata().is_ok() {
+            return Err(Error::invalid(&path, "is already there and psvmark did not write it; psvmark replaces only its own outputs (write elsewhere, or move it away)"));
+        }
+        written.insert(name);
+    }
+    if written.len() > before {
+        let text: String = written.iter().map(|name| format!("{name}\n")).collect();
+        crate::atomic::write_atomic(&list, text.as_bytes())?;
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn outputs_replace_only_files_psvmark_wrote() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("out");
+        let names = || ["a.png".to_string(), "overlays/a.png".to_string()];
+        claim_outputs(&out, names()).unwrap();
+        std::fs::create_dir_all(out.join("overlays")).unwrap();
+        std::fs::write(out.join("a.png"), "ours").unwrap();
+        // The same outputs again: psvmark's own files may be replaced.
+        claim_outputs(&out, names()).unwrap();
+        // A file someone put there is not.
+        std::fs::write(out.join("b.png"), "theirs").unwrap();
+        let error = claim_outputs(&out, ["c.png".to_string(), "b.png".to_string()]).unwrap_err().to_string();
+        assert!(error.contains("b.png") && error.contains("did not write it"), "{error}");
+        assert_eq!(std::fs::read_to_string(out.join("b.png")).unwrap(), "theirs");
+        let list = std::fs::read_to_string(out.join(WRITTEN_LIST)).unwrap();
+        assert_eq!(list, "a.png\noverlays/a.png\n", "a refused claim records nothing");
+    }
 
     #[test]
     fn a_dataset_protects_its_images_labels_and_masks_from_either_end() {

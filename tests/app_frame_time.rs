@@ -120,3 +120,43 @@ fn frame_time_of_the_per_image_table_with_5000_rows() {
     report("egui pass (app + layout)", pass);
 }
 
+
+/// A folder of 10 000 labelled images, as a real dataset has: how long until the list can
+/// be used, and the frames while it scrolls.
+#[test]
+#[ignore = "a measurement; run with --ignored --nocapture"]
+fn opening_and_scrolling_a_folder_of_10000_images() {
+    const IMAGES: usize = 10_000;
+    let dir = tempfile::tempdir().unwrap();
+    for sub in ["images", "labels"] {
+        std::fs::create_dir(dir.path().join(sub)).unwrap();
+    }
+    let image = image::RgbImage::from_pixel(64, 64, image::Rgb([90, 90, 90]));
+    for i in 0..IMAGES {
+        let stem = format!("img_{i:05}");
+        image.save(dir.path().join(format!("images/{stem}.png"))).unwrap();
+        let mut labels = LabelFile::new(format!("../images/{stem}.png"), 64, 64);
+        for k in 0..10 {
+            let x = (k * 6) as f64;
+            labels.push_region("white_solid", vec![[x, 0.0], [x + 3.0, 0.0], [x + 3.0, 64.0], [x, 64.0]]);
+        }
+        labels.done = i % 3 == 0;
+        labels.save(&dir.path().join(format!("labels/{stem}.json"))).unwrap();
+    }
+    let start = Instant::now();
+    let mut h = harness(dir.path());
+    let opened = start.elapsed();
+    assert_eq!(h.state().session.as_ref().unwrap().dataset.images.len(), IMAGES);
+    println!("{IMAGES} images with labels: the app's first frame, list drawn, after {:.2} s", opened.as_secs_f64());
+    // Scroll the image list (left panel) down with the mouse wheel.
+    h.hover_at(egui::pos2(90.0, 400.0));
+    let mut pass = Vec::new();
+    for _ in 0..FRAMES {
+        h.event(egui::Event::MouseWheel { unit: egui::MouseWheelUnit::Line, delta: egui::vec2(0.0, -5.0), modifiers: egui::Modifiers::NONE, phase: egui::TouchPhase::Move, source: egui::MouseWheelSource::Wheel });
+        let start = Instant::now();
+        h.step();
+        pass.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    println!("{FRAMES} frames scrolling the list:");
+    report("egui pass (app + layout)", pass);
+}

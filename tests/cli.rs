@@ -498,6 +498,33 @@ fn convert_refuses_labels_of_another_size_and_names_images_that_are_not_there() 
 }
 
 #[test]
+fn outputs_never_replace_files_psvmark_did_not_write() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 2, 9, 64);
+    // Someone's folder, holding a file of the name an output would have.
+    let theirs = dir.path().join("theirs");
+    std::fs::create_dir_all(&theirs).unwrap();
+    std::fs::write(theirs.join("synth_000001.png"), "not ours").unwrap();
+    let convert = || psvmark().args(["convert", "--from", "psvmark", "--to", "masks", "--in", data.to_str().unwrap(), "--out", theirs.to_str().unwrap()]).output().unwrap();
+    let out = convert();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("synth_000001.png") && stderr.contains("psvmark did not write it"), "{stderr}");
+    assert_eq!(std::fs::read_to_string(theirs.join("synth_000001.png")).unwrap(), "not ours");
+    assert!(!theirs.join("synth_000000.png").exists(), "nothing is written when one output is refused");
+    // Moved away, the same command writes, and writes again over its own files.
+    std::fs::remove_file(theirs.join("synth_000001.png")).unwrap();
+    assert!(convert().status.success());
+    assert!(convert().status.success());
+    // synth into a dataset it did not make leaves its images alone.
+    let other = dir.path().join("other");
+    std::fs::create_dir_all(other.join("images")).unwrap();
+    std::fs::write(other.join("images/synth_000000.jpg"), "a photo").unwrap();
+    let out = psvmark().args(["synth", "--out", other.to_str().unwrap(), "--count", "1", "--size", "64"]).output().unwrap();
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("did not write it"));
+    assert_eq!(std::fs::read_to_string(other.join("images/synth_000000.jpg")).unwrap(), "a photo");
+}
+
+#[test]
 fn convert_never_reads_an_image_outside_the_dataset() {
     let dir = tempfile::tempdir().unwrap();
     let data = synth(dir.path(), 1, 3, 64);

@@ -78,6 +78,11 @@ pub fn run(args: LayoutArgs) -> anyhow::Result<ExitCode> {
         .index_of(PARKING_SLOT_CLASS)
         .with_context(|| format!("{}: the class table has no {PARKING_SLOT_CLASS}", input.display()))?;
     let overlays = args.overlay.then(|| args.out.join("overlays"));
+    let outputs = |extension: &'static str| items.iter().map(move |(stem, _)| format!("{stem}.{extension}"));
+    psvmark::output_guard::claim_outputs(&args.out, outputs("json"))?;
+    if let Some(dir) = &overlays {
+        psvmark::output_guard::claim_outputs(dir, outputs("png"))?;
+    }
     let bar = progress::bar(items.len(), "finding slots and lanes");
     let (mut slots, mut lanes) = (0, 0);
     let mut outcome = BatchOutcome::default();

@@ -223,7 +223,7 @@ pub mod tests {
     #[test]
     fn broken_files_are_refused_with_the_reason() {
         let path = Path::new("b.mat");
-        assert!(parse(b"short", path).unwrap_err().to_string().contains("shorter than its 128-byte header"));
+        assert!(parse_matrices(b"short", path).unwrap_err().to_string().contains("shorter than its 128-byte header"));
         let mut hdf5 = vec![b' '; 128];
         hdf5[126..].copy_from_slice(b"xx");
         assert!(parse_matrices(&hdf5, path).unwrap_err().to_string().contains("HDF5"));

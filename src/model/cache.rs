@@ -96,9 +96,16 @@ impl PredictionCache {
     }
 
     /// Writes `mask` as the prediction of `stem` (atomically), then records it as fresh,
-    /// with its uncertainty score when there is one.
+    /// with its uncertainty score when there is one; a file of that name that psvmark did
+    /// not write is refused.
     pub fn store(&mut self, stem: &str, mask: &GrayImage, uncertainty: Option<f64>) -> Result<()> {
-        create_dir(&self.dir)?;
+        // A mask the stamps list is the cache's own (caches older than the written-files
+        // list have only the stamps); any other file of that name is claimed first.
+        if self.stamps.masks.contains_key(stem) {
+            create_dir(&self.dir)?;
+        } else {
+            crate::output_guard::claim_outputs(&self.dir, [format!("{stem}.png")])?;
+        }
         write_mask(&self.mask_path(stem), mask)?;
         self.stamps.masks.insert(stem.to_string(), self.stamp.clone());
         match uncertainty {

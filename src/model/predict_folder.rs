@@ -6,7 +6,7 @@ use crate::classes::ClassTable;
 use crate::formats::image_file::read_rgb;
 use crate::formats::mask_png::{write_mask, write_png};
 use crate::formats::overlay::overlay;
-use crate::output_guard::{input_folders, refuse_input_folder};
+use crate::output_guard::{claim_outputs, input_folders, refuse_input_folder};
 use anyhow::Context;
 use image::{GrayImage, RgbImage};
 use std::collections::BTreeSet;
@@ -55,9 +55,8 @@ pub fn predict_images(
     for dir in std::iter::once(out).chain(overlays) {
         refuse_input_folder(dir, &inputs)?;
     }
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    if let Some(dir) = overlays {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for dir in std::iter::once(out).chain(overlays) {
+        claim_outputs(dir, images.iter().map(|(stem, _)| format!("{stem}.png")))?;
     }
     let mut outcome = BatchOutcome::default();
     for (stem, path) in images {

@@ -106,7 +106,7 @@ pub fn stitch_sequence(
     on_frame: &(dyn Fn() + Sync),
 ) -> Result<SequenceOutcome> {
     let images = out.join("images");
-    crate::atomic::create_dir(&images)?;
+    crate::output_guard::claim_outputs(&images, sets.iter().map(|set| format!("{}.jpg", set.stem)))?;
     let results: Vec<Result<Option<Error>>> = sets
         .par_iter()
         .map(|set| {

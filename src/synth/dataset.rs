@@ -54,6 +54,11 @@ pub fn write_dataset(out: &Path, count: usize, seed: u64, size: u32, classes: &C
 /// A dataset of scenes from `renderer` (flat, or through a rig whose stitch table and rays
 /// are built once for all scenes) in `style`.
 pub fn write_dataset_with(out: &Path, count: usize, seed: u64, renderer: &SceneRenderer, style: SynthStyle, classes: &ClassTable, on_image: &(dyn Fn() + Sync)) -> Result<()> {
+    let stems: Vec<String> = (0..count).map(stem).collect();
+    let files = stems.iter().flat_map(|stem| {
+        [format!("images/{stem}.jpg"), format!("labels/{stem}.json"), format!("masks/{stem}.png"), format!("{SLOTS_DIR}/{stem}.json")]
+    });
+    crate::output_guard::claim_outputs(out, files.chain(crate::dataset::SPLITS.map(|split| format!("splits/{split}.txt"))))?;
     for sub in ["images", "labels", "masks", SLOTS_DIR] {
         create_dir(&out.join(sub))?;
     }
@@ -68,6 +73,5 @@ pub fn write_dataset_with(out: &Path, count: usize, seed: u64, renderer: &SceneR
         on_image();
         Ok(())
     })?;
-    let stems: Vec<String> = (0..count).map(stem).collect();
     write_splits(out, &split_by_ratio(&stems, PAPER_SPLIT_RATIOS))
 }
