@@ -149,6 +149,8 @@ fn opening_and_scrolling_a_folder_of_10000_images() {
     assert_eq!(h.state().session.as_ref().unwrap().dataset.images.len(), IMAGES);
     println!("{IMAGES} images with labels: the app's first frame, list drawn, after {:.2} s", opened.as_secs_f64());
     // Scroll the image list (left panel) down with the mouse wheel.
+    use egui_kittest::kittest::Queryable;
+    assert!(h.query_by_label_contains("img_00000").is_some(), "the list starts at the first image");
     h.hover_at(egui::pos2(90.0, 400.0));
     let mut pass = Vec::new();
     for _ in 0..FRAMES {
@@ -157,6 +159,7 @@ fn opening_and_scrolling_a_folder_of_10000_images() {
         h.step();
         pass.push(start.elapsed().as_secs_f64() * 1e3);
     }
+    assert!(h.query_by_label_contains("img_00000").is_none(), "the list scrolled");
     println!("{FRAMES} frames scrolling the list:");
     report("egui pass (app + layout)", pass);
 }
