@@ -69,13 +69,17 @@ fn frame_times_while_a_fine_tune_trains_on_the_sample_set() {
         std::thread::sleep(std::time::Duration::from_millis(16));
     }
     let total = start.elapsed().as_secs_f64();
+    let mut slowest: Vec<(usize, f64)> = times.iter().copied().enumerate().collect();
+    slowest.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let over_50 = times.iter().filter(|&&ms| ms > 50.0).count();
     times.sort_by(f64::total_cmp);
     println!(
-        "{} frames during {total:.1} s of fine-tuning (default settings, 6 done images): median {:.2} ms, p99 {:.2} ms, max {:.2} ms",
+        "{} frames during {total:.1} s of fine-tuning (default settings, 6 done images): median {:.2} ms, p99 {:.2} ms, max {:.2} ms; {over_50} over 50 ms; slowest (frame, ms): {:?}",
         times.len(),
         times[times.len() / 2],
         times[times.len() * 99 / 100],
-        times[times.len() - 1]
+        times[times.len() - 1],
+        &slowest[..3.min(slowest.len())]
     );
 }
 

@@ -4,6 +4,7 @@
 
 use crate::model::finetune::{FinetuneEvent, FinetuneOutcome, FinetuneRequest, finetune};
 use crate::model::train::TrainEvent;
+use crate::model::weights::{CheckpointInfo, read_checkpoint_info};
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,7 +13,7 @@ use std::time::Instant;
 
 enum Message {
     Event(FinetuneEvent),
-    Done(Result<FinetuneOutcome, String>),
+    Done(Result<FinetuneOutcome, String>, Option<Result<CheckpointInfo, String>>),
 }
 
 pub struct FinetuneJob {
@@ -32,6 +33,8 @@ pub struct FinetuneJob {
     pub calibrating: Option<(usize, usize)>,
     /// How it ended; `None` while it runs.
     pub outcome: Option<Result<FinetuneOutcome, String>>,
+    /// The written checkpoint's info, read by the worker once it was done.
+    pub model_info: Option<Result<CheckpointInfo, String>>,
     /// The longest frame the app drew while it ran (eframe's CPU time of a frame), in ms:
     /// how responsive the app stayed.
     pub slowest_frame_ms: Option<f32>,
@@ -58,6 +61,7 @@ impl FinetuneJob {
             val_miou: Vec::new(),
             calibrating: None,
             outcome: None,
+            model_info: None,
             slowest_frame_ms: None,
             started: Instant::now(),
             first_step: None,
@@ -69,7 +73,9 @@ impl FinetuneJob {
             let result = finetune(&request, &mut |event| {
                 let _ = events.send(Message::Event(event));
             });
-            let _ = sender.send(Message::Done(result.map_err(|e| format!("{e:#}"))));
+            // The new checkpoint's info is read here, not in a frame of the UI thread.
+            let info = result.as_ref().ok().and_then(|outcome| outcome.model.as_deref()).map(|model| read_checkpoint_info(model).map_err(|e| format!("{e:#}")));
+            let _ = sender.send(Message::Done(result.map_err(|e| format!("{e:#}")), info));
         });
         if let Err(error) = spawned {
             job.outcome = Some(Err(format!("cannot start a worker thread: {error}")));
@@ -121,8 +127,9 @@ impl FinetuneJob {
         for message in self.messages.try_iter().collect::<Vec<_>>() {
             match message {
                 Message::Event(event) => self.take(event),
-                Message::Done(result) => {
+                Message::Done(result, info) => {
                     self.outcome = Some(result);
+                    self.model_info = info;
                     finished = true;
                 }
             }

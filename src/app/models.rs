@@ -72,6 +72,12 @@ impl ModelList {
     /// Adds a checkpoint (once) and selects it; a name already taken by another
     /// file gets the file's folder name in front.
     pub fn add(&mut self, path: &Path) -> &ModelEntry {
+        self.add_with(path, |path| read_checkpoint_info(path).map_err(|e| format!("{e:#}")))
+    }
+
+    /// [`Self::add`] with the checkpoint's info from `info` (only called when the model
+    /// is new to the list): a worker thread that has read it spares the UI thread the file.
+    pub fn add_with(&mut self, path: &Path, info: impl FnOnce(&Path) -> Result<CheckpointInfo, String>) -> &ModelEntry {
         let path = path.canonicalize().unwrap_or_else(|_| path.to_path_buf());
         if let Some(index) = self.entries.iter().position(|e| e.path == path) {
             self.selected = index;
@@ -85,7 +91,7 @@ impl ModelList {
                 name.push('_');
             }
         }
-        let info = read_checkpoint_info(&path).map_err(|e| format!("{e:#}"));
+        let info = info(&path);
         self.entries.push(ModelEntry { name, path, info });
         self.selected = self.entries.len() - 1;
         &self.entries[self.selected]

@@ -11,6 +11,7 @@ use crate::formats::label_file::ReviewStatus;
 use crate::layout::{LayoutOptions, SceneLayout, extract_layout};
 use crate::model::cache::PredictionCache;
 use crate::model::infer::{FlipAveraging, RunSettings};
+use crate::model::weights::{CheckpointInfo, read_checkpoint_info};
 use crate::prelabel::{PrelabelOptions, add_prelabels, ego_car_mask, prelabel_polygons};
 use crate::report::{self, ReportFiles};
 use crate::review::{self, accept_machine_regions, model_source};
@@ -36,7 +37,12 @@ fn usable_model_ref(entry: &ModelEntry, run: RunSettings) -> Option<ModelRef> {
 impl PsvApp {
     /// Adds a checkpoint to the model list and selects it.
     pub fn add_model(&mut self, path: &Path) {
-        let entry = self.reviewer.models.add(path);
+        self.add_model_with(path, |path| read_checkpoint_info(path).map_err(|e| format!("{e:#}")));
+    }
+
+    /// [`Self::add_model`] with the checkpoint's info already read (by a worker thread).
+    pub fn add_model_with(&mut self, path: &Path, info: impl FnOnce(&Path) -> Result<CheckpointInfo, String>) {
+        let entry = self.reviewer.models.add_with(path, info);
         if let Err(error) = &entry.info {
             self.message = Some(error.clone());
         }
