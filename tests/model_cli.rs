@@ -434,12 +434,12 @@ fn training_killed_at_any_moment_resumes_to_the_uninterrupted_result() {
         let (a, b) = (std::fs::read(whole.join(name)).unwrap(), std::fs::read(killed.join(name)).unwrap());
         let (a, b) = (safetensors::SafeTensors::deserialize(&a).unwrap(), safetensors::SafeTensors::deserialize(&b).unwrap());
         let sorted_names = |file: &safetensors::SafeTensors| {
-            let mut names = file.names();
+            let mut names: Vec<String> = file.names().into_iter().map(String::from).collect();
             names.sort();
             names
         };
         assert_eq!(sorted_names(&a), sorted_names(&b));
-        for tensor in sorted_names(&a) {
+        for tensor in &sorted_names(&a) {
             assert!(a.tensor(tensor).unwrap().data() == b.tensor(tensor).unwrap().data(), "{name}: {tensor} after {kills} kills differs from the uninterrupted run's");
         }
         // The same metadata (metrics of the same epoch), in whatever order the keys were written.
