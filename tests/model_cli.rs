@@ -21,6 +21,11 @@ fn setup(dir: &Path) -> (PathBuf, PathBuf) {
     (data, config)
 }
 
+/// The PNG files in `dir` (beside them is the list of what psvmark wrote there).
+fn png_files(dir: &Path) -> usize {
+    std::fs::read_dir(dir).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count()
+}
+
 fn stderr_of(cmd: &mut Command) -> String {
     let out = cmd.output().unwrap();
     assert!(!out.status.success(), "expected failure");
@@ -61,7 +66,7 @@ fn train_infer_eval_resume_end_to_end() {
     }).collect();
     assert_eq!(rows.len(), 20);
     assert!(rows.windows(2).all(|pair| pair[0].1 >= pair[1].1) && rows.iter().all(|(_, score)| (0.0..=1.0).contains(score)), "{rows:?}");
-    assert_eq!(std::fs::read_dir(&pred).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count(), 20);
+    assert_eq!(png_files(&pred), 20);
     assert!(pred.join("overlays/synth_000003.png").is_file());
     let mask = psvmark::formats::mask_png::read_mask(&pred.join("synth_000003.png")).unwrap();
     assert_eq!(mask.dimensions(), (96, 96));
@@ -307,7 +312,7 @@ fn predictions_never_replace_their_inputs_and_bad_runs_stop_clearly() {
     let output = psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&pred), "--no-mirror"]).output().unwrap();
     assert_eq!(output.status.code(), Some(1), "{output:?}");
     assert!(String::from_utf8_lossy(&output.stderr).contains("skipped") && String::from_utf8_lossy(&output.stderr).contains("synth_000018.png"), "{output:?}");
-    assert_eq!(std::fs::read_dir(&pred).unwrap().count(), 19);
+    assert_eq!(png_files(&pred), 19);
     assert!(!pred.join("synth_000018.png").exists());
     let report = dir.path().join("e.json");
     let output = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--split", "all", "--no-mirror", "--out", arg(&report)]).output().unwrap();
@@ -342,7 +347,7 @@ fn layout_runs_the_default_model_on_images() {
     let file: Value = serde_json::from_str(&std::fs::read_to_string(&files[0]).unwrap()).unwrap();
     assert_eq!(file["format"], "psvmark.layout");
     assert!(file["slots"].is_array() && file["lanes"].is_array());
-    assert_eq!(std::fs::read_dir(out.join("overlays")).unwrap().count(), stems);
+    assert_eq!(png_files(&out.join("overlays")), stems);
 }
 
 #[test]
