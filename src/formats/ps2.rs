@@ -137,7 +137,7 @@ impl Ps2Labels {
             let mark = |k: usize| {
                 let one_based = row[k];
                 let valid = one_based.fract() == 0.0 && one_based >= 1.0 && one_based <= marks.len() as f64;
-                valid.then_some(one_based as usize - 1).ok_or_else(|| Error::invalid(path, format!("slots[{index}] names mark {one_based}; there are {} (counted from 1)", marks.len())))
+                valid.then(|| one_based as usize - 1).ok_or_else(|| Error::invalid(path, format!("slots[{index}] names mark {one_based}; there are {} (counted from 1)", marks.len())))
             };
             let pair = [mark(0)?, mark(1)?];
             if pair[0] == pair[1] {
@@ -348,6 +348,8 @@ mod tests {
         assert!(error(r#"{"marks": [[1, 2]], "slots": [[1, 2]]}"#).contains("names mark 2; there are 1"));
         assert!(error(r#"{"marks": [[1, 2], [3, 4]], "slots": [[2, 2]]}"#).contains("names mark 2 twice"));
         assert!(error(r#"{"marks": [[1, 2], [3, 4]], "slots": [[0.5, 2]]}"#).contains("names mark 0.5"));
+        // Found by fuzzing: mark 0 (one before the first) once overflowed the index in debug builds.
+        assert!(error(r#"{"marks": [[1, 2], [3, 4]], "slots": [[0, 2]]}"#).contains("names mark 0; there are 2"));
         assert!(!is_ps2_file(Path::new("/nonexistent.json")));
     }
 }
