@@ -70,7 +70,8 @@ impl DatasetFile {
         if size > MAX_FILE_BYTES {
             return Err(Error::invalid(&path, format!("is {size} bytes; a dataset file is at most {MAX_FILE_BYTES}")));
         }
-        let text = crate::formats::read_text_file(&path, "dataset file")?;
+        // Its own, smaller size limit was checked above.
+        let text = std::fs::read_to_string(&path).map_err(|e| Error::io(&path, e))?;
         let file: Self = serde_json::from_str(text.trim_start_matches('\u{feff}')).map_err(|error| Error::Json { path: path.clone(), error })?;
         file.check().map_err(|problem| Error::invalid(&path, problem))?;
         Ok(file)

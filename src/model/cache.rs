@@ -99,13 +99,21 @@ impl PredictionCache {
     /// with its uncertainty score when there is one; a file of that name that psvmark did
     /// not write is refused.
     pub fn store(&mut self, stem: &str, mask: &GrayImage, uncertainty: Option<f64>) -> Result<()> {
-        // A mask the stamps list is the cache's own (caches older than the written-files
-        // list have only the stamps); any other file of that name is claimed first.
-        if self.stamps.masks.contains_key(stem) {
-            create_dir(&self.dir)?;
-        } else {
-            crate::output_guard::claim_outputs(&self.dir, [format!("{stem}.png")])?;
-        }
+        self.claim([stem])?;
+        self.write_prediction(stem, mask, uncertainty)
+    }
+
+    /// Claims the mask files of `stems` in the cache folder (creating it). A mask the
+    /// stamps list is the cache's own (caches older than the written-files list have only
+    /// the stamps); any other file of such a name is refused.
+    fn claim<'a>(&self, stems: impl IntoIterator<Item = &'a str>) -> Result<()> {
+        create_dir(&self.dir)?;
+        let unknown: Vec<String> = stems.into_iter().filter(|stem| !self.stamps.masks.contains_key(*stem)).map(|stem| format!("{stem}.png")).collect();
+        if unknown.is_empty() { Ok(()) } else { crate::output_guard::claim_outputs(&self.dir, unknown) }
+    }
+
+    /// [`Self::store`] of a stem already claimed.
+    fn write_prediction(&mut self, stem: &str, mask: &GrayImage, uncertainty: Option<f64>) -> Result<()> {
         write_mask(&self.mask_path(stem), mask)?;
         self.stamps.masks.insert(stem.to_string(), self.stamp.clone());
         match uncertainty {
@@ -132,6 +140,8 @@ impl PredictionCache {
         images: &[(String, PathBuf)],
         on_image: &mut dyn FnMut(&str, bool) -> bool,
     ) -> anyhow::Result<BatchOutcome> {
+        // Claimed together: one update of the written-files list, not one per image.
+        self.claim(images.iter().filter(|(stem, _)| !self.is_fresh(stem)).map(|(stem, _)| stem.as_str()))?;
         let mut outcome = BatchOutcome::default();
         for (stem, path) in images {
             let reused = self.is_fresh(stem);
@@ -139,7 +149,7 @@ impl PredictionCache {
                 && let Some(image) = outcome.read_image(path)
             {
                 let (mask, uncertainty) = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
-                self.store(stem, &mask, Some(uncertainty))?;
+                self.write_prediction(stem, &mask, Some(uncertainty))?;
                 outcome.written += 1;
             }
             if !on_image(stem, reused) {
