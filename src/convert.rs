@@ -65,7 +65,9 @@ fn find_image(stem: &str, dirs: &[PathBuf], except: &Path) -> Option<PathBuf> {
     dirs.iter().filter(|d| d.is_dir()).find_map(|d| files_by_stem(d, &IMAGE_EXTENSIONS).ok()?.remove(stem).filter(|p| p != except))
 }
 
-pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polygonize_options: &PolygonizeOptions) -> Result<Vec<LabelledImage>> {
+/// Reads every label of `dir` in `format`. A label file's image is read only inside its
+/// dataset folder or one of `image_folders`, the folders the user named for images.
+pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polygonize_options: &PolygonizeOptions, image_folders: &[PathBuf]) -> Result<Vec<LabelledImage>> {
     let mut items = Vec::new();
     match format {
         SourceFormat::Psvmark => {
@@ -75,14 +77,14 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polyg
             }
             for (stem, path) in &folder.files {
                 let labels = LabelFile::load(path, classes)?;
-                let image = labels.confined_image_path(path)?;
+                let image = confine_image(path, &labels.image, &labels.image_path(path), image_folders)?;
                 items.push(LabelledImage { stem: stem.clone(), labels, image, source: path.clone() });
             }
         }
         SourceFormat::Labelme => {
             for (stem, path) in files_by_stem(dir, &["json"])? {
                 let file = labelme::read(&path)?;
-                let image = confine_image(&path, &file.image_path, &dir.join(&file.image_path))?;
+                let image = confine_image(&path, &file.image_path, &dir.join(&file.image_path), image_folders)?;
                 let labels = labelme::to_label_file(&file, file.image_path.clone(), &path, classes)?;
                 items.push(LabelledImage { stem, labels, image, source: path });
             }

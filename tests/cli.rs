@@ -537,4 +537,26 @@ fn convert_never_reads_an_image_outside_the_dataset() {
     assert_eq!(output.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("synth_000000.json") && stderr.contains("lies outside the dataset folder"), "{stderr}");
+    assert!(!out.exists(), "nothing is written when a label is refused");
+
+    // The user names a folder outside the dataset: its images are read, by any path.
+    let elsewhere = dir.path().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    std::fs::rename(data.join("images/synth_000000.jpg"), elsewhere.join("synth_000000.jpg")).unwrap();
+    label["image"] = Value::String(elsewhere.join("synth_000000.jpg").display().to_string());
+    std::fs::write(&label_path, serde_json::to_string(&label).unwrap()).unwrap();
+    let convert = |allow: Option<&std::path::Path>| {
+        let mut command = psvmark();
+        command.args(["convert", "--from", "psvmark", "--to", "labelme", "--in"]).arg(&data).arg("--out").arg(&out);
+        if let Some(folder) = allow {
+            command.arg("--allow-images-in").arg(folder);
+        }
+        command.output().unwrap()
+    };
+    let refused = convert(None);
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("is an absolute path"));
+    let allowed = convert(Some(&elsewhere));
+    assert!(allowed.status.success(), "{}", String::from_utf8_lossy(&allowed.stderr));
+    assert_eq!(std::fs::read(out.join("synth_000000.jpg")).unwrap(), std::fs::read(elsewhere.join("synth_000000.jpg")).unwrap());
 }

@@ -26,6 +26,10 @@ pub struct ConvertArgs {
     /// Drop mask regions smaller than this many pixels
     #[arg(long, default_value_t = 1)]
     min_area: u64,
+    /// Also read label files' images from this folder, though it lies outside the dataset
+    /// (repeatable); without it an image path leading out of the dataset is refused
+    #[arg(long = "allow-images-in", value_name = "DIR")]
+    image_folders: Vec<PathBuf>,
 }
 
 pub fn run(args: ConvertArgs) -> anyhow::Result<ExitCode> {
@@ -36,7 +40,7 @@ pub fn run(args: ConvertArgs) -> anyhow::Result<ExitCode> {
     for folder in convert::output_folders(args.to, &args.out) {
         refuse_input_folder(&folder, &inputs)?;
     }
-    let items = convert::read_source(args.from, &args.input, &classes, &options)?;
+    let items = convert::read_source(args.from, &args.input, &classes, &options, &args.image_folders)?;
     let without_image: Vec<&LabelledImage> = items.iter().filter(|item| item.image.is_none()).collect();
     if let Some(first) = without_image.first() {
         eprintln!(

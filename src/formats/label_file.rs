@@ -251,7 +251,7 @@ impl LabelFile {
     /// by someone else never makes psvmark read a file the user did not ask for. `Ok(None)`
     /// when the image is not there.
     pub fn confined_image_path(&self, label_path: &Path) -> Result<Option<PathBuf>> {
-        confine_image(label_path, &self.image, &self.image_path(label_path))
+        confine_image(label_path, &self.image, &self.image_path(label_path), &[])
     }
 
     /// An id no region uses: one past the largest, or the lowest free one when the
@@ -300,11 +300,17 @@ impl Region {
 
 /// The check of `LabelFile::confined_image_path`, for any label format: `named` is the path
 /// as the label file gives it, `resolved` that path taken from the label file's folder.
-pub fn confine_image(label_path: &Path, named: &str, resolved: &Path) -> Result<Option<PathBuf>> {
-    let refuse = |why: &str| Err(Error::invalid(label_path, format!("its image {named:?} {why}; psvmark reads a label file's image only inside its dataset folder")));
-    if Path::new(named).is_absolute() {
-        return refuse("is an absolute path");
-    }
+/// `also_allowed` are folders the user named for images (`convert --allow-images-in`): an
+/// image in one of them is read wherever it lies, by a relative or an absolute path.
+pub fn confine_image(label_path: &Path, named: &str, resolved: &Path, also_allowed: &[PathBuf]) -> Result<Option<PathBuf>> {
+    let refuse = |why: &str| {
+        Err(Error::invalid(
+            label_path,
+            format!("its image {named:?} {why}; psvmark reads a label file's image only inside its dataset folder, or in a folder named with --allow-images-in"),
+        ))
+    };
+    let allowed: Vec<PathBuf> = also_allowed.iter().filter_map(|dir| dir.canonicalize().ok()).collect();
+    let absolute = Path::new(named).is_absolute();
     let label_dir = label_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let root = label_dir.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let (Ok(root), Ok(label_dir)) = (root.canonicalize(), label_dir.canonicalize()) else {
@@ -324,9 +330,12 @@ pub fn confine_image(label_path: &Path, named: &str, resolved: &Path) -> Result<
     });
     // The image folder the dataset's `dataset.json` names is part of the dataset too.
     let image_folder = DatasetFile::load(&root).ok().and_then(|file| file.images_dir(&root)).and_then(|dir| dir.canonicalize().ok());
-    let inside = |path: &Path| path.starts_with(&root) || image_folder.as_ref().is_some_and(|dir| path.starts_with(dir));
+    let in_allowed = |path: &Path| allowed.iter().any(|dir| path.starts_with(dir));
+    // An absolute path is the label file's author's machine, not this dataset: only a
+    // folder the user named makes it readable.
+    let inside = |path: &Path| in_allowed(path) || (!absolute && (path.starts_with(&root) || image_folder.as_ref().is_some_and(|dir| path.starts_with(dir))));
     if !lexical.is_some_and(|p| inside(&p)) {
-        return refuse("lies outside the dataset folder");
+        return refuse(if absolute { "is an absolute path" } else { "lies outside the dataset folder" });
     }
     match resolved.canonicalize() {
         Ok(real) if inside(&real) => Ok(real.is_file().then_some(resolved.to_path_buf())),
@@ -390,6 +399,14 @@ mod tests {
         std::fs::write(dir.path().join("ds/dataset.json"), r#"{"format":"psvmark.dataset","version":1,"images":"../secret"}"#).unwrap();
         assert_eq!(with("../../secret/b.jpg").unwrap(), Some(outside.join("b.jpg")));
         assert!(with("../../../../../../etc/hostname").unwrap_err().to_string().contains("outside the dataset"));
+        // A folder the user named is readable, by a relative or an absolute path; nothing else is.
+        let named = |image: &str| confine_image(&label_path, image, &LabelFile::new(image, 1, 1).image_path(&label_path), std::slice::from_ref(&outside));
+        std::fs::remove_file(dir.path().join("ds/dataset.json")).unwrap();
+        assert_eq!(named("../../secret/b.jpg").unwrap(), Some(outside.join("b.jpg")));
+        assert_eq!(named(&absolute).unwrap(), Some(outside.join("b.jpg")));
+        assert!(named("../../../../../../etc/hostname").unwrap_err().to_string().contains("--allow-images-in"));
+        assert!(named("/etc/hostname").unwrap_err().to_string().contains("absolute path"));
+        assert_eq!(named("../images/a.jpg").unwrap(), Some(images.join("a.jpg")));
     }
 
     #[test]
