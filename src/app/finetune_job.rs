@@ -73,8 +73,13 @@ impl FinetuneJob {
             let result = finetune(&request, &mut |event| {
                 let _ = events.send(Message::Event(event));
             });
-            // The new checkpoint's info is read here, not in a frame of the UI thread.
-            let info = result.as_ref().ok().and_then(|outcome| outcome.model.as_deref()).map(|model| read_checkpoint_info(model).map_err(|e| format!("{e:#}")));
+            // The new checkpoint's info and fingerprint (remembered for the prediction
+            // cache) are read here, not in a frame of the UI thread.
+            let model = result.as_ref().ok().and_then(|outcome| outcome.model.as_deref());
+            let info = model.map(|model| read_checkpoint_info(model).map_err(|e| format!("{e:#}")));
+            if let Some(model) = model {
+                let _ = crate::model::cache::fingerprint(model);
+            }
             let _ = sender.send(Message::Done(result.map_err(|e| format!("{e:#}")), info));
         });
         if let Err(error) = spawned {

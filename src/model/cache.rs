@@ -19,8 +19,10 @@ use crate::error::{Error, Result};
 use crate::formats::mask_png::{read_mask, write_mask};
 use image::GrayImage;
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
+use std::sync::{Mutex, OnceLock};
+use std::time::{Duration, SystemTime};
 
 /// The folder under a dataset root that holds one sub-folder per model.
 pub const PREDICTIONS_DIR: &str = "predictions";
@@ -50,11 +52,37 @@ pub fn model_name(model_path: &Path) -> String {
 }
 
 /// Identifies a model file's content: its length and 64-bit FNV-1a hash, in hex.
+///
+/// Hashing a 20 MB checkpoint takes about 40 ms, a dropped frame when the app opens a
+/// model's cache, so each file's fingerprint is remembered for the process while its
+/// length and modification time stay the same; a worker thread can call this first so
+/// that the UI thread's call is a lookup. As in git's "racy" check, a file modified less
+/// than [`CLOCK_TICK`] before it was read is not remembered: a write in that same tick
+/// could leave its modification time unchanged.
 pub fn fingerprint(model_path: &Path) -> Result<String> {
+    type Known = HashMap<PathBuf, (u64, SystemTime, String)>;
+    static KNOWN: OnceLock<Mutex<Known>> = OnceLock::new();
+    let known = KNOWN.get_or_init(Default::default);
+    let read_at = SystemTime::now();
+    let metadata = std::fs::metadata(model_path).map_err(|e| Error::io(model_path, e))?;
+    let modified = metadata.modified().map_err(|e| Error::io(model_path, e))?;
+    let key = model_path.canonicalize().map_err(|e| Error::io(model_path, e))?;
+    if let Some((len, at, print)) = known.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).get(&key)
+        && (*len, *at) == (metadata.len(), modified)
+    {
+        return Ok(print.clone());
+    }
     let bytes = std::fs::read(model_path).map_err(|e| Error::io(model_path, e))?;
     let hash = bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
-    Ok(format!("{:x}-{hash:016x}", bytes.len()))
+    let print = format!("{:x}-{hash:016x}", bytes.len());
+    if bytes.len() as u64 == metadata.len() && modified + CLOCK_TICK < read_at {
+        known.lock().unwrap_or_else(|poisoned| poisoned.into_inner()).insert(key, (metadata.len(), modified, print.clone()));
+    }
+    Ok(print)
 }
+
+/// Longer than the coarse clock file systems stamp modification times with (1–10 ms).
+const CLOCK_TICK: Duration = Duration::from_millis(20);
 
 impl PredictionCache {
     /// The cache of `model_path`'s predictions run as `run` says under `dataset_root`, named
@@ -205,5 +233,33 @@ mod tests {
         assert_eq!(changed.uncertainty("a"), None, "a stale prediction's score is stale too");
         assert!(changed.mask_path("a").is_file());
         assert_eq!(MaskFolder::open(&changed.dir).unwrap().files.len(), 2, "the stamp file is not a mask");
+    }
+
+    #[test]
+    fn a_fingerprint_is_remembered_only_while_the_file_is_unchanged() {
+        let dir = tempfile::tempdir().unwrap();
+        let model = dir.path().join("m.safetensors");
+        let set_time = |time: SystemTime| std::fs::File::options().write(true).open(&model).unwrap().set_modified(time).unwrap();
+        let write = |bytes: &[u8], age: Duration| {
+            std::fs::write(&model, bytes).unwrap();
+            set_time(SystemTime::now() - age);
+        };
+        // Written just now: hashed on every call, so that a rewrite in the same clock tick is seen.
+        write(b"weights v1", Duration::ZERO);
+        let v1 = fingerprint(&model).unwrap();
+        std::fs::write(&model, b"weights v2").unwrap();
+        let v2 = fingerprint(&model).unwrap();
+        assert_ne!(v1, v2);
+        // Older: remembered while length and time stay, shown here by a rewrite that puts
+        // the old time back (what no writer does); a new time means a new hash.
+        write(b"weights v3", Duration::from_secs(60));
+        let v3 = fingerprint(&model).unwrap();
+        let modified = std::fs::metadata(&model).unwrap().modified().unwrap();
+        std::fs::write(&model, b"weights v4").unwrap();
+        set_time(modified);
+        assert_eq!(fingerprint(&model).unwrap(), v3, "remembered, not read again");
+        set_time(modified + Duration::from_secs(1));
+        let v4 = fingerprint(&model).unwrap();
+        assert!(v4 != v3 && v4 != v2 && v4.starts_with(&format!("{:x}-", b"weights v4".len())));
     }
 }
