@@ -11,9 +11,16 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, channel};
 use std::time::Instant;
 
+/// How a fine-tune ended, and the info of the checkpoint it wrote.
+struct Finished {
+    outcome: Result<FinetuneOutcome, String>,
+    model_info: Option<Result<CheckpointInfo, String>>,
+}
+
 enum Message {
     Event(FinetuneEvent),
-    Done(Result<FinetuneOutcome, String>, Option<Result<CheckpointInfo, String>>),
+    /// Boxed: it comes once, after thousands of small events.
+    Done(Box<Finished>),
 }
 
 pub struct FinetuneJob {
@@ -80,7 +87,7 @@ impl FinetuneJob {
             if let Some(model) = model {
                 let _ = crate::model::cache::fingerprint(model);
             }
-            let _ = sender.send(Message::Done(result.map_err(|e| format!("{e:#}")), info));
+            let _ = sender.send(Message::Done(Box::new(Finished { outcome: result.map_err(|e| format!("{e:#}")), model_info: info })));
         });
         if let Err(error) = spawned {
             job.outcome = Some(Err(format!("cannot start a worker thread: {error}")));
@@ -132,9 +139,10 @@ impl FinetuneJob {
         for message in self.messages.try_iter().collect::<Vec<_>>() {
             match message {
                 Message::Event(event) => self.take(event),
-                Message::Done(result, info) => {
-                    self.outcome = Some(result);
-                    self.model_info = info;
+                Message::Done(done) => {
+                    let Finished { outcome, model_info } = *done;
+                    self.outcome = Some(outcome);
+                    self.model_info = model_info;
                     finished = true;
                 }
             }
