@@ -52,33 +52,51 @@ pub fn read_rgb(path: &Path) -> Result<RgbImage> {
 pub fn decode_rgb(bytes: &[u8], path: &Path) -> Result<RgbImage> {
     let format = image::guess_format(bytes).map_err(|e| Error::image(path, e))?;
     // The JPEG decoder fills a cut-off file's missing rows in silently.
-    if format == image::ImageFormat::Jpeg && !jpeg_is_complete(bytes) {
-        return Err(Error::invalid(path, "truncated JPEG: its image data ends without an end-of-image marker"));
-    }
+    let jpeg_data = match format {
+        image::ImageFormat::Jpeg => Some(
+            jpeg_scan_data(bytes)
+                .filter(|data| data.windows(2).any(|pair| pair == [0xFF, JPEG_END_OF_IMAGE]))
+                .ok_or_else(|| Error::invalid(path, "truncated JPEG: its image data ends without an end-of-image marker"))?,
+        ),
+        _ => None,
+    };
     let (width, height) = image::ImageReader::with_format(std::io::Cursor::new(bytes), format).into_dimensions().map_err(|e| Error::image(path, e))?;
     check_image_size(path, width, height)?;
+    // Huffman coding spends at least one bit on each 8 x 8 block's DC value: fewer bytes
+    // cannot hold the declared pixels, and decoding them anyway (the decoder pads) would
+    // let a few hundred bytes cost seconds and hundreds of MB.
+    if let Some(data) = jpeg_data {
+        let blocks = u64::from(width.div_ceil(8)) * u64::from(height.div_ceil(8));
+        if (data.len() as u64) * 8 < blocks {
+            return Err(Error::invalid(
+                path,
+                format!("its JPEG data is {} bytes, too few for the {width} x {height} pixels it declares (at least {} bytes, one bit a block): the file is cut short or corrupt", data.len(), blocks.div_ceil(8)),
+            ));
+        }
+    }
     Ok(image::load_from_memory_with_format(bytes, format).map_err(|e| Error::image(path, e))?.to_rgb8())
 }
 
-/// Whether a JPEG's first scan is followed by an end-of-image marker (FF D9). The segments
-/// before the scan are skipped by their lengths, since an EXIF thumbnail inside one has
-/// markers of its own; inside scan data an FF byte is always followed by 00 or a restart
-/// marker, so FF D9 there is the real end. Data after the marker (camera trailers) is allowed.
-fn jpeg_is_complete(bytes: &[u8]) -> bool {
+const JPEG_END_OF_IMAGE: u8 = 0xD9;
+
+/// A JPEG's bytes from its first scan's data to the end of the file, `None` when there is no
+/// scan. The segments before the scan are skipped by their lengths, since an EXIF thumbnail
+/// inside one has markers of its own; inside scan data an FF byte is always followed by 00
+/// or a restart marker, so FF D9 there is the real end (data after it, camera trailers, is
+/// allowed).
+fn jpeg_scan_data(bytes: &[u8]) -> Option<&[u8]> {
     const START_OF_SCAN: u8 = 0xDA;
-    const END_OF_IMAGE: u8 = 0xD9;
     let mut at = 2; // past the start-of-image marker
     loop {
         // Markers may be padded with extra FF bytes.
         while bytes.get(at) == Some(&0xFF) && bytes.get(at + 1) == Some(&0xFF) {
             at += 1;
         }
-        let (Some(&0xFF), Some(&marker)) = (bytes.get(at), bytes.get(at + 1)) else { return false };
-        let (Some(&high), Some(&low)) = (bytes.get(at + 2), bytes.get(at + 3)) else { return false };
+        let (Some(&0xFF), Some(&marker)) = (bytes.get(at), bytes.get(at + 1)) else { return None };
+        let (Some(&high), Some(&low)) = (bytes.get(at + 2), bytes.get(at + 3)) else { return None };
         let segment = 2 + usize::from(u16::from_be_bytes([high, low]));
         if marker == START_OF_SCAN {
-            let scan = bytes.get(at + segment..).unwrap_or_default();
-            return scan.windows(2).any(|pair| pair == [0xFF, END_OF_IMAGE]);
+            return Some(bytes.get(at + segment..).unwrap_or_default());
         }
         at += segment;
     }
@@ -127,6 +145,24 @@ pub(crate) mod tests {
         std::fs::write(&path, &bytes).unwrap();
         let error = read_rgb(&path).unwrap_err().to_string();
         assert!(error.contains("huge.jpg") && error.contains("declares 65000 x 65000 pixels"), "{error}");
+    }
+
+    #[test]
+    fn a_jpeg_with_too_little_data_for_its_size_is_refused_before_decoding() {
+        // Found by fuzzing: 640 bytes declaring 5120 x 18431 pixels, with an end marker; the
+        // decoder padded the missing blocks, 2 s and 283 MB of work.
+        let bytes = include_bytes!("../../fuzz/regressions/image/jpeg-too-little-data-for-94-megapixels");
+        let error = decode_rgb(bytes, Path::new("tiny.jpg")).unwrap_err().to_string();
+        assert!(error.contains("tiny.jpg") && error.contains("too few for the 5120 x 18431 pixels"), "{error}");
+        // A real JPEG of one flat colour, the least data per pixel an encoder writes, passes,
+        // with room to spare over the one bit a block.
+        let mut flat = Vec::new();
+        RgbImage::from_pixel(2000, 2000, image::Rgb([128, 128, 128]))
+            .write_with_encoder(image::codecs::jpeg::JpegEncoder::new_with_quality(&mut flat, 50))
+            .unwrap();
+        let least = (2000 / 8) * (2000 / 8) / 8;
+        assert!(flat.len() > 10 * least, "flat: {} bytes", flat.len());
+        assert_eq!(decode_rgb(&flat, Path::new("flat.jpg")).unwrap().dimensions(), (2000, 2000));
     }
 
     #[test]

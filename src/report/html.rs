@@ -23,8 +23,7 @@ pub fn render_thumbnail(stem: &str, labels: &MaskFolder, predictions: &MaskFolde
     let pred = predictions.load(stem, classes)?;
     let image = labels
         .image_path(stem, classes)
-        .and_then(|p| image::open(p).ok())
-        .map(|i| i.to_rgb8())
+        .and_then(|p| crate::formats::image_file::read_rgb(&p).ok())
         .filter(|i| i.dimensions() == label.dimensions());
     let view = error_view(image.as_ref(), &label, &pred, None);
     let scale = THUMBNAIL_SIZE as f64 / view.width().max(view.height()) as f64;
