@@ -1,6 +1,8 @@
 //! Conversion between label formats: psvmark dataset folders, LabelMe files, index
 //! masks and COCO. Every source is read into psvmark label files first, so each
-//! format needs one reader and one writer, not one converter per pair.
+//! format needs one reader and one writer, not one converter per pair. Slot labels are
+//! their own kind: ps2.0 files (`.mat` or JSON) and psvmark layouts convert to the ps2.0
+//! JSON the public slot detectors read.
 
 use crate::atomic::{create_dir, write_atomic};
 use crate::classes::ClassTable;
@@ -10,7 +12,9 @@ use crate::formats::coco::{self, CocoImage};
 use crate::formats::label_file::{LabelFile, confine_image};
 use crate::formats::image_file::read_rgb;
 use crate::formats::overlay::{colorize, overlay};
+use crate::formats::ps2::{PS2_EXTENSIONS, Ps2Labels};
 use crate::formats::{labelme, mask_png};
+use crate::layout::LayoutFile;
 use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
 use std::path::{Path, PathBuf};
 
@@ -22,6 +26,17 @@ pub enum SourceFormat {
     Psvmark,
     Labelme,
     Masks,
+    /// ps2.0 slot labels: the benchmark's `.mat` files or the detectors' JSON.
+    Ps2,
+    /// The layout files `psvmark layout` writes (its slots and marking points).
+    Layout,
+}
+
+impl SourceFormat {
+    /// Whether it holds parking slots rather than regions.
+    pub fn holds_slots(self) -> bool {
+        matches!(self, SourceFormat::Ps2 | SourceFormat::Layout)
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -33,6 +48,15 @@ pub enum TargetFormat {
     /// Colour PNGs: the image with the labels blended in the class colours
     /// (on black when the labels name no image that exists).
     Overlay,
+    /// ps2.0 slot labels in the detectors' JSON (DMPR-PS's), one `<stem>.json` an image.
+    Ps2,
+}
+
+impl TargetFormat {
+    /// Whether it holds parking slots rather than regions.
+    pub fn holds_slots(self) -> bool {
+        self == TargetFormat::Ps2
+    }
 }
 
 /// One image's labels, with the image file when it was found.
@@ -89,6 +113,7 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polyg
                 items.push(LabelledImage { stem, labels, image, source: path });
             }
         }
+        SourceFormat::Ps2 | SourceFormat::Layout => return Err(Error::invalid(dir, "holds parking slots, not regions: convert it --to ps2")),
         SourceFormat::Masks => {
             let folder = MaskFolder::open_as(&if dir.join("masks").is_dir() { dir.join("masks") } else { dir.to_path_buf() }, MaskKind::IndexMasks)?;
             let image_dirs = [folder.dir.join("../images"), dir.join("images"), folder.dir.clone()];
@@ -131,7 +156,7 @@ fn copy_image(item: &LabelledImage, dir: &Path) -> Result<String> {
 pub fn output_folders(format: TargetFormat, out: &Path) -> Vec<PathBuf> {
     match format {
         TargetFormat::Psvmark => vec![out.join("labels")],
-        TargetFormat::Labelme | TargetFormat::Masks | TargetFormat::Overlay | TargetFormat::Coco => vec![out.to_path_buf()],
+        TargetFormat::Labelme | TargetFormat::Masks | TargetFormat::Overlay | TargetFormat::Coco | TargetFormat::Ps2 => vec![out.to_path_buf()],
     }
 }
 
@@ -144,6 +169,7 @@ pub fn write_target(format: TargetFormat, items: &[LabelledImage], out: &Path, c
         TargetFormat::Labelme => per_image(|stem| format!("{stem}.json")),
         TargetFormat::Masks | TargetFormat::Overlay => per_image(|stem| format!("{stem}.png")),
         TargetFormat::Coco => vec!["annotations.json".to_string()],
+        TargetFormat::Ps2 => return Err(Error::invalid(out, "ps2.0 files hold parking slots, not regions: convert slot labels (--from ps2 or layout) to them")),
     };
     crate::output_guard::claim_outputs(out, files)?;
     match format {
@@ -180,6 +206,7 @@ pub fn write_target(format: TargetFormat, items: &[LabelledImage], out: &Path, c
                 mask_png::write_png(&out.join(format!("{}.png", item.stem)), &image::DynamicImage::ImageRgb8(colours))?;
             }
         }
+        TargetFormat::Ps2 => unreachable!("refused above"),
         TargetFormat::Coco => {
             let mut images = Vec::new();
             for item in items {
@@ -190,6 +217,42 @@ pub fn write_target(format: TargetFormat, items: &[LabelledImage], out: &Path, c
             write_atomic(&out.join("annotations.json"), text.as_bytes())?;
             return Ok(1);
         }
+    }
+    Ok(items.len())
+}
+
+/// One image's parking slots, read from a slot format.
+#[derive(Debug, Clone)]
+pub struct SlotLabels {
+    pub stem: String,
+    pub labels: Ps2Labels,
+    /// The file they were read from, for messages.
+    pub source: PathBuf,
+}
+
+/// Reads every slot file of `dir` in `format` (ps2.0 files or psvmark layouts).
+pub fn read_slots(format: SourceFormat, dir: &Path) -> Result<Vec<SlotLabels>> {
+    let (extensions, read): (&[&str], fn(&Path) -> Result<Ps2Labels>) = match format {
+        SourceFormat::Ps2 => (&PS2_EXTENSIONS, Ps2Labels::load),
+        SourceFormat::Layout => (&["json"], |path| Ok(Ps2Labels::from_layout(&LayoutFile::load(path)?.slots_layout()))),
+        SourceFormat::Psvmark | SourceFormat::Labelme | SourceFormat::Masks => {
+            return Err(Error::invalid(dir, format!("{format:?} labels are regions, not parking slots: convert them to a region format")));
+        }
+    };
+    let items: Vec<SlotLabels> =
+        files_by_stem(dir, extensions)?.into_iter().map(|(stem, path)| Ok(SlotLabels { stem, labels: read(&path)?, source: path })).collect::<Result<_>>()?;
+    if items.is_empty() {
+        return Err(Error::invalid(dir, format!("no {format:?} slot files found")));
+    }
+    Ok(items)
+}
+
+/// Writes each image's slots as `<stem>.json` in the ps2.0 detectors' JSON under `out`;
+/// returns the number of files written.
+pub fn write_slots(items: &[SlotLabels], out: &Path) -> Result<usize> {
+    crate::output_guard::claim_outputs(out, items.iter().map(|item| format!("{}.json", item.stem)))?;
+    for item in items {
+        item.labels.save(&out.join(format!("{}.json", item.stem)))?;
     }
     Ok(items.len())
 }

@@ -36,6 +36,8 @@ pub enum Loader {
     Ps2Json,
     /// ps2.0 slot labels as the benchmark's MAT-file.
     Ps2Mat,
+    /// A layout file (`psvmark.layout`), as `convert --from layout` reads it.
+    LayoutFile,
 }
 
 /// A label's mask is drawn only up to this many pixels: enough for every real size, small
@@ -43,7 +45,7 @@ pub enum Loader {
 const MASK_PIXELS_DRAWN: u64 = 4_000_000;
 
 impl Loader {
-    pub const ALL: [Loader; 12] = [
+    pub const ALL: [Loader; 13] = [
         Loader::LabelFile,
         Loader::LabelMe,
         Loader::ClassTable,
@@ -56,6 +58,7 @@ impl Loader {
         Loader::RigPoints,
         Loader::Ps2Json,
         Loader::Ps2Mat,
+        Loader::LayoutFile,
     ];
 
     /// The name of its fuzz target and of its corpus folder.
@@ -73,6 +76,7 @@ impl Loader {
             Loader::RigPoints => "rig_points",
             Loader::Ps2Json => "ps2_json",
             Loader::Ps2Mat => "ps2_mat",
+            Loader::LayoutFile => "layout_file",
         }
     }
 
@@ -133,6 +137,11 @@ impl Loader {
             Loader::Ps2Mat => {
                 let matrices = crate::formats::mat5::parse_matrices(bytes, path).map_err(error)?;
                 crate::formats::ps2::Ps2Labels::from_matrices(matrices, path).map_err(error)?;
+            }
+            Loader::LayoutFile => {
+                let file = crate::layout::LayoutFile::parse(text()?, path).map_err(error)?;
+                // What `convert --from layout --to ps2` does with it.
+                crate::formats::ps2::Ps2Labels::from_layout(&file.slots_layout()).to_json();
             }
         }
         Ok(())

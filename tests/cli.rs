@@ -560,3 +560,52 @@ fn convert_never_reads_an_image_outside_the_dataset() {
     assert!(allowed.status.success(), "{}", String::from_utf8_lossy(&allowed.stderr));
     assert_eq!(std::fs::read(out.join("synth_000000.jpg")).unwrap(), std::fs::read(elsewhere.join("synth_000000.jpg")).unwrap());
 }
+
+#[test]
+fn convert_turns_ps2_files_and_layouts_into_the_detectors_json() {
+    use psvmark::formats::ps2::Ps2Labels;
+    let dir = tempfile::tempdir().unwrap();
+    let data = synth(dir.path(), 4, 11, 400);
+
+    // ps2.0 to ps2.0 (the generator's exact slots): the same marks and slots.
+    let copied = dir.path().join("copied");
+    let output = psvmark().args(["convert", "--from", "ps2", "--to", "ps2", "--in"]).arg(data.join("slots")).arg("--out").arg(&copied).output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    assert!(String::from_utf8_lossy(&output.stdout).contains("converted 4 images from ps2 to ps2"));
+    for i in 0..4 {
+        let (a, b) = (Ps2Labels::load(&data.join(format!("slots/synth_{i:06}.json"))).unwrap(), Ps2Labels::load(&copied.join(format!("synth_{i:06}.json"))).unwrap());
+        assert_eq!(a.slots, b.slots);
+        assert_eq!(a.marks.iter().map(|m| (m.position, m.shape)).collect::<Vec<_>>(), b.marks.iter().map(|m| (m.position, m.shape)).collect::<Vec<_>>());
+    }
+
+    // psvmark's layouts to ps2.0: every slot, also those found between separators without
+    // marking points, so that the benchmark's rule finds the same layout's slots again.
+    let layouts = dir.path().join("layouts");
+    assert!(psvmark().args(["layout", "--masks"]).arg(data.join("masks")).arg("--out").arg(&layouts).output().unwrap().status.success());
+    let exported = dir.path().join("exported");
+    let output = psvmark().args(["convert", "--from", "layout", "--to", "ps2", "--in"]).arg(&layouts).arg("--out").arg(&exported).output().unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let mut slots = 0;
+    for i in 0..4 {
+        let layout = read_json(&layouts.join(format!("synth_{i:06}.json")));
+        let ps2 = Ps2Labels::load(&exported.join(format!("synth_{i:06}.json"))).unwrap();
+        assert_eq!(ps2.slots.len(), layout["slots"].as_array().unwrap().len());
+        assert!(ps2.marks.len() >= layout["marking_points"].as_array().unwrap().len());
+        slots += ps2.slots.len();
+    }
+    assert!(slots > 0);
+    let score = dir.path().join("score.json");
+    let rescored = dir.path().join("rescored");
+    assert!(psvmark().args(["layout", "--masks"]).arg(data.join("masks")).arg("--truth").arg(&exported).arg("--out").arg(&rescored).arg("--score-out").arg(&score).output().unwrap().status.success());
+    let score = read_json(&score);
+    assert_eq!(score["slots_labelled"].as_u64(), Some(slots as u64));
+    assert_eq!(score["slots_matched_by_points"], score["slots_labelled"], "{score}");
+
+    // Slots and regions do not mix; a folder of other files is named.
+    let refused = psvmark().args(["convert", "--from", "ps2", "--to", "labelme", "--in"]).arg(data.join("slots")).arg("--out").arg(dir.path().join("x")).output().unwrap();
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("convert only to ps2"), "{refused:?}");
+    let refused = psvmark().args(["convert", "--from", "layout", "--to", "ps2", "--in"]).arg(data.join("labels")).arg("--out").arg(dir.path().join("y")).output().unwrap();
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert!(stderr.contains("synth_000000.json") && stderr.contains("is not a psvmark layout file"), "{stderr}");
+}

@@ -14,7 +14,7 @@ pub struct ConvertArgs {
     /// Target format
     #[arg(long, value_enum)]
     to: TargetFormat,
-    /// Source folder: a dataset folder (psvmark), .json files beside their images (labelme), <stem>.png masks (masks)
+    /// Source folder: a dataset folder (psvmark), .json files beside their images (labelme), <stem>.png masks (masks), ps2.0 .mat or .json slot files (ps2), the .json files `psvmark layout` wrote (layout)
     #[arg(long = "in")]
     input: PathBuf,
     /// Output folder
@@ -34,9 +34,23 @@ pub struct ConvertArgs {
 
 pub fn run(args: ConvertArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(args.tolerance.is_finite() && args.tolerance >= 0.0, "--tolerance must be a number of pixels >= 0, not {}", args.tolerance);
+    let inputs = input_folders([args.input.as_path()]);
+    if args.from.holds_slots() || args.to.holds_slots() {
+        anyhow::ensure!(
+            args.from.holds_slots() && args.to.holds_slots(),
+            "--from {} --to {}: parking slots (ps2, layout) convert only to ps2, and regions only to region formats",
+            value_name(&args.from),
+            value_name(&args.to)
+        );
+        refuse_input_folder(&args.out, &inputs)?;
+        let items = convert::read_slots(args.from, &args.input)?;
+        let written = convert::write_slots(&items, &args.out)?;
+        let (marks, slots) = items.iter().fold((0, 0), |(m, s), item| (m + item.labels.marks.len(), s + item.labels.slots.len()));
+        println!("converted {} images from {} to ps2: {slots} slots, {marks} marking points, {written} file(s) in {}", items.len(), value_name(&args.from), args.out.display());
+        return Ok(ExitCode::SUCCESS);
+    }
     let classes = ClassTable::for_dataset(&args.input)?;
     let options = PolygonizeOptions { tolerance: args.tolerance, min_area: args.min_area };
-    let inputs = input_folders([args.input.as_path()]);
     for folder in convert::output_folders(args.to, &args.out) {
         refuse_input_folder(&folder, &inputs)?;
     }

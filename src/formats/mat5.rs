@@ -154,7 +154,16 @@ fn matrix(data: &[u8], big_endian: bool, path: &Path) -> Result<Option<(String, 
     if !NUMERIC_CLASSES.contains(&class) || complex || dims.len() != 2 {
         return Ok(None);
     }
-    let (rows, columns) = (dims[0] as usize, dims[1] as usize);
+    // No dimension of a matrix in a file this size holds more values than the file has bytes.
+    let most = (MAX_BYTES / 8) as f64;
+    if dims.iter().any(|&d| !(0.0..=most).contains(&d) || d.fract() != 0.0) {
+        return Err(reader.fail(&format!("`{name}` declares {} x {} values, over {most} a side", dims[0], dims[1])));
+    }
+    let (rows, columns) = match (dims[0] as usize, dims[1] as usize) {
+        // An empty matrix is 0 x 0, however it is shaped: 10^6 rows of nothing are no rows.
+        (rows, columns) if rows == 0 || columns == 0 => (0, 0),
+        shape => shape,
+    };
     let (kind, real) = reader.element()?;
     let column_major = numbers(kind, real, big_endian, &reader)?;
     if column_major.len() != rows * columns {
@@ -235,5 +244,17 @@ pub mod tests {
         let last = bad_zlib.len() - 9;
         bad_zlib[136..last].fill(0xAB);
         assert!(parse_matrices(&bad_zlib, path).unwrap_err().to_string().contains("does not inflate"));
+    }
+
+    #[test]
+    fn absurd_shapes_are_refused_and_empty_ones_hold_no_rows() {
+        // Found by fuzzing: 10^9 rows of no columns became 10^9 empty rows, 24 GB.
+        let bytes = include_bytes!("../../fuzz/regressions/ps2_mat/a-billion-empty-rows.mat");
+        let error = parse_matrices(bytes, Path::new("c.mat")).unwrap_err().to_string();
+        assert!(error.contains("`marks` declares 1543962626 x -5 values, over 8388608 a side"), "{error}");
+        let empty = parse_matrices(&write_mat(&[("slots", 1_000_000, 0, Vec::new())], false), Path::new("d.mat")).unwrap();
+        assert_eq!((empty["slots"].rows, empty["slots"].columns), (0, 0));
+        let error = parse_matrices(&write_mat(&[("marks", 9_000_000, 0, Vec::new())], false), Path::new("e.mat")).unwrap_err().to_string();
+        assert!(error.contains("e.mat") && error.contains("`marks` declares 9000000 x 0 values, over 8388608 a side"), "{error}");
     }
 }

@@ -232,13 +232,27 @@ impl Ps2Labels {
         SceneLayout { width, height, cm_per_px, marking_points, slots, lanes: Vec::new() }
     }
 
-    /// The marking points and the slots that name two of them, of `layout`.
+    /// The marking points and slots of `layout`. The ps2.0 model knows a slot only by its two
+    /// entrance marks, so a slot found between separators, without marking points, gets
+    /// its entrance ends as marks (an existing mark within a pixel is reused), pointing
+    /// along its sides, of unknown shape.
     pub fn from_layout(layout: &SceneLayout) -> Self {
-        let marks = layout.marking_points.iter().map(|p| Ps2Mark { position: p.position, direction: Some(p.direction), shape: Some(p.shape) }).collect();
+        let mut marks: Vec<Ps2Mark> = layout.marking_points.iter().map(|p| Ps2Mark { position: p.position, direction: Some(p.direction), shape: Some(p.shape) }).collect();
+        let mut mark_at = |position: Point, side_end: Point| {
+            if let Some(k) = marks.iter().position(|m| (m.position[0] - position[0]).hypot(m.position[1] - position[1]) <= 1.0) {
+                return k;
+            }
+            marks.push(Ps2Mark { position, direction: Some(unit(sub(side_end, position))), shape: None });
+            marks.len() - 1
+        };
         let slots = layout
             .slots
             .iter()
-            .filter_map(|slot| Some(Ps2Slot { marks: slot.entrance_points?, kind: Some(slot.kind), angle_deg: Some(slot.angle_deg()) }))
+            .map(|slot| {
+                let [a, b, c, d] = slot.corners;
+                let pair = slot.entrance_points.unwrap_or_else(|| [mark_at(a, d), mark_at(b, c)]);
+                Ps2Slot { marks: pair, kind: Some(slot.kind), angle_deg: Some(slot.angle_deg()) }
+            })
             .collect();
         Self { marks, slots }
     }
@@ -305,6 +319,18 @@ mod tests {
         let bare = Ps2Labels::from_json(r#"{"marks": [[10, 20], [260, 20]], "slots": [[1, 2]]}"#, Path::new("x")).unwrap();
         assert_eq!((bare.marks[1].direction, bare.marks[1].shape), (None, None));
         assert_eq!(bare.slots[0], Ps2Slot { marks: [0, 1], kind: None, angle_deg: None });
+    }
+
+    #[test]
+    fn slots_found_between_separators_get_their_entrance_ends_as_marks() {
+        // Two slots side by side, sharing the separator at x = 350, opening downwards.
+        let slot = |x0: f64, x1: f64| Slot::between_separators([[x0, 700.0], [x1, 700.0], [x1, 1200.0], [x0, 1200.0]], 1.0);
+        let layout = SceneLayout { width: 1000, height: 1300, cm_per_px: 1.0, marking_points: Vec::new(), slots: vec![slot(100.0, 350.0), slot(350.0, 600.0)], lanes: Vec::new() };
+        let labels = Ps2Labels::from_layout(&layout);
+        assert_eq!(labels.slots.iter().map(|s| s.marks).collect::<Vec<_>>(), [[0, 1], [1, 2]], "the shared corner is one mark");
+        assert_eq!(labels.marks.iter().map(|m| m.position).collect::<Vec<_>>(), [[100.0, 700.0], [350.0, 700.0], [600.0, 700.0]]);
+        assert!(labels.marks.iter().all(|m| m.direction == Some([0.0, 1.0]) && m.shape.is_none()), "along the sides, into the slot");
+        assert_eq!(labels.slots[0].kind, Some(SlotKind::Perpendicular));
     }
 
     #[test]

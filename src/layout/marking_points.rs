@@ -18,11 +18,18 @@ pub enum PointShape {
 }
 
 impl PointShape {
+    pub const ALL: [PointShape; 2] = [PointShape::T, PointShape::L];
+
     pub fn name(self) -> &'static str {
         match self {
             PointShape::T => "T",
             PointShape::L => "L",
         }
+    }
+
+    /// The shape [`Self::name`] names.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|shape| shape.name() == name)
     }
 }
 
@@ -83,6 +90,11 @@ impl SlotKind {
             SlotKind::Parallel => "parallel",
             SlotKind::Slanted => "slanted",
         }
+    }
+
+    /// The kind [`Self::name`] names.
+    pub fn from_name(name: &str) -> Option<Self> {
+        [SlotKind::Perpendicular, SlotKind::Parallel, SlotKind::Slanted].into_iter().find(|kind| kind.name() == name)
     }
 }
 

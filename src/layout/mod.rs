@@ -23,7 +23,7 @@ use crate::geometry::raster::rasterize;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
 use lanes::{LaneOptions, chain_lanes};
-use marking_points::{MarkingPoint, PairOptions, PointOptions, find_marking_points, pair_marking_points};
+use marking_points::{MarkingPoint, PairOptions, PointOptions, PointShape, SlotKind, find_marking_points, pair_marking_points};
 use segments::{Segment, SegmentOptions, find_segments};
 use serde::{Deserialize, Serialize};
 use slots::{SlotOptions, arrange_slots};
@@ -322,6 +322,65 @@ pub const LAYOUT_FORMAT: &str = "psvmark.layout";
 pub const LAYOUT_VERSION: u32 = 2;
 pub const CAR_FRAME: &str = "origin at the image centre, x to the right, y forward (up in the image), centimetres";
 
+impl LayoutFile {
+    /// A layout file `psvmark layout` wrote, checked for its format and version.
+    pub fn load(path: &std::path::Path) -> crate::Result<Self> {
+        Self::parse(&crate::formats::read_text_file(path, "layout file")?, path)
+    }
+
+    /// [`Self::load`] of a file's text; errors name `path`.
+    pub fn parse(text: &str, path: &std::path::Path) -> crate::Result<Self> {
+        let format = crate::formats::parse_json::<serde_json::Value>(text, path)?;
+        if format.get("format").and_then(|f| f.as_str()) != Some(LAYOUT_FORMAT) {
+            return Err(crate::Error::invalid(path, format!("is not a psvmark layout file (no \"format\": \"{LAYOUT_FORMAT}\")")));
+        }
+        let version = format.get("version").and_then(|v| v.as_u64());
+        if version != Some(LAYOUT_VERSION as u64) {
+            return Err(crate::Error::invalid(path, format!("is a layout file of version {version:?}; this psvmark reads version {LAYOUT_VERSION} (run `psvmark layout` again)")));
+        }
+        let file: Self = crate::formats::parse_json(text, path)?;
+        let points = file.marking_points.len();
+        let finite = |p: &Point| p.iter().all(|v| v.is_finite());
+        for (i, slot) in file.slots.iter().enumerate() {
+            if slot.entrance_points.is_some_and(|pair| pair.iter().any(|&k| k >= points)) {
+                return Err(crate::Error::invalid(path, format!("slot {i} names a marking point past the {points} the file has")));
+            }
+            if !slot.corners_px.iter().all(finite) || SlotKind::from_name(&slot.kind).is_none() {
+                return Err(crate::Error::invalid(path, format!("slot {i} has a corner that is not a number or an unknown type {:?}", slot.kind)));
+            }
+        }
+        if let Some(i) = file.marking_points.iter().position(|p| !(p.x_px.is_finite() && p.y_px.is_finite() && p.direction.is_finite()) || PointShape::from_name(&p.shape).is_none()) {
+            return Err(crate::Error::invalid(path, format!("marking point {i} has a position or direction that is not a number, or a shape other than T or L")));
+        }
+        Ok(file)
+    }
+
+    /// Its marking points and slots as a scene layout, without its lanes (whose classes it
+    /// names rather than numbers). Call on a file [`Self::load`] checked.
+    pub fn slots_layout(&self) -> SceneLayout {
+        let marking_points = self
+            .marking_points
+            .iter()
+            .map(|p| {
+                // Degrees in the car frame, whose y runs up the image.
+                let angle = p.direction.to_radians();
+                MarkingPoint { position: [p.x_px, p.y_px], direction: [angle.cos(), -angle.sin()], shape: PointShape::from_name(&p.shape).unwrap_or(PointShape::T) }
+            })
+            .collect();
+        let slots = self
+            .slots
+            .iter()
+            .map(|slot| slots::Slot {
+                corners: slot.corners_px,
+                kind: SlotKind::from_name(&slot.kind).unwrap_or(SlotKind::Perpendicular),
+                entrance_points: slot.entrance_points,
+                depth_seen: slot.depth_seen,
+            })
+            .collect();
+        SceneLayout { width: self.width, height: self.height, cm_per_px: self.cm_per_px, marking_points, slots, lanes: Vec::new() }
+    }
+}
+
 impl SceneLayout {
     /// A pixel position in the car frame (cm).
     pub fn to_car_frame(&self, p: Point) -> Point {
@@ -403,7 +462,7 @@ impl SceneLayout {
             let [dx, dy] = point.direction;
             let stem = DRAWN_POINT_PX;
             lines.push((vec![[x, y], [x + dx * stem, y + dy * stem]], DRAWN_ENTRANCE_PX, slot_class));
-            let bar = if point.shape == marking_points::PointShape::T { stem / 2.0 } else { DRAWN_ENTRANCE_PX / 2.0 };
+            let bar = if point.shape == PointShape::T { stem / 2.0 } else { DRAWN_ENTRANCE_PX / 2.0 };
             lines.push((vec![[x - dy * bar, y + dx * bar], [x + dy * bar, y - dx * bar]], DRAWN_ENTRANCE_PX, slot_class));
         }
         let bands: Vec<(Vec<Point>, u8)> =
@@ -432,6 +491,38 @@ mod tests {
         let n = dx.hypot(dy);
         let (nx, ny) = (-dy / n * width / 2.0, dx / n * width / 2.0);
         vec![[a[0] + nx, a[1] + ny], [b[0] + nx, b[1] + ny], [b[0] - nx, b[1] - ny], [a[0] - nx, a[1] - ny]]
+    }
+
+    #[test]
+    fn a_layout_file_reads_back_as_the_slots_and_points_it_holds() {
+        let slot = slots::Slot { corners: [[10.0, 50.0], [160.0, 50.0], [160.0, 350.0], [10.0, 350.0]], kind: SlotKind::Perpendicular, entrance_points: Some([0, 1]), depth_seen: false };
+        let point = |x: f64| MarkingPoint { position: [x, 50.0], direction: [0.0, 1.0], shape: PointShape::L };
+        let layout = SceneLayout { width: 400, height: 400, cm_per_px: 2.0, marking_points: vec![point(10.0), point(160.0)], slots: vec![slot], lanes: Vec::new() };
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("a.json");
+        layout.save(&path, "a.jpg", &ClassTable::default()).unwrap();
+        let back = LayoutFile::load(&path).unwrap().slots_layout();
+        assert_eq!((back.width, back.height, back.cm_per_px, &back.slots), (400, 400, 2.0, &layout.slots));
+        for (a, b) in back.marking_points.iter().zip(&layout.marking_points) {
+            assert_eq!((a.position, a.shape), (b.position, b.shape));
+            assert!((a.direction[0] - b.direction[0]).abs() < 1e-9 && (a.direction[1] - b.direction[1]).abs() < 1e-9, "{a:?}");
+        }
+        // What is not a layout file of this version, or names points it lacks, is refused.
+        let text = std::fs::read_to_string(&path).unwrap();
+        for (broken, says) in [
+            (text.replace("psvmark.layout", "psvmark.labels"), "is not a psvmark layout file"),
+            (text.replace("\"version\": 2", "\"version\": 1"), "version Some(1)"),
+            (text.replace("\"shape\": \"L\"", "\"shape\": \"Y\""), "marking point 0"),
+            (text.replace("\"type\": \"perpendicular\"", "\"type\": \"round\""), "unknown type \"round\""),
+        ] {
+            std::fs::write(&path, &broken).unwrap();
+            let error = LayoutFile::load(&path).unwrap_err().to_string();
+            assert!(error.contains("a.json") && error.contains(says), "{error}");
+        }
+        let mut file = layout.to_file("a.jpg", &ClassTable::default());
+        file.slots[0].entrance_points = Some([0, 7]);
+        std::fs::write(&path, serde_json::to_string(&file).unwrap()).unwrap();
+        assert!(LayoutFile::load(&path).unwrap_err().to_string().contains("slot 0 names a marking point past the 2"));
     }
 
     #[test]
