@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Runs every fuzz target for SECONDS (default 600), PARALLEL at a time (default 1), growing
+# Runs every fuzz target (or the TARGETS named) for SECONDS (default 600), PARALLEL at a
+# time (default 1): `./run_all.sh [SECONDS [PARALLEL [TARGETS...]]]`, growing
 # fuzz/corpus/<target> from fuzz/seeds/<target> and fuzz/regressions/<target>; logs to
 # fuzz/logs/<target>.log and prints the runs of each. Needs cargo-fuzz and the nightly
 # toolchain (docs/robustness.md).
@@ -10,10 +11,11 @@ set -euo pipefail
 cd "$(dirname "$0")"
 seconds=${1:-600}
 parallel=${2:-1}
+shift $(( $# < 2 ? $# : 2 ))
 cargo +nightly fuzz build
 bin=$(mktemp -d)
 trap 'rm -rf "$bin"' EXIT
-targets=$(cargo +nightly fuzz list)
+targets=${*:-$(cargo +nightly fuzz list)}
 for target in $targets; do
   cp "target/x86_64-unknown-linux-gnu/release/$target" "$bin/"
 done
