@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Runs every fuzz target (or the TARGETS named) for SECONDS (default 600), PARALLEL at a
 # time (default 1): `./run_all.sh [SECONDS [PARALLEL [TARGETS...]]]`, growing
-# fuzz/corpus/<target> from fuzz/seeds/<target> and fuzz/regressions/<target>; logs to
+# fuzz/corpus/<target> from fuzz/seeds, replay and regressions/<target>; logs to
 # fuzz/logs/<target>.log and prints the runs of each. Needs cargo-fuzz and the nightly
 # toolchain (docs/robustness.md).
 #
@@ -25,7 +25,9 @@ fuzz_one() {
   local target=$1
   mkdir -p "corpus/$target" "artifacts/$target"
   local inputs=("corpus/$target" "seeds/$target")
-  [ -d "regressions/$target" ] && inputs+=("regressions/$target")
+  for more in replay regressions; do
+    [ -d "$more/$target" ] && inputs+=("$more/$target")
+  done
   "$bin/$target" "${inputs[@]}" -artifact_prefix="artifacts/$target/" \
     -max_total_time="$seconds" -rss_limit_mb=4096 -timeout=20 -print_final_stats=1 > "logs/$target.log" 2>&1 \
     || echo "$target: stopped with a finding, see logs/$target.log and artifacts/$target/"

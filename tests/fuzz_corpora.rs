@@ -1,9 +1,10 @@
 //! Replays the fuzz targets' inputs on stable Rust (`fuzz/`; the fuzzing itself needs
 //! nightly and cargo-fuzz, see docs/robustness.md): every loader of a user file gets
 //! - its seeds (`fuzz/seeds/<target>/`: real files of that kind), which must load;
-//! - the corpus the fuzzer grew from them (`fuzz/corpus/<target>/`, minimised) and the inputs
-//!   that once broke it (`fuzz/regressions/<target>/`), which may be refused but must never
-//!   panic.
+//! - what the fuzzer found, minimised (`fuzz/replay/<target>/`, by `fuzz/minimise.sh`), the
+//!   inputs that once broke a loader (`fuzz/regressions/<target>/`) and, where a fuzzing run
+//!   left one, its whole corpus (`fuzz/corpus/<target>/`, not committed): these may be
+//!   refused but must never panic.
 
 use psvmark::untrusted::Loader;
 use std::path::{Path, PathBuf};
@@ -38,7 +39,10 @@ fn no_corpus_or_regression_input_panics() {
     let mut panics = Vec::new();
     let mut replayed = 0;
     for loader in Loader::ALL {
-        for kind in ["corpus", "regressions"] {
+        // The checkpoint target's inputs are whole checkpoints, too big to keep: its seeds are replayed.
+        let replay = files(&fuzz_dir().join("replay").join(loader.name()));
+        assert!(!replay.is_empty() || loader == Loader::Checkpoint, "{}: no minimised corpus in fuzz/replay", loader.name());
+        for kind in ["replay", "regressions", "corpus"] {
             for input in files(&fuzz_dir().join(kind).join(loader.name())) {
                 let bytes = std::fs::read(&input).unwrap();
                 replayed += 1;
