@@ -217,7 +217,9 @@ fn layout_finds_slots_and_lanes_in_label_masks_and_names_bad_files() {
     assert_eq!((score["slots_matched_by_points"].clone(), score["points_matched"].clone()), (score["slots_labelled"].clone(), score["points_labelled"].clone()));
 
     // Scored against ps2.0 slot files written from the marking points and slots of the
-    // labels: every labelled point and point-slot is found, under both rules.
+    // labels: every point found is labelled and every labelled slot found, under both
+    // rules (the files also hold the entrance ends of slots between separators as marks,
+    // which the point finder does not report).
     let ps2 = dir.path().join("ps2");
     std::fs::create_dir(&ps2).unwrap();
     let classes = psvmark::ClassTable::default();
@@ -233,8 +235,9 @@ fn layout_finds_slots_and_lanes_in_label_masks_and_names_bad_files() {
     let stdout = stdout_of(psvmark().args(["layout", "--masks", data.join("masks").to_str().unwrap(), "--truth", ps2.to_str().unwrap()]).args(["--out", out.to_str().unwrap(), "--score-out", ps2_score.to_str().unwrap()]));
     assert!(stdout.contains("the slots and marking points of the ps2.0 files (no lanes)") && stdout.contains("| ps2.0: both entrance ends"), "{stdout}");
     let score = read_json(&ps2_score);
-    assert_eq!(score["points_matched"], score["points_labelled"]);
-    assert_eq!(score["points_labelled"].as_u64(), Some(points as u64));
+    assert_eq!(score["points_matched"], score["points_found"]);
+    assert_eq!(score["points_found"].as_u64(), Some(points as u64));
+    assert!(score["points_labelled"].as_u64().unwrap() >= points as u64);
     assert_eq!(score["slots_matched_by_points"], score["slots_labelled"]);
 
     let err = String::from_utf8(psvmark().args(["layout", "--masks", data.to_str().unwrap(), "--out", out.to_str().unwrap(), "--cm-per-px", "NaN"]).output().unwrap().stderr).unwrap();
