@@ -230,9 +230,12 @@ pub struct SlotLabels {
     pub source: PathBuf,
 }
 
+/// Reads one slot file.
+type SlotReader = fn(&Path) -> Result<Ps2Labels>;
+
 /// Reads every slot file of `dir` in `format` (ps2.0 files or psvmark layouts).
 pub fn read_slots(format: SourceFormat, dir: &Path) -> Result<Vec<SlotLabels>> {
-    let (extensions, read): (&[&str], fn(&Path) -> Result<Ps2Labels>) = match format {
+    let (extensions, read): (&[&str], SlotReader) = match format {
         SourceFormat::Ps2 => (&PS2_EXTENSIONS, Ps2Labels::load),
         SourceFormat::Layout => (&["json"], |path| Ok(Ps2Labels::from_layout(&LayoutFile::load(path)?.slots_layout()))),
         SourceFormat::Psvmark | SourceFormat::Labelme | SourceFormat::Masks => {

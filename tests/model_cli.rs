@@ -453,3 +453,46 @@ fn training_killed_at_any_moment_resumes_to_the_uninterrupted_result() {
         assert_eq!(metadata(&a), metadata(&b), "{name}");
     }
 }
+
+#[test]
+fn pseudo_labels_of_unlabelled_images_train_a_model_and_leave_the_validation_set_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, config) = setup(dir.path());
+    let run = dir.path().join("run");
+    let trained = psvmark()
+        .args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run)])
+        .args(["--epochs", "1", "--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2"])
+        .output()
+        .unwrap();
+    assert!(trained.status.success(), "{}", String::from_utf8_lossy(&trained.stderr));
+    // The "unlabelled" images: the dataset's images folder; a validation set labels 3 of them.
+    let validation = dir.path().join("validation");
+    std::fs::create_dir_all(validation.join("labels")).unwrap();
+    for stem in ["synth_000000", "synth_000001", "synth_000002"] {
+        std::fs::copy(data.join(format!("labels/{stem}.json")), validation.join(format!("labels/{stem}.json"))).unwrap();
+    }
+    let pseudo = dir.path().join("pseudo-set");
+    let output = psvmark()
+        .args(["pseudo-label", "--model", arg(&run.join("last.safetensors")), "--images", arg(&data.join("images")), "--out", arg(&pseudo)])
+        .args(["--except", arg(&validation), "--min-probability", "0.5", "--cm-per-px", "1.0"])
+        .output()
+        .unwrap();
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    let stdout = String::from_utf8_lossy(&output.stdout);
+    assert!(stdout.contains("pseudo-labelled 17 images") && stdout.contains("(3 left out)"), "{stdout}");
+    assert_eq!(png_files(&pseudo.join("pseudo")), 17);
+    assert!(!pseudo.join("pseudo/synth_000000.png").exists(), "a validation image is never pseudo-labelled");
+    let train_split = std::fs::read_to_string(pseudo.join("splits/train.txt")).unwrap();
+    assert_eq!(train_split.lines().filter(|l| !l.is_empty()).count(), 17);
+    // Training takes the pseudo-labels (with the labelled set beside them) without complaint.
+    let again = psvmark()
+        .args(["train", "--data", arg(&pseudo), "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("self-trained"))])
+        .args(["--init", arg(&run.join("last.safetensors")), "--epochs", "1", "--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2"])
+        .output()
+        .unwrap();
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert!(String::from_utf8_lossy(&again.stdout).contains("training 29 images"), "{}", String::from_utf8_lossy(&again.stdout));
+    // Evaluation never scores a model on its own guesses: the pseudo set has no truth for it.
+    let eval = psvmark().args(["eval", "--model", arg(&run.join("last.safetensors")), "--data", arg(&pseudo), "--split", "train", "--out", arg(&dir.path().join("r.json"))]).output().unwrap();
+    assert!(!eval.status.success());
+}

@@ -15,6 +15,7 @@ mod eval;
 mod finetune;
 mod infer;
 mod inference;
+mod pseudo_label;
 mod layout;
 mod precision;
 mod progress;
@@ -52,6 +53,8 @@ enum Command {
     Train(train::TrainArgs),
     /// Run a model over images: index-mask PNGs (and colour overlays)
     Infer(infer::InferArgs),
+    /// Self-training: turn a model's confident predictions on unlabelled images into a training set (unsure pixels train nothing)
+    PseudoLabel(pseudo_label::PseudoLabelArgs),
     /// Run a model on a labelled dataset and report mIoU in the paper's Table III layout
     Eval(eval::EvalArgs),
     /// Find parking slots and lanes in masks or model predictions (skeleton, Hough lines, arrangement): JSON in pixels and car-frame cm
@@ -100,6 +103,7 @@ pub fn run() -> ExitCode {
         Command::Convert(args) => convert::run(args),
         Command::Train(args) => train::run(args),
         Command::Infer(args) => infer::run(args),
+        Command::PseudoLabel(args) => pseudo_label::run(args),
         Command::Eval(args) => eval::run(args),
         Command::Layout(args) => layout::run(args),
         Command::Calibrate(args) => calibrate::run(args),

@@ -16,8 +16,21 @@ pub fn read_mask(path: &Path) -> Result<GrayImage> {
     decode_mask(std::fs::read(path).map_err(|e| Error::io(path, e))?, path)
 }
 
+/// The value of a pseudo-label mask's pixels the model was unsure of: they train nothing.
+pub const UNSURE: u8 = 255;
+
+/// [`read_mask`] of a pseudo-label mask, whose pixels may also be [`UNSURE`].
+pub fn read_pseudo_mask(path: &Path) -> Result<GrayImage> {
+    decode_values(std::fs::read(path).map_err(|e| Error::io(path, e))?, path, &[UNSURE])
+}
+
 /// [`read_mask`] of a file's bytes; errors name `path`.
 pub fn decode_mask(bytes: Vec<u8>, path: &Path) -> Result<GrayImage> {
+    decode_values(bytes, path, &[])
+}
+
+/// Decodes an index mask whose values are class indices or one of `also_allowed`.
+fn decode_values(bytes: Vec<u8>, path: &Path, also_allowed: &[u8]) -> Result<GrayImage> {
     let undecodable = |e: png::DecodingError| Error::invalid(path, format!("cannot decode PNG: {e}"));
     let mut decoder = png::Decoder::new(std::io::Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::IDENTITY);
@@ -45,7 +58,7 @@ pub fn decode_mask(bytes: Vec<u8>, path: &Path) -> Result<GrayImage> {
     let frame = reader.next_frame(&mut buffer).map_err(undecodable)?;
     buffer.truncate(frame.buffer_size());
     let mask = GrayImage::from_raw(frame.width, frame.height, buffer).ok_or_else(|| Error::invalid(path, "PNG frame has an unexpected size"))?;
-    if let Some(bad) = mask.as_raw().iter().find(|&&v| v as usize >= NUM_CLASSES) {
+    if let Some(bad) = mask.as_raw().iter().find(|&&v| v as usize >= NUM_CLASSES && !also_allowed.contains(&v)) {
         return Err(Error::invalid(path, format!("mask value {bad} is not a class index (0..={})", NUM_CLASSES - 1)));
     }
     Ok(mask)

@@ -1,7 +1,8 @@
 //! Dataset folders as training and evaluation samples: the image and its index mask, the
 //! rasterised polygon labels (`labels/<stem>.json`) when present, else `masks/<stem>.png`:
 //! the same preference as the report's `MaskFolder`, so a labeler's corrections to
-//! imported masks are what training, calibration and evaluation all see. Images of a
+//! imported masks are what training, calibration and evaluation all see; else a model's
+//! pseudo-labels (`pseudo/<stem>.png`), which train only. Images of a
 //! dataset whose `dataset.json` states another ground scale are resampled to the PSV
 //! scale (1 cm per pixel) the models learn, with their masks; several datasets can be one
 //! sample set (a mix of synthetic and real images).
@@ -11,7 +12,7 @@ use crate::classes::ClassTable;
 use crate::dataset::Dataset;
 use crate::formats::image_file::{image_size, read_rgb};
 use crate::formats::label_file::LabelFile;
-use crate::formats::mask_png::read_mask;
+use crate::formats::mask_png::{read_mask, read_pseudo_mask};
 use anyhow::{Context, ensure};
 use image::{GrayImage, RgbImage};
 use std::path::{Path, PathBuf};
@@ -33,6 +34,8 @@ struct Sample {
 enum Truth {
     Polygons(PathBuf),
     IndexMask(PathBuf),
+    /// A model's confident pixels (`pseudo/<stem>.png`, see `pseudo_label.rs`).
+    PseudoMask(PathBuf),
 }
 
 impl DatasetSamples {
@@ -46,10 +49,13 @@ impl DatasetSamples {
         for stem in stems {
             let image = dataset.images.get(stem).with_context(|| format!("{}: split names `{stem}`, which has no image", dataset.root.display()))?;
             let (mask, label) = (dataset.mask_path(stem), dataset.label_path(stem));
+            let pseudo = super::pseudo_label::pseudo_mask_path(&dataset.root, stem);
             let truth = if label.is_file() {
                 Truth::Polygons(label)
             } else if mask.is_file() {
                 Truth::IndexMask(mask)
+            } else if pseudo.is_file() {
+                Truth::PseudoMask(pseudo)
             } else {
                 anyhow::bail!("{}: no label file ({}) and no mask ({})", image.display(), label.display(), mask.display());
             };
@@ -96,6 +102,7 @@ impl SampleSource for DatasetSamples {
         let (mask, truth_path) = match &sample.truth {
             Truth::Polygons(path) => (LabelFile::load(path, &self.classes)?.to_mask(&self.classes), path),
             Truth::IndexMask(path) => (read_mask(path)?, path),
+            Truth::PseudoMask(path) => (read_pseudo_mask(path)?, path),
         };
         // From the header, before any pixel is decoded: an image far larger than its
         // truth costs nothing to refuse.

@@ -24,6 +24,7 @@ use burn::{
 use image::GrayImage;
 
 use super::network::NetOutput;
+use crate::formats::mask_png::UNSURE;
 
 /// Floor on a present class's proportion: caps its weight at 1 / (K * 1e-4).
 pub const MIN_CLASS_PROPORTION: f32 = 1e-4;
@@ -43,6 +44,7 @@ pub enum LossKind {
 /// Targets `[batch, classes, height, width]` from index masks: each target pixel holds the
 /// share of its area covered by each class (one-hot at the mask's own size), so a marking
 /// thinner than a network pixel still counts with its true share when `input_scale < 1`.
+/// [`UNSURE`] pixels (pseudo-labels) count for no class, so the loss ignores them.
 pub fn label_targets(
     labels: &[GrayImage],
     (width, height): (u32, u32),
@@ -52,7 +54,7 @@ pub fn label_targets(
     let plane = (width * height) as usize;
     let mut values = vec![0f32; labels.len() * classes * plane];
     for (label, target) in labels.iter().zip(values.chunks_mut(classes * plane)) {
-        if let Some(bad) = label.pixels().find(|p| p[0] as usize >= classes) {
+        if let Some(bad) = label.pixels().find(|p| p[0] as usize >= classes && p[0] != UNSURE) {
             bail!("label value {} is not a class index 0..{classes}", bad[0]);
         }
         let columns = area_weights(label.width(), width);
@@ -61,8 +63,12 @@ pub fn label_targets(
                 let index = y * width as usize + x;
                 for &(source_y, weight_y) in rows {
                     for &(source_x, weight_x) in cells {
-                        let class = label.get_pixel(source_x, source_y)[0] as usize;
-                        target[class * plane + index] += weight_y * weight_x;
+                        let class = label.get_pixel(source_x, source_y)[0];
+                        // An unsure pseudo-label pixel adds to no class: its target is
+                        // zero, and so its weight (see `pixel_weights`).
+                        if class != UNSURE {
+                            target[class as usize * plane + index] += weight_y * weight_x;
+                        }
                     }
                 }
             }
@@ -233,6 +239,35 @@ mod tests {
         assert_eq!((half[1], half[3 * 2 + 1]), (1.0, 0.0));
         let bad = GrayImage::from_pixel(2, 2, Luma([9]));
         assert!(label_targets(&[bad], (2, 2), 6, &device).is_err());
+    }
+
+    #[test]
+    fn unsure_pseudo_label_pixels_change_no_loss() {
+        let device = Device::flex();
+        // Labels [0, 0, 1] and the same image with a fourth, unsure pixel: whatever the
+        // network says there, the loss is that of the three sure pixels (the unsure pixel
+        // dilutes the proportions by 3/4, which raises the weights by 4/3, which the mean
+        // over 4 pixels instead of 3 takes back).
+        let (logits, target) = case(&device);
+        let sure = GrayImage::from_fn(3, 1, |x, _| Luma([u8::from(x == 2)]));
+        assert_eq!(label_targets(&[sure], (3, 1), 2, &device).unwrap().into_data().try_to_vec::<f32>().unwrap(), target.clone().into_data().try_to_vec::<f32>().unwrap());
+        let with_unsure = GrayImage::from_fn(4, 1, |x, _| Luma([[0, 0, 1, UNSURE][x as usize]]));
+        let targets = label_targets(&[with_unsure], (4, 1), 2, &device).unwrap();
+        assert_eq!(targets.clone().into_data().try_to_vec::<f32>().unwrap(), [1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+        let weights = pixel_weights(targets.clone(), 1.0).into_data().try_to_vec::<f32>().unwrap();
+        assert_eq!(weights[3], 0.0, "{weights:?}");
+        for unsure_logits in [[0.0f32, 0.0], [9.0, -9.0], [-9.0, 9.0]] {
+            let mut values = logits.clone().into_data().try_to_vec::<f32>().unwrap();
+            values.insert(3, unsure_logits[0]);
+            values.push(unsure_logits[1]);
+            let wider = Tensor::<4>::from_data(TensorData::new(values, [1, 2, 1, 4]), &device);
+            for kind in [LossKind::PaperWeightedL2, LossKind::CrossEntropy] {
+                let four = value(weighted_loss(wider.clone(), targets.clone(), pixel_weights(targets.clone(), 1.0), kind));
+                let three = value(weighted_loss(logits.clone(), target.clone(), pixel_weights(target.clone(), 1.0), kind));
+                assert!((four - three).abs() < 1e-6, "{kind:?} {unsure_logits:?}: {four} against {three}");
+            }
+        }
+        assert!(label_targets(&[GrayImage::from_pixel(1, 1, Luma([UNSURE]))], (1, 1), 2, &device).is_ok());
     }
 
     #[test]

@@ -14,6 +14,7 @@ pub mod loss;
 pub mod network;
 pub mod precision;
 pub mod predict_folder;
+pub mod pseudo_label;
 pub mod tensor_file;
 pub mod train;
 pub mod uncertainty;
