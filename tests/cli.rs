@@ -32,7 +32,7 @@ fn stdout_of(cmd: &mut Command) -> String {
 #[test]
 fn help_explains_every_subcommand() {
     let help = stdout_of(psvmark().arg("--help"));
-    for command in ["app", "report", "synth", "convert", "train", "infer", "eval", "layout", "calibrate", "widen", "average", "precision", "ablate", "bench", "bench-model", "bench-stitch", "rig", "stitch"] {
+    for command in ["app", "report", "synth", "convert", "train", "infer", "eval", "layout", "pseudo-label", "calibrate", "widen", "average", "precision", "ablate", "bench", "bench-model", "bench-stitch", "rig", "stitch"] {
         assert!(help.contains(command), "{help}");
         psvmark().args([command, "--help"]).assert().success();
     }
