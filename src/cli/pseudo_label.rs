@@ -4,7 +4,7 @@ use super::progress;
 use clap::Args;
 use psvmark::assets::default_model_path;
 use psvmark::dataset::{Dataset, MaskFolder};
-use psvmark::model::pseudo_label::write_pseudo_dataset;
+use psvmark::model::pseudo_label::{KeepRule, write_pseudo_dataset};
 use psvmark::output_guard::{input_folders, refuse_input_folder};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -21,9 +21,15 @@ pub struct PseudoLabelArgs {
     /// The pseudo-label dataset to write: dataset.json naming the images, pseudo/<stem>.png, splits (all train)
     #[arg(long)]
     out: PathBuf,
-    /// A pixel keeps the model's class when its probability (flip-averaged) is at least this; the rest trains nothing
-    #[arg(long, default_value_t = 0.9)]
+    /// A background pixel keeps its class when its probability (flip-averaged) is at least this; the rest trains nothing
+    #[arg(long, default_value_t = KeepRule::default().min_probability)]
     min_probability: f32,
+    /// A marking pixel keeps its class at this probability or more
+    #[arg(long, default_value_t = KeepRule::default().min_marking_probability)]
+    min_marking_probability: f32,
+    /// Background this many pixels from a predicted marking is unsure (the marks' edges)
+    #[arg(long, default_value_t = KeepRule::default().unsure_band_px)]
+    unsure_band: u8,
     /// Leave out the images this dataset labels (a validation set), by stem (repeatable)
     #[arg(long, value_name = "DATASET")]
     except: Vec<PathBuf>,
@@ -47,17 +53,19 @@ pub fn run(args: PseudoLabelArgs) -> anyhow::Result<ExitCode> {
     let scale = dataset.ground_scale(args.scale.cm_per_px, &images[0].1)?;
     let predictor = at_ground_scale(loaded, args.scale.input_scale, scale)?;
     let bar = progress::bar(images.len(), "pseudo-labelling");
-    let made = write_pseudo_dataset(&predictor, &images, &dataset.images_dir, scale.cm_per_px, &args.out, args.min_probability, &mut |_, _| bar.inc(1))?;
+    let rule = KeepRule { min_probability: args.min_probability, min_marking_probability: args.min_marking_probability, unsure_band_px: args.unsure_band };
+    let made = write_pseudo_dataset(&predictor, &images, &dataset.images_dir, scale.cm_per_px, &args.out, &rule, &mut |_, _| bar.inc(1))?;
     bar.finish_and_clear();
     let mean = made.kept.iter().map(|(_, share)| share).sum::<f64>() / made.kept.len() as f64;
     let least = made.kept.iter().min_by(|a, b| a.1.total_cmp(&b.1)).expect("at least one image");
     println!(
-        "pseudo-labelled {} images into {} ({} left out): {:.1} % of the pixels kept at probability >= {} (least: {} with {:.1} %)",
+        "pseudo-labelled {} images into {} ({} left out): {:.1} % of the pixels kept at probability >= {} (markings >= {}) (least: {} with {:.1} %)",
         made.kept.len(),
         args.out.display(),
         left_out.len(),
         100.0 * mean,
         args.min_probability,
+        args.min_marking_probability,
         least.0,
         100.0 * least.1
     );

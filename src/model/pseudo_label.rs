@@ -22,28 +22,68 @@ pub fn pseudo_mask_path(root: &Path, stem: &str) -> PathBuf {
     root.join(PSEUDO_DIR).join(format!("{stem}.png"))
 }
 
-/// The pseudo-label of `image`: each pixel's most probable class where its softmax
-/// probability is at least `min_probability`, [`UNSURE`] elsewhere; and the share of pixels
-/// kept.
-pub fn confident_mask(predictor: &Predictor, image: &RgbImage, min_probability: f32) -> anyhow::Result<(GrayImage, f64)> {
+/// Which predicted pixels a pseudo-label keeps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KeepRule {
+    /// A background pixel is kept at this softmax probability or more…
+    pub min_probability: f32,
+    /// …a marking pixel at this one (markings are thin and rarely as sure as background)…
+    pub min_marking_probability: f32,
+    /// …and background this close (pixels, any direction) to a predicted marking is unsure:
+    /// a mark's edge is where the model is most often wrong about its width.
+    pub unsure_band_px: u8,
+}
+
+impl Default for KeepRule {
+    fn default() -> Self {
+        Self { min_probability: 0.9, min_marking_probability: 0.9, unsure_band_px: 0 }
+    }
+}
+
+impl KeepRule {
+    pub fn validate(&self) -> anyhow::Result<()> {
+        for (name, value) in [("minimum probability", self.min_probability), ("minimum marking probability", self.min_marking_probability)] {
+            anyhow::ensure!((0.0..=1.0).contains(&value), "the {name} must be in 0..1, not {value}");
+        }
+        Ok(())
+    }
+}
+
+/// The pseudo-label of `image`: each pixel's most probable class where `rule` keeps it,
+/// [`UNSURE`] elsewhere; and the share of pixels kept.
+pub fn confident_mask(predictor: &Predictor, image: &RgbImage, rule: &KeepRule) -> anyhow::Result<(GrayImage, f64)> {
     let logits = predictor.predict_logits(image)?;
     let [_, classes, height, width] = logits.dims();
     let values = logits.into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| anyhow::anyhow!("logits: {e:?}"))?;
-    let plane = width * height;
-    let mut kept = 0usize;
-    let mask = GrayImage::from_fn(width as u32, height as u32, |x, y| {
-        let pixel = y as usize * width + x as usize;
+    Ok(keep_confident(&values, classes, width as u32, height as u32, rule))
+}
+
+/// [`confident_mask`] of logits `[classes, height, width]` (class-major).
+fn keep_confident(values: &[f32], classes: usize, width: u32, height: u32, rule: &KeepRule) -> (GrayImage, f64) {
+    let plane = (width * height) as usize;
+    let (mut best, mut probability) = (vec![0u8; plane], vec![0f32; plane]);
+    for pixel in 0..plane {
         let logit = |class: usize| values[class * plane + pixel];
-        let (best, largest) = (0..classes).map(|class| (class, logit(class))).fold((0, f32::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
+        let (class, largest) = (0..classes).map(|class| (class, logit(class))).fold((0, f32::NEG_INFINITY), |a, b| if b.1 > a.1 { b } else { a });
         let total: f32 = (0..classes).map(|class| (logit(class) - largest).exp()).sum();
-        if 1.0 / total >= min_probability {
-            kept += 1;
-            Luma([best as u8])
-        } else {
-            Luma([UNSURE])
-        }
+        (best[pixel], probability[pixel]) = (class as u8, 1.0 / total);
+    }
+    let near_marking = (rule.unsure_band_px > 0).then(|| {
+        let markings = GrayImage::from_fn(width, height, |x, y| Luma([u8::from(best[(y * width + x) as usize] != 0) * 255]));
+        imageproc::morphology::dilate(&markings, imageproc::distance_transform::Norm::LInf, rule.unsure_band_px)
     });
-    Ok((mask, kept as f64 / plane.max(1) as f64))
+    let mut kept = 0usize;
+    let mask = GrayImage::from_fn(width, height, |x, y| {
+        let pixel = (y * width + x) as usize;
+        let keep = if best[pixel] != 0 {
+            probability[pixel] >= rule.min_marking_probability
+        } else {
+            probability[pixel] >= rule.min_probability && near_marking.as_ref().is_none_or(|near| near.get_pixel(x, y)[0] == 0)
+        };
+        kept += usize::from(keep);
+        Luma([if keep { best[pixel] } else { UNSURE }])
+    });
+    (mask, kept as f64 / plane.max(1) as f64)
 }
 
 /// What [`write_pseudo_dataset`] made: each image's share of kept pixels, by stem.
@@ -59,16 +99,16 @@ pub fn write_pseudo_dataset(
     images_dir: &Path,
     cm_per_px: f64,
     out: &Path,
-    min_probability: f32,
+    rule: &KeepRule,
     on_image: &mut dyn FnMut(&str, f64),
 ) -> anyhow::Result<PseudoDataset> {
-    anyhow::ensure!((0.0..=1.0).contains(&min_probability), "the minimum probability must be in 0..1, not {min_probability}");
+    rule.validate()?;
     let pseudo_dir = out.join(PSEUDO_DIR);
     crate::output_guard::claim_outputs(&pseudo_dir, images.iter().map(|(stem, _)| format!("{stem}.png")))?;
     let mut kept = Vec::with_capacity(images.len());
     for (stem, path) in images {
         let image = read_rgb(path)?;
-        let (mask, share) = confident_mask(predictor, &image, min_probability).with_context(|| format!("{}", path.display()))?;
+        let (mask, share) = confident_mask(predictor, &image, rule).with_context(|| format!("{}", path.display()))?;
         write_mask(&pseudo_mask_path(out, stem), &mask)?;
         on_image(stem, share);
         kept.push((stem.clone(), share));
@@ -104,15 +144,30 @@ mod tests {
     }
 
     #[test]
+    fn markings_keep_their_own_threshold_and_a_band_around_them_is_unsure() {
+        // 5 x 1 pixels, 2 classes: background sure, sure, sure; a marking at p = 0.73; sure background.
+        let (sure, middling) = (4.0f32, 1.0f32); // p = 0.982 and 0.731
+        let background = [sure, sure, sure, 0.0, sure];
+        let marking = [0.0, 0.0, 0.0, middling, 0.0];
+        let values: Vec<f32> = background.iter().chain(&marking).copied().collect();
+        let keep = |min_marking_probability, unsure_band_px| keep_confident(&values, 2, 5, 1, &KeepRule { min_probability: 0.9, min_marking_probability, unsure_band_px }).0.into_raw();
+        assert_eq!(keep(0.9, 0), [0, 0, 0, UNSURE, 0]);
+        assert_eq!(keep(0.5, 0), [0, 0, 0, 1, 0]);
+        assert_eq!(keep(0.5, 1), [0, 0, UNSURE, 1, UNSURE]);
+        assert_eq!(keep(0.5, 2), [0, UNSURE, UNSURE, 1, UNSURE]);
+    }
+
+    #[test]
     fn only_confident_pixels_are_kept_and_the_set_trains_on_them() {
         let device = Device::flex();
         let config = ModelConfig { width: None, channels: Some([2, 3, 4, 5, 6]), input_scale: 0.5, ..Default::default() };
         let predictor = Predictor::new(SegmentationNet::new(&config, &device), config, device);
         let image = RgbImage::from_fn(40, 24, |x, _| image::Rgb([(x * 6) as u8, 90, 200]));
         // An untrained network is unsure everywhere at 0.99 and sure of every pixel at 0.
-        let (none, share) = confident_mask(&predictor, &image, 0.99).unwrap();
+        let rule = |min_probability: f32| KeepRule { min_probability, min_marking_probability: min_probability, unsure_band_px: 0 };
+        let (none, share) = confident_mask(&predictor, &image, &rule(0.99)).unwrap();
         assert!(share == 0.0 && none.pixels().all(|p| p[0] == UNSURE));
-        let (all, share) = confident_mask(&predictor, &image, 0.0).unwrap();
+        let (all, share) = confident_mask(&predictor, &image, &rule(0.0)).unwrap();
         assert!(share == 1.0 && all.pixels().all(|p| p[0] < 6) && all.dimensions() == (40, 24));
         assert_eq!(all, predictor.predict(&image).unwrap(), "the kept class is the prediction's");
 
@@ -122,7 +177,7 @@ mod tests {
         image.save(images.join("a.png")).unwrap();
         let out = dir.path().join("pseudo-set");
         let mut seen = Vec::new();
-        let made = write_pseudo_dataset(&predictor, &[("a".into(), images.join("a.png"))], &images, 1.5, &out, 0.0, &mut |stem, _| seen.push(stem.to_string())).unwrap();
+        let made = write_pseudo_dataset(&predictor, &[("a".into(), images.join("a.png"))], &images, 1.5, &out, &rule(0.0), &mut |stem, _| seen.push(stem.to_string())).unwrap();
         assert_eq!((seen, made.kept.len()), (vec!["a".to_string()], 1));
         let dataset = crate::dataset::Dataset::open(&out).unwrap();
         assert_eq!(dataset.split_or_default("train").unwrap(), ["a"]);
@@ -137,7 +192,7 @@ mod tests {
         // A file psvmark did not write is never replaced.
         std::fs::write(out.join("pseudo/b.png"), b"mine").unwrap();
         image.save(images.join("b.png")).unwrap();
-        let refused = write_pseudo_dataset(&predictor, &[("b".into(), images.join("b.png"))], &images, 1.5, &out, 0.5, &mut |_, _| {});
+        let refused = write_pseudo_dataset(&predictor, &[("b".into(), images.join("b.png"))], &images, 1.5, &out, &rule(0.5), &mut |_, _| {});
         assert!(refused.is_err());
         assert_eq!(std::fs::read(out.join("pseudo/b.png")).unwrap(), b"mine");
     }
