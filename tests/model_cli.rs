@@ -21,6 +21,9 @@ fn setup(dir: &Path) -> (PathBuf, PathBuf) {
     (data, config)
 }
 
+/// A few steps of small batches: enough to train the tiny config through every code path.
+const TINY_STEPS: [&str; 8] = ["--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2"];
+
 /// The PNG files in `dir` (beside them is the list of what psvmark wrote there).
 fn png_files(dir: &Path) -> usize {
     std::fs::read_dir(dir).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count()
@@ -40,7 +43,8 @@ fn train_infer_eval_resume_end_to_end() {
     let train = |epochs: &str, resume: bool| {
         let mut cmd = psvmark();
         cmd.args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run)])
-            .args(["--epochs", epochs, "--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2"]);
+            .args(["--epochs", epochs])
+            .args(TINY_STEPS);
         if resume {
             cmd.arg("--resume");
         }
@@ -390,7 +394,8 @@ fn training_killed_at_any_moment_resumes_to_the_uninterrupted_result() {
     let train_args = |run: &Path| -> Vec<String> {
         ["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(run)]
             .into_iter()
-            .chain(["--epochs", "8", "--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2", "--seed", "11"])
+            .chain(["--epochs", "8", "--seed", "11"])
+            .chain(TINY_STEPS)
             .map(String::from)
             .collect()
     };
@@ -461,7 +466,8 @@ fn pseudo_labels_of_unlabelled_images_train_a_model_and_leave_the_validation_set
     let run = dir.path().join("run");
     let trained = psvmark()
         .args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run)])
-        .args(["--epochs", "1", "--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2"])
+        .args(["--epochs", "1"])
+        .args(TINY_STEPS)
         .output()
         .unwrap();
     assert!(trained.status.success(), "{}", String::from_utf8_lossy(&trained.stderr));
@@ -487,7 +493,8 @@ fn pseudo_labels_of_unlabelled_images_train_a_model_and_leave_the_validation_set
     // Training takes the pseudo-labels (with the labelled set beside them) without complaint.
     let again = psvmark()
         .args(["train", "--data", arg(&pseudo), "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("self-trained"))])
-        .args(["--init", arg(&run.join("last.safetensors")), "--epochs", "1", "--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2"])
+        .args(["--init", arg(&run.join("last.safetensors")), "--epochs", "1"])
+        .args(TINY_STEPS)
         .output()
         .unwrap();
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));

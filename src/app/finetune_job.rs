@@ -4,7 +4,8 @@
 
 use crate::model::finetune::{FinetuneEvent, FinetuneOutcome, FinetuneRequest, finetune};
 use crate::model::train::TrainEvent;
-use crate::model::weights::{CheckpointInfo, read_checkpoint_info};
+use super::models::checkpoint_info;
+use crate::model::weights::CheckpointInfo;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -83,7 +84,7 @@ impl FinetuneJob {
             // The new checkpoint's info and fingerprint (remembered for the prediction
             // cache) are read here, not in a frame of the UI thread.
             let model = result.as_ref().ok().and_then(|outcome| outcome.model.as_deref());
-            let info = model.map(|model| read_checkpoint_info(model).map_err(|e| format!("{e:#}")));
+            let info = model.map(checkpoint_info);
             if let Some(model) = model {
                 let _ = crate::model::cache::fingerprint(model);
             }

@@ -8,7 +8,7 @@ use super::session::Status;
 use crate::model::backend::Backend;
 use crate::model::cache::model_name;
 use crate::model::finetune::{FinetuneRequest, interrupted_runs, next_model_path};
-use crate::model::weights::read_checkpoint_info;
+use super::models::checkpoint_info;
 use crate::report::percent;
 use egui::{RichText, Ui};
 use egui_plot::{Line, Plot, PlotPoints, Points};
@@ -126,7 +126,7 @@ impl PsvApp {
         self.message = Some(message);
         let info = job.model_info.take();
         if let Some(model) = model {
-            self.add_model_with(&model, |path| info.unwrap_or_else(|| read_checkpoint_info(path).map_err(|e| format!("{e:#}"))));
+            self.add_model_with(&model, |path| info.unwrap_or_else(|| checkpoint_info(path)));
         }
     }
 }

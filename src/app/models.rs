@@ -54,6 +54,11 @@ pub struct ModelList {
     pub selected: usize,
 }
 
+/// A checkpoint's info, its error as the text the app shows.
+pub fn checkpoint_info(path: &Path) -> Result<CheckpointInfo, String> {
+    read_checkpoint_info(path).map_err(|e| format!("{e:#}"))
+}
+
 impl ModelList {
     /// The bundled default model (when it is there) followed by `extra`.
     pub fn new(extra: &[PathBuf]) -> Self {
@@ -72,7 +77,7 @@ impl ModelList {
     /// Adds a checkpoint (once) and selects it; a name already taken by another
     /// file gets the file's folder name in front.
     pub fn add(&mut self, path: &Path) -> &ModelEntry {
-        self.add_with(path, |path| read_checkpoint_info(path).map_err(|e| format!("{e:#}")))
+        self.add_with(path, checkpoint_info)
     }
 
     /// [`Self::add`] with the checkpoint's info from `info` (only called when the model

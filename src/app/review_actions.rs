@@ -3,7 +3,7 @@
 //! record verdicts and export reports. All maths is the library's.
 
 use super::jobs::{self, Job, JobEvent, JobRequest, ModelRef};
-use super::models::ModelEntry;
+use super::models::{ModelEntry, checkpoint_info};
 use super::psv_app::PsvApp;
 use super::reviewer::Source;
 use crate::dataset::MaskFolder;
@@ -11,7 +11,7 @@ use crate::formats::label_file::ReviewStatus;
 use crate::layout::{LayoutOptions, SceneLayout, extract_layout};
 use crate::model::cache::PredictionCache;
 use crate::model::infer::{FlipAveraging, RunSettings};
-use crate::model::weights::{CheckpointInfo, read_checkpoint_info};
+use crate::model::weights::CheckpointInfo;
 use crate::prelabel::{PrelabelOptions, add_prelabels, ego_car_mask, prelabel_polygons};
 use crate::report::{self, ReportFiles};
 use crate::review::{self, accept_machine_regions, model_source};
@@ -37,7 +37,7 @@ fn usable_model_ref(entry: &ModelEntry, run: RunSettings) -> Option<ModelRef> {
 impl PsvApp {
     /// Adds a checkpoint to the model list and selects it.
     pub fn add_model(&mut self, path: &Path) {
-        self.add_model_with(path, |path| read_checkpoint_info(path).map_err(|e| format!("{e:#}")));
+        self.add_model_with(path, checkpoint_info);
     }
 
     /// [`Self::add_model`] with the checkpoint's info already read (by a worker thread).

@@ -73,6 +73,8 @@ pub const SQUARE_TOLERANCE_DEG: f64 = 12.0;
 pub const PARALLEL_ENTRANCE_CM: f64 = 420.0;
 
 impl SlotKind {
+    pub const ALL: [SlotKind; 3] = [SlotKind::Perpendicular, SlotKind::Parallel, SlotKind::Slanted];
+
     /// The kind of a slot whose entrance is `entrance_cm` long at `angle_deg` (0..=90) to its separators.
     pub fn of_shape(entrance_cm: f64, angle_deg: f64) -> Self {
         if angle_deg < 90.0 - SQUARE_TOLERANCE_DEG {
@@ -94,7 +96,7 @@ impl SlotKind {
 
     /// The kind [`Self::name`] names.
     pub fn from_name(name: &str) -> Option<Self> {
-        [SlotKind::Perpendicular, SlotKind::Parallel, SlotKind::Slanted].into_iter().find(|kind| kind.name() == name)
+        Self::ALL.into_iter().find(|kind| kind.name() == name)
     }
 }
 

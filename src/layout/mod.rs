@@ -330,15 +330,16 @@ impl LayoutFile {
 
     /// [`Self::load`] of a file's text; errors name `path`.
     pub fn parse(text: &str, path: &std::path::Path) -> crate::Result<Self> {
-        let format = crate::formats::parse_json::<serde_json::Value>(text, path)?;
-        if format.get("format").and_then(|f| f.as_str()) != Some(LAYOUT_FORMAT) {
+        // Read once as plain JSON: the format and version are named before any field is.
+        let value = crate::formats::parse_json::<serde_json::Value>(text, path)?;
+        if value.get("format").and_then(|f| f.as_str()) != Some(LAYOUT_FORMAT) {
             return Err(crate::Error::invalid(path, format!("is not a psvmark layout file (no \"format\": \"{LAYOUT_FORMAT}\")")));
         }
-        let version = format.get("version").and_then(|v| v.as_u64());
+        let version = value.get("version").and_then(|v| v.as_u64());
         if version != Some(LAYOUT_VERSION as u64) {
             return Err(crate::Error::invalid(path, format!("is a layout file of version {version:?}; this psvmark reads version {LAYOUT_VERSION} (run `psvmark layout` again)")));
         }
-        let file: Self = crate::formats::parse_json(text, path)?;
+        let file: Self = serde_json::from_value(value).map_err(|error| crate::Error::Json { path: path.to_path_buf(), error })?;
         let points = file.marking_points.len();
         let finite = |p: &Point| p.iter().all(|v| v.is_finite());
         for (i, slot) in file.slots.iter().enumerate() {

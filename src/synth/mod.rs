@@ -111,8 +111,7 @@ fn slot_labels(layout: &markings::Layout) -> Ps2Labels {
         .iter()
         .map(|m| Ps2Mark { position: m.position, direction: Some(m.direction), shape: Some(if m.t_shaped { PointShape::T } else { PointShape::L }) })
         .collect();
-    let kinds = [SlotKind::Perpendicular, SlotKind::Parallel, SlotKind::Slanted];
-    let slots = layout.slots.iter().map(|s| Ps2Slot { marks: s.marks, kind: Some(kinds[s.kind as usize]), angle_deg: Some(s.angle_deg) }).collect();
+    let slots = layout.slots.iter().map(|s| Ps2Slot { marks: s.marks, kind: Some(SlotKind::ALL[s.kind as usize]), angle_deg: Some(s.angle_deg) }).collect();
     Ps2Labels { marks, slots }
 }
 
