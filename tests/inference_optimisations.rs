@@ -1,5 +1,6 @@
 //! The inference optimisations (batch norm folded into the convolutions, pre-outputs fused
-//! before up-sampling, masks resized inside the argmax; docs/speed.md) keep the bundled model's masks of the bundled samples:
+//! before up-sampling, masks resized inside the argmax, psvmark's own 3x3 convolution
+//! kernel; docs/speed.md) keep the bundled model's masks of the bundled samples:
 //! identical, or differing on under 0.01 % of the pixels (rounding at a near tie).
 
 use burn::prelude::Device;
@@ -16,14 +17,8 @@ fn predictor(optimisations: Optimisations) -> Predictor {
 
 #[test]
 fn optimised_inference_keeps_the_masks_of_the_samples() {
-    let variants = [
-        ("batch norm folded", Optimisations { fold_batch_norm: true, ..Optimisations::NONE }),
-        ("fused at low resolution", Optimisations { fuse_at_low_resolution: true, ..Optimisations::NONE }),
-        ("resize in argmax", Optimisations { resize_in_argmax: true, ..Optimisations::NONE }),
-        ("all three", Optimisations::ALL),
-    ];
     let reference = predictor(Optimisations::NONE);
-    let optimised: Vec<_> = variants.iter().map(|(name, optimisations)| (name, predictor(*optimisations))).collect();
+    let optimised: Vec<_> = Optimisations::VARIANTS.iter().map(|(name, optimisations)| (name, predictor(*optimisations))).collect();
     let mut images: Vec<_> = std::fs::read_dir(samples_dir().join("images")).unwrap().map(|entry| entry.unwrap().path()).collect();
     images.sort();
     assert!(!images.is_empty());

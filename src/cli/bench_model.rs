@@ -222,22 +222,15 @@ fn profile(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
         let (net, info) = load_checkpoint(model, &device)?;
         Ok(Predictor::with_optimisations(net, info.config, device, optimisations))
     };
-    let variants = [
-        ("none", Optimisations::NONE),
-        ("batch norm folded", Optimisations { fold_batch_norm: true, ..Optimisations::NONE }),
-        ("fused at low resolution", Optimisations { fuse_at_low_resolution: true, ..Optimisations::NONE }),
-        ("resize in argmax", Optimisations { resize_in_argmax: true, ..Optimisations::NONE }),
-        ("all three", Optimisations::ALL),
-    ];
     println!("inference {}x{} on flex, one pass, median of {runs}:", image.width(), image.height());
-    for (name, optimisations) in variants {
+    for (name, optimisations) in std::iter::once(("none", Optimisations::NONE)).chain(Optimisations::VARIANTS) {
         let predictor = predictor(optimisations)?;
         let ms = median_ms(runs, || predictor.predict(image).map(drop))?;
         println!("  optimisations {name}: {ms:.1} ms");
     }
     let before = stage_times(&predictor(Optimisations::NONE)?, image, runs)?;
     let after = stage_times(&predictor(Optimisations::ALL)?, image, runs)?;
-    println!("stage (median ms) | no optimisations | all three");
+    println!("stage (median ms) | no optimisations | all four");
     let total = |stages: &[(String, f64)]| stages.iter().map(|(_, ms)| ms).sum::<f64>();
     let mut names: Vec<&String> = before.iter().map(|(name, _)| name).collect();
     names.extend(after.iter().map(|(name, _)| name).filter(|name| !before.iter().any(|(other, _)| other == *name)));

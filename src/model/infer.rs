@@ -15,6 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     config::ModelConfig,
+    kernels::upsample::bilinear_taps,
     network::{Outputs, SegmentationNet, StageDone},
     uncertainty::uncertainty,
     weights::{CheckpointInfo, load_checkpoint},
@@ -104,19 +105,6 @@ pub fn argmax_resized(logits: Tensor<4>, width: u32, height: u32) -> GrayImage {
         }
     });
     GrayImage::from_raw(width, height, mask).expect("size matches")
-}
-
-/// For each of `outputs` positions, the two input positions of `inputs` it blends and the
-/// weight of the second (half-pixel centres, clamped at the edges).
-fn bilinear_taps(inputs: usize, outputs: usize) -> Vec<(usize, usize, f32)> {
-    let scale = inputs as f64 / outputs as f64;
-    (0..outputs)
-        .map(|output| {
-            let source = ((output as f64 + 0.5) * scale - 0.5).max(0.0);
-            let first = (source as usize).min(inputs - 1);
-            (first, (first + 1).min(inputs - 1), (source - first as f64) as f32)
-        })
-        .collect()
 }
 
 /// Bilinear resize of `[batch, channels, h, w]` to any size (half-pixel centres). Inference
@@ -235,11 +223,24 @@ pub struct Optimisations {
     /// Masks straight from the network-size logits ([`argmax_resized`]), without making
     /// the image-size logits.
     pub resize_in_argmax: bool,
+    /// On flex, after folding batch norm: the 3x3 convolutions run as psvmark's own kernel
+    /// ([`SegmentationNet::with_direct_convolutions`]).
+    pub direct_convolutions: bool,
 }
 
 impl Optimisations {
-    pub const ALL: Self = Self { fold_batch_norm: true, fuse_at_low_resolution: true, resize_in_argmax: true };
-    pub const NONE: Self = Self { fold_batch_norm: false, fuse_at_low_resolution: false, resize_in_argmax: false };
+    pub const ALL: Self = Self { fold_batch_norm: true, fuse_at_low_resolution: true, resize_in_argmax: true, direct_convolutions: true };
+    pub const NONE: Self = Self { fold_batch_norm: false, fuse_at_low_resolution: false, resize_in_argmax: false, direct_convolutions: false };
+
+    /// Each optimisation alone (the direct convolutions with the folding they need), then
+    /// all of them, with a name: what the profile measures and the tests check.
+    pub const VARIANTS: [(&str, Self); 5] = [
+        ("batch norm folded", Self { fold_batch_norm: true, ..Self::NONE }),
+        ("fused at low resolution", Self { fuse_at_low_resolution: true, ..Self::NONE }),
+        ("resize in argmax", Self { resize_in_argmax: true, ..Self::NONE }),
+        ("direct 3x3 convolutions (with folding)", Self { fold_batch_norm: true, direct_convolutions: true, ..Self::NONE }),
+        ("all four", Self::ALL),
+    ];
 }
 
 /// Runs a model on images of any size.
@@ -261,11 +262,19 @@ impl Predictor {
 
     /// [`Self::new`] with only some of the [`Optimisations`] (to measure or check them).
     pub fn with_optimisations(model: SegmentationNet, config: ModelConfig, device: Device, optimisations: Optimisations) -> Self {
-        let model = model.valid();
+        let mut model = model.valid();
+        let device = device.without_autodiff();
+        if optimisations.fold_batch_norm {
+            model = model.fold_batch_norm();
+            // The kernel reads host memory; flex's tensors live there.
+            if optimisations.direct_convolutions && device == Device::flex() {
+                model = model.with_direct_convolutions();
+            }
+        }
         Self {
-            model: if optimisations.fold_batch_norm { model.fold_batch_norm() } else { model },
+            model,
             config,
-            device: device.without_autodiff(),
+            device,
             flip_averaging: FlipAveraging::Off,
             outputs: if optimisations.fuse_at_low_resolution { Outputs::FinalOnly } else { Outputs::All },
             resize_in_argmax: optimisations.resize_in_argmax,

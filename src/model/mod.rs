@@ -6,6 +6,7 @@ pub mod calibrate;
 pub mod backend;
 pub mod cache;
 pub mod config;
+pub mod kernels;
 pub mod data;
 pub mod finetune;
 pub mod infer;

@@ -15,6 +15,8 @@
 //! `enc.{0-4}.conv{1,2}.{conv,bn}.*`, `vh.{vertical,horizontal,plain}.{0-4}.{conv,bn}.*`,
 //! `up.{0-4}.*`, `dec.{0-4}.{conv,bn}.*`, `pre.{0-4}.*`, `fuse.*`, `score.{i}.*`.
 
+use std::sync::Arc;
+
 use burn::{
     module::Param,
     nn::{
@@ -29,6 +31,7 @@ use burn::{
     },
 };
 
+use super::kernels::{conv3x3::Conv3x3, upsample::add_upsampled};
 use super::config::{Architecture, ModelConfig, SIZE_MULTIPLE, VhCombine};
 
 /// Number of VH-stage layers per path ("each contains five convolution layers and Relu layers").
@@ -68,6 +71,10 @@ pub struct ConvBnRelu {
     /// `None` once folded into `conv` ([`SegmentationNet::fold_batch_norm`]).
     bn: Option<BatchNorm>,
     act: Relu,
+    /// Inference on the CPU: `conv` and the ReLU as psvmark's own kernel
+    /// ([`SegmentationNet::with_direct_convolutions`]).
+    #[module(skip)]
+    direct: Option<Arc<Conv3x3>>,
 }
 
 impl ConvBnRelu {
@@ -81,10 +88,14 @@ impl ConvBnRelu {
                 .init(device),
             bn: Some(BatchNormConfig::new(channels_out).init(device)),
             act: Relu::new(),
+            direct: None,
         }
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        if let Some(direct) = &self.direct {
+            return direct_forward(direct, x);
+        }
         let x = self.conv.forward(x);
         let x = match &self.bn {
             Some(bn) => bn.forward(x),
@@ -108,10 +119,57 @@ impl ConvBnRelu {
         self.conv.bias = Some(Param::from_tensor(shift));
         self
     }
+
+    /// With [`Conv3x3`] for `conv` and the ReLU, when `conv` is a 3x3 convolution with
+    /// padding 1 and batch norm is folded into it (else unchanged).
+    fn with_direct_convolution(mut self) -> Self {
+        let [channels_out, channels_in, kernel_h, kernel_w] = self.conv.weight.dims();
+        let plain = self.conv.stride == [1, 1] && self.conv.dilation == [1, 1] && self.conv.groups == 1;
+        if self.bn.is_some() || !plain || [kernel_h, kernel_w] != [3, 3] || self.conv.padding != PaddingConfig2d::Explicit(1, 1, 1, 1) {
+            return self;
+        }
+        let values = |t: Tensor<1>| t.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32");
+        let weight = values(self.conv.weight.val().reshape([channels_out * channels_in * 9]));
+        let bias = self.conv.bias.as_ref().map(|bias| values(bias.val()));
+        self.direct = Some(Arc::new(Conv3x3::new(&weight, channels_out, channels_in, bias.as_deref(), true)));
+        self
+    }
+}
+
+/// [`Conv3x3::run`] on each image of a `[batch, channels, h, w]` tensor on the CPU.
+fn direct_forward(conv: &Conv3x3, x: Tensor<4>) -> Tensor<4> {
+    let [_, _, height, width] = x.dims();
+    let [output] = on_host(x, conv.channels_in(), [[conv.channels_out(), height, width]], |image| [conv.run(image, height, width)]);
+    output
+}
+
+/// `kernel` run on the values of each image of `x` (`[batch, channels, h, w]`, on the CPU),
+/// giving `N` outputs of the shapes `out` (`[c', h', w']` each).
+fn on_host<const N: usize>(x: Tensor<4>, channels: usize, out: [[usize; 3]; N], kernel: impl Fn(&[f32]) -> [Vec<f32>; N]) -> [Tensor<4>; N] {
+    let [batch, channels_in, height, width] = x.dims();
+    assert_eq!(channels_in, channels, "input channels of a direct convolution");
+    let device = x.device();
+    let input = x.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32");
+    let plane = channels * height * width;
+    let mut outputs: [Vec<f32>; N] = out.map(|shape| Vec::with_capacity(batch * shape.iter().product::<usize>()));
+    for image in input.chunks_exact(plane.max(1)).take(batch) {
+        for (output, values) in outputs.iter_mut().zip(kernel(image)) {
+            output.extend(values);
+        }
+    }
+    let mut shapes = out.into_iter();
+    outputs.map(|values| {
+        let [c, h, w] = shapes.next().expect("one shape per output");
+        Tensor::from_data(TensorData::new(values, [batch, c, h, w]), &device)
+    })
 }
 
 fn fold_all(layers: Vec<ConvBnRelu>) -> Vec<ConvBnRelu> {
     layers.into_iter().map(ConvBnRelu::fold_batch_norm).collect()
+}
+
+fn direct_all(layers: Vec<ConvBnRelu>) -> Vec<ConvBnRelu> {
+    layers.into_iter().map(ConvBnRelu::with_direct_convolution).collect()
 }
 
 /// "the first down-sampling part for feature extraction" (Fig. 5): one of five stages.
@@ -122,8 +180,21 @@ pub struct EncoderStage {
 }
 
 impl EncoderStage {
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
-        self.conv2.forward(self.conv1.forward(x))
+    /// The stage's output (the decoder's skip) and its max pooling by `pool`, fused into the
+    /// second convolution when that runs as psvmark's kernel.
+    fn forward_and_pool(&self, x: Tensor<4>, pool: &MaxPool2d) -> (Tensor<4>, Tensor<4>) {
+        let x = self.conv1.forward(x);
+        let Some(direct) = &self.conv2.direct else {
+            let x = self.conv2.forward(x);
+            return (x.clone(), pool.forward(x));
+        };
+        let [_, _, height, width] = x.dims();
+        let channels = direct.channels_out();
+        let [output, pooled] = on_host(x, direct.channels_in(), [[channels, height, width], [channels, height / 2, width / 2]], |image| {
+            let (output, pooled) = direct.run_and_pool(image, height, width);
+            [output, pooled]
+        });
+        (output, pooled)
     }
 }
 
@@ -207,6 +278,10 @@ pub struct SegmentationNet {
     /// "Finally, we concatenate these pre-outputs, followed by a convolution layer to generate
     /// the final output" (1x1, to keep the full-resolution cost low).
     fuse: Option<Conv2d>,
+    /// Inference on the CPU ([`Self::with_direct_convolutions`]): the fused pre-outputs are
+    /// up-sampled and summed on the host ([`add_upsampled`]).
+    #[module(skip)]
+    upsample_on_host: bool,
     /// FCN / FCCN: 1x1 class-score heads on encoder features, coarsest first.
     score: Vec<Conv2d>,
 }
@@ -235,6 +310,7 @@ impl SegmentationNet {
             dec: Vec::new(),
             pre: Vec::new(),
             fuse: None,
+            upsample_on_host: false,
             score: Vec::new(),
         };
         match config.arch {
@@ -319,6 +395,32 @@ impl SegmentationNet {
         self
     }
 
+    /// Inference on the CPU, after [`Self::fold_batch_norm`]: every 3x3 convolution + ReLU
+    /// runs as psvmark's [`Conv3x3`] kernel instead of burn's convolution, which is slower for
+    /// few channels on large maps, with the encoder's max pooling fused in, and the fused
+    /// pre-outputs are up-sampled on the host (docs/speed.md). Equal up to rounding. The model's tensors
+    /// stay as they are (the kernel keeps its own copy of the weights), but the kernel works
+    /// on host memory: use it on CPU devices only.
+    pub fn with_direct_convolutions(mut self) -> Self {
+        self.enc = self
+            .enc
+            .into_iter()
+            .map(|stage| EncoderStage {
+                conv1: stage.conv1.with_direct_convolution(),
+                conv2: stage.conv2.with_direct_convolution(),
+            })
+            .collect();
+        self.vh = self.vh.map(|vh| VhStage {
+            vertical: direct_all(vh.vertical),
+            horizontal: direct_all(vh.horizontal),
+            plain: direct_all(vh.plain),
+            concat: vh.concat,
+        });
+        self.dec = direct_all(self.dec);
+        self.upsample_on_host = true;
+        self
+    }
+
     /// Runs the network on `[batch, 3, h, w]` normalised images of any size: the input is
     /// zero-padded (bottom and right) to a multiple of 32 and the outputs cropped back.
     pub fn forward(&self, images: Tensor<4>) -> NetOutput {
@@ -349,9 +451,9 @@ impl SegmentationNet {
         let mut skips = Vec::with_capacity(5);
         let mut x = x;
         for (index, stage) in self.enc.iter().enumerate() {
-            x = stage.forward(x);
-            skips.push(x.clone());
-            x = self.pool.forward(x);
+            let (skip, pooled) = stage.forward_and_pool(x, &self.pool);
+            skips.push(skip);
+            x = pooled;
             stage_done(&format!("enc.{index}"));
         }
         if let Some(vh) = &self.vh {
@@ -425,11 +527,22 @@ impl SegmentationNet {
             weights.push(share.matmul(head_weight.reshape([classes, channels])).reshape([classes, channels, 1, 1]));
         }
         let last = decoded.len() - 1;
+        let shares: Vec<Tensor<4>> = decoded
+            .into_iter()
+            .zip(weights)
+            .enumerate()
+            .map(|(index, (x, weight))| {
+                let bias = (index == last).then(|| bias.clone());
+                conv2d(x, weight, bias, ConvOptions::new([1, 1], [0, 0], [1, 1], 1))
+            })
+            .collect();
+        if self.upsample_on_host {
+            return host_sum_of_upsampled(shares, stage_done);
+        }
         let mut logits: Option<Tensor<4>> = None;
-        for (index, (x, weight)) in decoded.into_iter().zip(weights).enumerate() {
-            let factor = height / x.dims()[2];
-            let bias = (index == last).then(|| bias.clone());
-            let share = upsample_bilinear(conv2d(x, weight, bias, ConvOptions::new([1, 1], [0, 0], [1, 1], 1)), factor);
+        for (index, share) in shares.into_iter().enumerate() {
+            let factor = height / share.dims()[2];
+            let share = upsample_bilinear(share, factor);
             logits = Some(match logits {
                 Some(sum) => sum + share,
                 None => share,
@@ -438,6 +551,30 @@ impl SegmentationNet {
         }
         logits.expect("five decoder maps")
     }
+}
+
+/// The sum of `shares` (coarsest first, `[batch, classes, h_k, w_k]`) each up-sampled
+/// bilinearly to the last one's size, on the host.
+fn host_sum_of_upsampled(mut shares: Vec<Tensor<4>>, stage_done: StageDone) -> Tensor<4> {
+    let count = shares.len();
+    let finest = shares.pop().expect("five decoder maps");
+    let [batch, classes, height, width] = finest.dims();
+    let device = finest.device();
+    let values = |t: Tensor<4>| t.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32");
+    let mut sum = values(finest);
+    let plane = classes * height * width;
+    for (index, share) in shares.into_iter().enumerate() {
+        let [_, _, share_height, share_width] = share.dims();
+        let share = values(share);
+        let share_plane = classes * share_height * share_width;
+        for (sum, share) in sum.chunks_exact_mut(plane).zip(share.chunks_exact(share_plane)) {
+            add_upsampled(sum, height, width, share, share_height, share_width);
+        }
+        stage_done(&format!("pre.{index}+fuse"));
+    }
+    let logits = Tensor::from_data(TensorData::new(sum, [batch, classes, height, width]), &device);
+    stage_done(&format!("pre.{}+fuse", count - 1));
+    logits
 }
 
 /// Bilinear up-sampling by a power-of-two `factor` (half-pixel centres, edges replicated, as
@@ -586,6 +723,33 @@ mod tests {
             let (gap, scale) = largest_gap(reference, output.logits);
             assert!(scale > 0.01 && gap <= 1e-5 * scale, "{arch:?}: {gap} of {scale}");
         }
+    }
+
+    #[test]
+    fn direct_convolutions_keep_the_logits_up_to_rounding() {
+        let device = Device::flex();
+        for (arch, combine) in [(VhHfcn, Sum), (VhHfcn, ConvPlus), (Hfcn, Sum), (Fcn, Sum)] {
+            let net = trained_looking(&tiny(arch, combine)).fold_batch_norm();
+            // two images: the kernels run per image
+            let input = Tensor::<4>::random([2, 3, 50, 70], burn::tensor::Distribution::Normal(0.0, 1.0), &device);
+            let reference = net.run(input.clone(), Outputs::FinalOnly, &mut |_| {}).logits;
+            let direct = net.with_direct_convolutions();
+            assert!(direct.enc.iter().all(|stage| stage.conv1.direct.is_some() && stage.conv2.direct.is_some()));
+            assert!(direct.dec.iter().all(|layer| layer.direct.is_some()));
+            let mut stages = Vec::new();
+            let logits = direct.run(input, Outputs::FinalOnly, &mut |name| stages.push(name.to_string())).logits;
+            if arch != Fcn {
+                assert!(direct.upsample_on_host && stages.contains(&"pre.4+fuse".to_string()), "{stages:?}");
+            }
+            let (gap, scale) = largest_gap(reference, logits);
+            assert!(scale > 0.01 && gap <= 1e-5 * scale, "{arch:?} {combine:?}: {gap} of {scale}");
+        }
+    }
+
+    #[test]
+    fn direct_convolutions_need_folded_batch_norm() {
+        let net = SegmentationNet::new(&tiny(VhHfcn, Sum), &Device::flex()).with_direct_convolutions();
+        assert!(net.enc.iter().all(|stage| stage.conv1.direct.is_none()));
     }
 
     #[test]

@@ -1,0 +1,433 @@
+//! A direct 3x3 convolution (stride 1, zero padding 1) with bias and ReLU, for inference on
+//! the CPU.
+//!
+//! burn-flex runs every such convolution as NHWC conversion + im2col + gemm. With the few
+//! channels and large maps of this network's fine levels (3-32 channels at 512² and 256²)
+//! the gemm's output dimension is only 16-32 wide and the im2col copy is 9x the input, so
+//! flex reaches a fraction of the CPU's multiply-add rate there; those layers are ~75 % of a
+//! pass (docs/speed.md). This kernel keeps burn's NCHW layout and never builds im2col: each
+//! output row of four output channels is accumulated in registers, 16 pixels at a time, from
+//! three rows of a zero-padded copy of the input, with the weights of the four channels
+//! side by side. Measured against flex in docs/speed.md.
+//!
+//! On x86-64 with AVX2 and FMA (checked at run time) the inner loop uses those
+//! instructions; elsewhere the same loop runs on plain arrays, which the compiler
+//! vectorises as far as the target allows.
+
+use rayon::prelude::*;
+
+/// Output channels accumulated together: their weights are interleaved in [`Conv3x3::packed`].
+const CHANNEL_BLOCK: usize = 4;
+/// Output pixels of a row accumulated together (two AVX vectors of eight).
+const PIXEL_BLOCK: usize = 16;
+const TAPS: usize = 9;
+
+/// The weights of one 3x3 convolution, packed for [`Conv3x3::run`].
+#[derive(Debug, Clone)]
+pub struct Conv3x3 {
+    channels_in: usize,
+    channels_out: usize,
+    /// `[channels_out / CHANNEL_BLOCK (rounded up)][channels_in][TAPS][CHANNEL_BLOCK]`,
+    /// zero for the channels past `channels_out`.
+    packed: Vec<f32>,
+    /// One per output channel, zero past `channels_out` like the weights.
+    bias: Vec<f32>,
+    relu: bool,
+}
+
+/// Where each worker writes its own output rows: every `(channel, row)` is written by
+/// exactly one task of [`Conv3x3::run`], so no two threads touch the same element.
+#[derive(Clone, Copy)]
+struct OutputRows(*mut f32);
+// SAFETY: see the type's comment; the buffer outlives the parallel loop that uses it.
+unsafe impl Send for OutputRows {}
+unsafe impl Sync for OutputRows {}
+
+impl OutputRows {
+    /// The element at `offset` (a method, so closures capture the whole `Sync` wrapper).
+    fn at(self, offset: usize) -> *mut f32 {
+        self.0.wrapping_add(offset)
+    }
+}
+
+impl Conv3x3 {
+    /// `weight` in burn's / PyTorch's layout `[channels_out][channels_in][3][3]`, `bias` one
+    /// per output channel (none: zero); `relu` clamps the output at zero.
+    pub fn new(weight: &[f32], channels_out: usize, channels_in: usize, bias: Option<&[f32]>, relu: bool) -> Self {
+        assert!(channels_in > 0, "a convolution of no input channels");
+        assert_eq!(weight.len(), channels_out * channels_in * TAPS, "a 3x3 weight of {channels_out} x {channels_in}");
+        let blocks = channels_out.div_ceil(CHANNEL_BLOCK);
+        let mut packed = vec![0.0; blocks * channels_in * TAPS * CHANNEL_BLOCK];
+        for out in 0..channels_out {
+            let (block, lane) = (out / CHANNEL_BLOCK, out % CHANNEL_BLOCK);
+            for input in 0..channels_in {
+                for tap in 0..TAPS {
+                    let at = ((block * channels_in + input) * TAPS + tap) * CHANNEL_BLOCK + lane;
+                    packed[at] = weight[(out * channels_in + input) * TAPS + tap];
+                }
+            }
+        }
+        let mut padded_bias = vec![0.0; blocks * CHANNEL_BLOCK];
+        if let Some(bias) = bias {
+            assert_eq!(bias.len(), channels_out, "one bias per output channel");
+            padded_bias[..channels_out].copy_from_slice(bias);
+        }
+        Self { channels_in, channels_out, packed, bias: padded_bias, relu }
+    }
+
+    pub fn channels_in(&self) -> usize {
+        self.channels_in
+    }
+
+    pub fn channels_out(&self) -> usize {
+        self.channels_out
+    }
+
+    /// The convolution of `input`, `[channels_in][height][width]` of one image, as
+    /// `[channels_out][height][width]`.
+    pub fn run(&self, input: &[f32], height: usize, width: usize) -> Vec<f32> {
+        self.run_with(input, height, width, Kernel::best(), false).0
+    }
+
+    /// [`Self::run`] and its 2x2 max pooling with stride 2, `[channels_out][height / 2][width / 2]`
+    /// (as burn's `MaxPool2d` of those settings: odd last rows and columns dropped), pooled
+    /// from each pair of rows while they are in cache. flex's pooling alone took 23-28 ms
+    /// for 16 x 512² on the 2-core machine, as long as the convolution.
+    pub fn run_and_pool(&self, input: &[f32], height: usize, width: usize) -> (Vec<f32>, Vec<f32>) {
+        self.run_with(input, height, width, Kernel::best(), true)
+    }
+
+    fn run_with(&self, input: &[f32], height: usize, width: usize, kernel: Kernel, pool: bool) -> (Vec<f32>, Vec<f32>) {
+        assert_eq!(input.len(), self.channels_in * height * width, "a {} x {height} x {width} input", self.channels_in);
+        let length = self.channels_out * height * width;
+        let (pooled_height, pooled_width) = if pool { (height / 2, width / 2) } else { (0, 0) };
+        let pooled_length = self.channels_out * pooled_height * pooled_width;
+        let mut output: Vec<f32> = Vec::with_capacity(length);
+        let mut pooled: Vec<f32> = Vec::with_capacity(pooled_length);
+        if length == 0 {
+            return (output, pooled);
+        }
+        let rows = OutputRows(output.as_mut_ptr());
+        let pooled_rows = OutputRows(pooled.as_mut_ptr());
+        with_padded(input, self.channels_in, height, width, |padded| {
+            // Pairs of rows, so that each task can pool the two it wrote.
+            (0..height.div_ceil(2)).into_par_iter().for_each(|pair| {
+                for y in 2 * pair..(2 * pair + 2).min(height) {
+                    self.convolve_row(padded, y, height, width, kernel, rows);
+                }
+                if pair < pooled_height {
+                    for channel in 0..self.channels_out {
+                        let top = (channel * height + 2 * pair) * width;
+                        // SAFETY: this task wrote both rows (above), and alone writes row
+                        // `pair` of the pooled map.
+                        unsafe {
+                            let (top, bottom) = (std::slice::from_raw_parts(rows.at(top), width), std::slice::from_raw_parts(rows.at(top + width), width));
+                            let out = std::slice::from_raw_parts_mut(pooled_rows.at((channel * pooled_height + pair) * pooled_width), pooled_width);
+                            for (x, out) in out.iter_mut().enumerate() {
+                                *out = top[2 * x].max(top[2 * x + 1]).max(bottom[2 * x].max(bottom[2 * x + 1]));
+                            }
+                        }
+                    }
+                }
+            });
+        });
+        // SAFETY: the tiles of every row and channel block wrote each of the `length` values,
+        // and every pair of rows its row of the `pooled_length` pooled ones.
+        unsafe {
+            output.set_len(length);
+            pooled.set_len(pooled_length);
+        }
+        (output, pooled)
+    }
+
+    /// Writes output row `y` of every channel.
+    fn convolve_row(&self, padded: &PaddedInput, y: usize, height: usize, width: usize, kernel: Kernel, rows: OutputRows) {
+        for block in 0..self.channels_out.div_ceil(CHANNEL_BLOCK) {
+            let first = block * CHANNEL_BLOCK;
+            let tile = Tile {
+                y,
+                x: 0,
+                channels: (self.channels_out - first).min(CHANNEL_BLOCK),
+                pixels: 0,
+                starts: std::array::from_fn(|lane| ((first + lane) * height + y) * width),
+            };
+            let weights = &self.packed[block * self.channels_in * TAPS * CHANNEL_BLOCK..][..self.channels_in * TAPS * CHANNEL_BLOCK];
+            let bias: [f32; CHANNEL_BLOCK] = self.bias[first..first + CHANNEL_BLOCK].try_into().expect("a block of biases");
+            for x in (0..width).step_by(PIXEL_BLOCK) {
+                let tile = Tile { x, pixels: (width - x).min(PIXEL_BLOCK), ..tile };
+                match kernel {
+                    #[cfg(target_arch = "x86_64")]
+                    // SAFETY: `Kernel::best` chose this only where the CPU has AVX2 and FMA;
+                    // `tile` is inside the output, and only this task writes row `y`.
+                    Kernel::Avx2Fma => unsafe { tile_avx2_fma(padded, weights, self.channels_in, &tile, bias, self.relu, rows) },
+                    Kernel::Portable => {
+                        let sums = tile_portable(padded, weights, self.channels_in, &tile, bias);
+                        // SAFETY: as above.
+                        unsafe { store(&sums, &tile, self.relu, rows) }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Where the sums of one tile go: [`CHANNEL_BLOCK`] output channels (the first `channels`
+/// of them real) x [`PIXEL_BLOCK`] pixels (`pixels` of them inside the image) of row `y`
+/// from pixel `x`.
+#[derive(Clone, Copy)]
+struct Tile {
+    y: usize,
+    x: usize,
+    channels: usize,
+    pixels: usize,
+    /// Output index of pixel 0 of row `y` in each channel.
+    starts: [usize; CHANNEL_BLOCK],
+}
+
+/// Sums of one tile, bias included.
+type TileSums = [[f32; PIXEL_BLOCK]; CHANNEL_BLOCK];
+
+/// Writes the real channels and pixels of `sums`, clamped at zero if `relu`.
+///
+/// # Safety
+/// `tile` lies inside the buffer of `rows`, and no other thread writes it.
+unsafe fn store(sums: &TileSums, tile: &Tile, relu: bool, rows: OutputRows) {
+    for (sum, start) in sums.iter().zip(tile.starts).take(tile.channels) {
+        // SAFETY: the function's contract.
+        let row = unsafe { std::slice::from_raw_parts_mut(rows.at(start + tile.x), tile.pixels) };
+        for (out, &value) in row.iter_mut().zip(sum) {
+            *out = if relu { value.max(0.0) } else { value };
+        }
+    }
+}
+
+/// The input with a border of zeros, one pixel wide at the top, bottom and left and at least
+/// one at the right, each row long enough for a whole [`PIXEL_BLOCK`] tile past its last
+/// pixel, so the tiles need no bounds checks.
+struct PaddedInput<'a> {
+    values: &'a [f32],
+    /// Between vertically neighbouring values.
+    row: usize,
+    /// Between channels.
+    plane: usize,
+}
+
+thread_local! {
+    /// The buffer of [`with_padded`], kept between calls: a fresh one of many megabytes costs
+    /// more in page faults than copying into it (measured: 7-12 ms against ~2 ms for
+    /// 16 x 512² on one core).
+    static PADDED: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Runs `work` with `input` (`[channels][height][width]`) padded.
+fn with_padded<R>(input: &[f32], channels: usize, height: usize, width: usize, work: impl FnOnce(&PaddedInput) -> R) -> R {
+    let row = width.next_multiple_of(PIXEL_BLOCK) + 2;
+    let plane = (height + 2) * row;
+    PADDED.with_borrow_mut(|values| {
+        values.resize(channels * plane, 0.0);
+        // Every value is written, so nothing of an earlier call is left.
+        values[..channels * plane].par_chunks_mut(plane).zip(input.par_chunks(height * width)).for_each(|(padded, channel)| {
+            padded[..row].fill(0.0);
+            padded[(height + 1) * row..].fill(0.0);
+            for (padded_row, source) in padded[row..(height + 1) * row].chunks_mut(row).zip(channel.chunks(width)) {
+                padded_row[0] = 0.0;
+                padded_row[1..=width].copy_from_slice(source);
+                padded_row[width + 1..].fill(0.0);
+            }
+        });
+        work(&PaddedInput { values: &values[..channels * plane], row, plane })
+    })
+}
+
+impl PaddedInput<'_> {
+    /// Index of the padded value above and left of output pixel (`y`, `x`) in `channel`.
+    fn corner(&self, channel: usize, y: usize, x: usize) -> usize {
+        channel * self.plane + y * self.row + x
+    }
+}
+
+/// The inner loop's implementation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kernel {
+    #[cfg(target_arch = "x86_64")]
+    Avx2Fma,
+    Portable,
+}
+
+impl Kernel {
+    fn best() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+            return Kernel::Avx2Fma;
+        }
+        Kernel::Portable
+    }
+}
+
+fn tile_portable(padded: &PaddedInput, weights: &[f32], channels_in: usize, tile: &Tile, bias: [f32; CHANNEL_BLOCK]) -> TileSums {
+    let mut sums: TileSums = bias.map(|b| [b; PIXEL_BLOCK]);
+    for input in 0..channels_in {
+        let corner = padded.corner(input, tile.y, tile.x);
+        for tap in 0..TAPS {
+            let start = corner + (tap / 3) * padded.row + tap % 3;
+            let pixels = &padded.values[start..start + PIXEL_BLOCK];
+            let tap_weights = &weights[(input * TAPS + tap) * CHANNEL_BLOCK..][..CHANNEL_BLOCK];
+            for (sum, &weight) in sums.iter_mut().zip(tap_weights) {
+                for (s, &p) in sum.iter_mut().zip(pixels) {
+                    *s += weight * p;
+                }
+            }
+        }
+    }
+    sums
+}
+
+/// [`tile_portable`] and [`store`] with AVX2 + FMA: 4 channels x 2 vectors of 8 pixels = 8
+/// accumulators in registers; whole tiles are stored straight from them.
+///
+/// # Safety
+/// The CPU has AVX2 and FMA, and [`store`]'s contract holds.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn tile_avx2_fma(
+    padded: &PaddedInput,
+    weights: &[f32],
+    channels_in: usize,
+    tile: &Tile,
+    bias: [f32; CHANNEL_BLOCK],
+    relu: bool,
+    rows: OutputRows,
+) {
+    use std::arch::x86_64::*;
+    let last = padded.corner(channels_in - 1, tile.y, tile.x) + 2 * padded.row + 2 + PIXEL_BLOCK;
+    assert!(last <= padded.values.len() && weights.len() >= channels_in * TAPS * CHANNEL_BLOCK);
+    let values = padded.values.as_ptr();
+    let weights = weights.as_ptr();
+    let mut acc = bias.map(|b| [_mm256_set1_ps(b); 2]);
+    for input in 0..channels_in {
+        let corner = padded.corner(input, tile.y, tile.x);
+        for tap in 0..TAPS {
+            // SAFETY: the assert above bounds every read of the tile.
+            unsafe {
+                let pixels = values.add(corner + (tap / 3) * padded.row + tap % 3);
+                let low = _mm256_loadu_ps(pixels);
+                let high = _mm256_loadu_ps(pixels.add(8));
+                let tap_weights = weights.add((input * TAPS + tap) * CHANNEL_BLOCK);
+                for (lane, sums) in acc.iter_mut().enumerate() {
+                    let weight = _mm256_broadcast_ss(&*tap_weights.add(lane));
+                    sums[0] = _mm256_fmadd_ps(low, weight, sums[0]);
+                    sums[1] = _mm256_fmadd_ps(high, weight, sums[1]);
+                }
+            }
+        }
+    }
+    if relu {
+        let zero = _mm256_setzero_ps();
+        acc = acc.map(|[low, high]| [_mm256_max_ps(low, zero), _mm256_max_ps(high, zero)]);
+    }
+    if tile.pixels == PIXEL_BLOCK {
+        for (vectors, start) in acc.iter().zip(tile.starts).take(tile.channels) {
+            // SAFETY: the function's contract; the tile's 16 pixels are inside the row.
+            unsafe {
+                let out = rows.at(start + tile.x);
+                _mm256_storeu_ps(out, vectors[0]);
+                _mm256_storeu_ps(out.add(8), vectors[1]);
+            }
+        }
+        return;
+    }
+    let mut sums: TileSums = [[0.0; PIXEL_BLOCK]; CHANNEL_BLOCK];
+    for (sum, vectors) in sums.iter_mut().zip(&acc) {
+        // SAFETY: each row of `sums` holds exactly two vectors of eight.
+        unsafe {
+            _mm256_storeu_ps(sum.as_mut_ptr(), vectors[0]);
+            _mm256_storeu_ps(sum.as_mut_ptr().add(8), vectors[1]);
+        }
+    }
+    // SAFETY: the function's contract; the values are already clamped.
+    unsafe { store(&sums, tile, false, rows) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::Rng;
+
+    /// The definition, one output value at a time.
+    fn reference(weight: &[f32], bias: &[f32], input: &[f32], channels_in: usize, height: usize, width: usize, relu: bool) -> Vec<f32> {
+        let channels_out = bias.len();
+        let mut output = vec![0.0; channels_out * height * width];
+        for out in 0..channels_out {
+            for y in 0..height {
+                for x in 0..width {
+                    let mut sum = bias[out] as f64;
+                    for c in 0..channels_in {
+                        for ky in 0..3 {
+                            for kx in 0..3 {
+                                let (iy, ix) = (y as isize + ky as isize - 1, x as isize + kx as isize - 1);
+                                if iy < 0 || ix < 0 || iy >= height as isize || ix >= width as isize {
+                                    continue;
+                                }
+                                let value = input[(c * height + iy as usize) * width + ix as usize];
+                                sum += (weight[((out * channels_in + c) * 3 + ky) * 3 + kx] * value) as f64;
+                            }
+                        }
+                    }
+                    output[(out * height + y) * width + x] = if relu { sum.max(0.0) as f32 } else { sum as f32 };
+                }
+            }
+        }
+        output
+    }
+
+    /// 2x2 max pooling with stride 2, the odd last row and column dropped.
+    fn max_pooled(map: &[f32], channels: usize, height: usize, width: usize) -> Vec<f32> {
+        let mut pooled = Vec::new();
+        for channel in 0..channels {
+            for y in 0..height / 2 {
+                for x in 0..width / 2 {
+                    let at = |dy: usize, dx: usize| map[(channel * height + 2 * y + dy) * width + 2 * x + dx];
+                    pooled.push(at(0, 0).max(at(0, 1)).max(at(1, 0)).max(at(1, 1)));
+                }
+            }
+        }
+        pooled
+    }
+
+    fn random(rng: &mut Rng, count: usize) -> Vec<f32> {
+        (0..count).map(|_| rng.range(-1.0, 1.0) as f32).collect()
+    }
+
+    #[test]
+    fn every_kernel_equals_the_definition_on_odd_shapes() {
+        let mut rng = Rng::new(7);
+        // Channels not a multiple of the block, widths not a multiple of the tile, a
+        // single row and a single column.
+        for &(channels_in, channels_out, height, width, relu) in
+            &[(3, 16, 20, 37, true), (5, 6, 1, 17, false), (16, 4, 9, 1, true), (1, 1, 3, 3, false), (32, 9, 16, 48, true)]
+        {
+            let weight = random(&mut rng, channels_out * channels_in * 9);
+            let bias = random(&mut rng, channels_out);
+            let input = random(&mut rng, channels_in * height * width);
+            let expected = reference(&weight, &bias, &input, channels_in, height, width, relu);
+            let conv = Conv3x3::new(&weight, channels_out, channels_in, Some(&bias), relu);
+            let mut kernels = vec![Kernel::Portable];
+            kernels.push(Kernel::best());
+            for kernel in kernels {
+                let (got, pooled) = conv.run_with(&input, height, width, kernel, true);
+                assert_eq!(got.len(), expected.len());
+                let worst = got.iter().zip(&expected).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+                assert!(worst < 1e-4, "{kernel:?} {channels_in}->{channels_out} at {height}x{width}: off by {worst}");
+                assert_eq!(pooled, max_pooled(&got, channels_out, height, width), "{kernel:?} pooling");
+                assert_eq!(conv.run_with(&input, height, width, kernel, false), (got, Vec::new()));
+            }
+        }
+    }
+
+    #[test]
+    fn an_empty_image_gives_an_empty_output() {
+        let conv = Conv3x3::new(&[0.5; 18], 2, 1, None, false);
+        assert!(conv.run(&[], 0, 5).is_empty());
+        assert_eq!(conv.run_and_pool(&[0.0; 5], 1, 5).1, Vec::<f32>::new());
+    }
+}
