@@ -81,7 +81,7 @@ pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
     let mask = psvmark::dataset::MaskFolder::open(&data)?.load(stem, &psvmark::ClassTable::for_dataset(&data)?)?;
     println!("model {} on {} ({}x{}), {} threads", model.display(), path.display(), image.width(), image.height(), rayon::current_num_threads());
     if args.peer || args.profile || args.dump_tensors.is_some() {
-        let compared = !(args.peer || args.dump_tensors.is_some()) || compare_with_torch(&args, &model, &image)?;
+        let compared = !(args.peer || args.dump_tensors.is_some()) || compare_with_torch(&args, &model, path)?;
         if args.profile {
             profile(&model, &image, args.runs)?;
         }
@@ -140,7 +140,8 @@ fn train_step_ms(
 
 /// `--peer` / `--dump-tensors`: psvmark's network logits on flex written out, the PyTorch
 /// copy run on the same input, both forward passes timed. False when the logits disagree.
-fn compare_with_torch(args: &BenchModelArgs, model: &Path, image: &RgbImage) -> anyhow::Result<bool> {
+fn compare_with_torch(args: &BenchModelArgs, model: &Path, image_path: &Path) -> anyhow::Result<bool> {
+    let image = &read_rgb(image_path)?;
     let (predictor, info) = Predictor::from_checkpoint(model, Backend::Flex.device())?;
     let input = images_to_tensor(&[resize_for_network(image, &info.config)], predictor.device());
     let logits = predictor.network_logits(input.clone(), &mut |_| {});
@@ -161,6 +162,8 @@ fn compare_with_torch(args: &BenchModelArgs, model: &Path, image: &RgbImage) -> 
     })?;
     let [_, _, height, width] = input.dims();
     println!("psvmark (flex) forward pass {width}x{height} (padded to a multiple of 32): {ours:.1} ms");
+    let whole = median_ms(args.runs, || predictor.predict(&read_rgb(image_path)?).map(drop))?;
+    println!("psvmark one inference of the {}x{} image, decode to mask, no flips: {whole:.1} ms", image.width(), image.height());
     let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("benches/torch_peer.py");
     let output = std::process::Command::new(&args.python)
         .arg(&script)
@@ -177,10 +180,11 @@ fn compare_with_torch(args: &BenchModelArgs, model: &Path, image: &RgbImage) -> 
     let number = |key: &str| peer[key].as_f64().unwrap_or(f64::NAN);
     let torch = number("forward_ms");
     println!(
-        "PyTorch {} ({} threads) forward pass: {torch:.1} ms; psvmark / PyTorch = {:.2}",
+        "PyTorch {} ({} threads) forward pass: {torch:.1} ms; psvmark / PyTorch = {:.2} (forward), {:.2} (decode to mask)",
         peer["torch"].as_str().unwrap_or("?"),
         peer["threads"],
-        ours / torch
+        ours / torch,
+        whole / torch
     );
     let matches = peer["matches"].as_bool() == Some(true);
     println!(

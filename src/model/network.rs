@@ -31,7 +31,7 @@ use burn::{
     },
 };
 
-use super::kernels::{conv3x3::Conv3x3, upsample::add_upsampled};
+use super::kernels::{conv::DirectConv, upsample::add_upsampled};
 use super::config::{Architecture, ModelConfig, SIZE_MULTIPLE, VhCombine};
 
 /// Number of VH-stage layers per path ("each contains five convolution layers and Relu layers").
@@ -74,7 +74,7 @@ pub struct ConvBnRelu {
     /// Inference on the CPU: `conv` and the ReLU as psvmark's own kernel
     /// ([`SegmentationNet::with_direct_convolutions`]).
     #[module(skip)]
-    direct: Option<Arc<Conv3x3>>,
+    direct: Option<Arc<DirectConv>>,
 }
 
 impl ConvBnRelu {
@@ -90,6 +90,18 @@ impl ConvBnRelu {
             act: Relu::new(),
             direct: None,
         }
+    }
+
+    /// [`Self::forward`] of `a + b`; with psvmark's kernel the sum is made while padding.
+    fn forward_on_sum(&self, a: Tensor<4>, b: Tensor<4>) -> Tensor<4> {
+        let Some(direct) = &self.direct else {
+            return self.forward(a + b);
+        };
+        let [_, _, height, width] = a.dims();
+        let [output] = on_host([a, b], direct.channels_in(), [[direct.channels_out(), height, width]], |images| {
+            [direct.run_on_sum(&images, height, width)]
+        });
+        output
     }
 
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
@@ -120,40 +132,49 @@ impl ConvBnRelu {
         self
     }
 
-    /// With [`Conv3x3`] for `conv` and the ReLU, when `conv` is a 3x3 convolution with
-    /// padding 1 and batch norm is folded into it (else unchanged).
+    /// With [`DirectConv`] for `conv` and the ReLU, when `conv` has odd kernel sides, the
+    /// padding that keeps the size and stride 1 (all of this network's), and batch norm is
+    /// folded into it (else unchanged).
     fn with_direct_convolution(mut self) -> Self {
         let [channels_out, channels_in, kernel_h, kernel_w] = self.conv.weight.dims();
         let plain = self.conv.stride == [1, 1] && self.conv.dilation == [1, 1] && self.conv.groups == 1;
-        if self.bn.is_some() || !plain || [kernel_h, kernel_w] != [3, 3] || self.conv.padding != PaddingConfig2d::Explicit(1, 1, 1, 1) {
+        let (pad_y, pad_x) = (kernel_h / 2, kernel_w / 2);
+        let same = kernel_h % 2 == 1 && kernel_w % 2 == 1 && self.conv.padding == PaddingConfig2d::Explicit(pad_y, pad_x, pad_y, pad_x);
+        if self.bn.is_some() || !plain || !same {
             return self;
         }
         let values = |t: Tensor<1>| t.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32");
-        let weight = values(self.conv.weight.val().reshape([channels_out * channels_in * 9]));
+        let weight = values(self.conv.weight.val().reshape([channels_out * channels_in * kernel_h * kernel_w]));
         let bias = self.conv.bias.as_ref().map(|bias| values(bias.val()));
-        self.direct = Some(Arc::new(Conv3x3::new(&weight, channels_out, channels_in, bias.as_deref(), true)));
+        self.direct = Some(Arc::new(DirectConv::new(&weight, [channels_out, channels_in], [kernel_h, kernel_w], bias.as_deref(), true)));
         self
     }
 }
 
-/// [`Conv3x3::run`] on each image of a `[batch, channels, h, w]` tensor on the CPU.
-fn direct_forward(conv: &Conv3x3, x: Tensor<4>) -> Tensor<4> {
+/// [`DirectConv::run`] on each image of a `[batch, channels, h, w]` tensor on the CPU.
+fn direct_forward(conv: &DirectConv, x: Tensor<4>) -> Tensor<4> {
     let [_, _, height, width] = x.dims();
-    let [output] = on_host(x, conv.channels_in(), [[conv.channels_out(), height, width]], |image| [conv.run(image, height, width)]);
+    let [output] = on_host([x], conv.channels_in(), [[conv.channels_out(), height, width]], |[image]| [conv.run(image, height, width)]);
     output
 }
 
-/// `kernel` run on the values of each image of `x` (`[batch, channels, h, w]`, on the CPU),
-/// giving `N` outputs of the shapes `out` (`[c', h', w']` each).
-fn on_host<const N: usize>(x: Tensor<4>, channels: usize, out: [[usize; 3]; N], kernel: impl Fn(&[f32]) -> [Vec<f32>; N]) -> [Tensor<4>; N] {
-    let [batch, channels_in, height, width] = x.dims();
-    assert_eq!(channels_in, channels, "input channels of a direct convolution");
-    let device = x.device();
-    let input = x.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32");
+/// `kernel` run on the values of each image of `inputs` (`[batch, channels, h, w]` each, on
+/// the CPU), giving `N` outputs of the shapes `out` (`[c', h', w']` each).
+fn on_host<const M: usize, const N: usize>(
+    inputs: [Tensor<4>; M],
+    channels: usize,
+    out: [[usize; 3]; N],
+    kernel: impl Fn([&[f32]; M]) -> [Vec<f32>; N],
+) -> [Tensor<4>; N] {
+    let [batch, channels_in, height, width] = inputs[0].dims();
+    assert!(inputs.iter().all(|input| input.dims() == [batch, channels, height, width]), "inputs of {channels_in} channels where {channels} were expected");
+    let device = inputs[0].device();
+    let values = inputs.map(|input| input.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32"));
     let plane = channels * height * width;
     let mut outputs: [Vec<f32>; N] = out.map(|shape| Vec::with_capacity(batch * shape.iter().product::<usize>()));
-    for image in input.chunks_exact(plane.max(1)).take(batch) {
-        for (output, values) in outputs.iter_mut().zip(kernel(image)) {
+    for image in 0..batch {
+        let images = std::array::from_fn(|index| &values[index][image * plane..][..plane]);
+        for (output, values) in outputs.iter_mut().zip(kernel(images)) {
             output.extend(values);
         }
     }
@@ -190,7 +211,7 @@ impl EncoderStage {
         };
         let [_, _, height, width] = x.dims();
         let channels = direct.channels_out();
-        let [output, pooled] = on_host(x, direct.channels_in(), [[channels, height, width], [channels, height / 2, width / 2]], |image| {
+        let [output, pooled] = on_host([x], direct.channels_in(), [[channels, height, width], [channels, height / 2, width / 2]], |[image]| {
             let (output, pooled) = direct.run_and_pool(image, height, width);
             [output, pooled]
         });
@@ -395,12 +416,13 @@ impl SegmentationNet {
         self
     }
 
-    /// Inference on the CPU, after [`Self::fold_batch_norm`]: every 3x3 convolution + ReLU
-    /// runs as psvmark's [`Conv3x3`] kernel instead of burn's convolution, which is slower for
-    /// few channels on large maps, with the encoder's max pooling fused in, and the fused
-    /// pre-outputs are up-sampled on the host (docs/speed.md). Equal up to rounding. The model's tensors
-    /// stay as they are (the kernel keeps its own copy of the weights), but the kernel works
-    /// on host memory: use it on CPU devices only.
+    /// Inference on the CPU, after [`Self::fold_batch_norm`]: every convolution + ReLU (3x3,
+    /// and the VH-stage's tall and wide ones) runs as psvmark's [`DirectConv`] kernel instead
+    /// of burn's convolution, which is slower for few channels on large maps, with the
+    /// encoder's max pooling and the decoder's skip sums fused in, and the fused pre-outputs
+    /// are up-sampled on the host (docs/speed.md). Equal up to rounding. The model's tensors
+    /// stay as they are (the kernel keeps its own copy of the weights), but the kernels work
+    /// on host memory: use them on CPU devices only.
     pub fn with_direct_convolutions(mut self) -> Self {
         self.enc = self
             .enc
@@ -464,7 +486,7 @@ impl SegmentationNet {
             let mut decoded = Vec::with_capacity(5);
             for (index, (up, dec)) in self.up.iter().zip(&self.dec).enumerate() {
                 let skip = skips.pop().expect("one encoder map per up-sampling step");
-                x = dec.forward(up.forward(x) + skip);
+                x = dec.forward_on_sum(up.forward(x), skip);
                 decoded.push(x.clone());
                 stage_done(&format!("dec.{index}"));
             }
@@ -736,6 +758,9 @@ mod tests {
             let direct = net.with_direct_convolutions();
             assert!(direct.enc.iter().all(|stage| stage.conv1.direct.is_some() && stage.conv2.direct.is_some()));
             assert!(direct.dec.iter().all(|layer| layer.direct.is_some()));
+            if let Some(vh) = &direct.vh {
+                assert!(vh.vertical.iter().chain(&vh.horizontal).chain(&vh.plain).all(|layer| layer.direct.is_some()));
+            }
             let mut stages = Vec::new();
             let logits = direct.run(input, Outputs::FinalOnly, &mut |name| stages.push(name.to_string())).logits;
             if arch != Fcn {

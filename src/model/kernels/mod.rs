@@ -3,5 +3,5 @@
 //! layout; [`crate::model::network::SegmentationNet::with_direct_convolutions`] switches a
 //! model to them.
 
-pub mod conv3x3;
+pub mod conv;
 pub mod upsample;
