@@ -52,6 +52,9 @@ pub struct BenchModelArgs {
     /// Instead: time each stage of inference on flex, with the inference optimisations off and on
     #[arg(long)]
     profile: bool,
+    /// Instead: time each convolution shape of the model on flex against psvmark's direct kernel, in multiply-adds per second
+    #[arg(long)]
+    kernels: bool,
     /// Python interpreter for --peer (needs torch, numpy and safetensors)
     #[arg(long, default_value = "python3")]
     python: String,
@@ -72,6 +75,14 @@ fn median_ms(runs: usize, mut work: impl FnMut() -> anyhow::Result<()>) -> anyho
     Ok(times[times.len() / 2])
 }
 
+/// [`median_ms`] of work whose result is dropped.
+fn median_ms_of<T>(runs: usize, mut work: impl FnMut() -> T) -> anyhow::Result<f64> {
+    median_ms(runs, || {
+        drop(work());
+        Ok(())
+    })
+}
+
 pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
     let model = args.model.clone().unwrap_or_else(default_model_path);
     let data = args.data.clone().unwrap_or_else(psvmark::assets::samples_dir);
@@ -80,6 +91,10 @@ pub fn run(args: BenchModelArgs) -> anyhow::Result<ExitCode> {
     let image = read_rgb(path)?;
     let mask = psvmark::dataset::MaskFolder::open(&data)?.load(stem, &psvmark::ClassTable::for_dataset(&data)?)?;
     println!("model {} on {} ({}x{}), {} threads", model.display(), path.display(), image.width(), image.height(), rayon::current_num_threads());
+    if args.kernels {
+        kernels(&model, &image, args.runs)?;
+        return Ok(ExitCode::SUCCESS);
+    }
     if args.peer || args.profile || args.dump_tensors.is_some() {
         let compared = !(args.peer || args.dump_tensors.is_some()) || compare_with_torch(&args, &model, path)?;
         if args.profile {
@@ -245,6 +260,55 @@ fn profile(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
         println!("  {name} | {} | {}", find(&before, name), find(&after, name));
     }
     println!("  sum | {:.1} | {:.1}", total(&before), total(&after));
+    Ok(())
+}
+
+/// `--kernels`: every distinct convolution shape the model runs at the image's network size
+/// (3x3 and the VH-stage's), burn's `conv2d` on flex (+ bias + ReLU, as the plain path runs
+/// it after folding) against [`DirectConv`], on the same random input.
+fn kernels(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
+    use burn::prelude::{Tensor, TensorData};
+    use burn::tensor::{Distribution, module::conv2d, ops::ConvOptions};
+    use psvmark::model::kernels::conv::DirectConv;
+    let device = Backend::Flex.device();
+    let (net, info) = load_checkpoint(model, &device)?;
+    let input = images_to_tensor(&[resize_for_network(image, &info.config)], &device);
+    let shapes = net.convolution_shapes(input.dims());
+    println!("convolution [out, in, kh, kw] at h x w | flex ms | direct ms | flex GMAC/s | direct GMAC/s | direct / flex");
+    for ([channels_out, channels_in, kh, kw], [height, width]) in shapes {
+        let x = Tensor::<4>::random([1, channels_in, height, width], Distribution::Normal(0.0, 1.0), &device);
+        let weight = Tensor::<4>::random([channels_out, channels_in, kh, kw], Distribution::Normal(0.0, 0.1), &device);
+        let bias = Tensor::<1>::random([channels_out], Distribution::Normal(0.0, 0.1), &device);
+        let options = ConvOptions::new([1, 1], [kh / 2, kw / 2], [1, 1], 1);
+        let flex = median_ms_of(runs, || burn::tensor::activation::relu(conv2d(x.clone(), weight.clone(), Some(bias.clone()), options.clone())))?;
+        let values = |t: TensorData| t.convert::<f32>().try_into_vec::<f32>().map_err(|error| anyhow::anyhow!("{error:?}"));
+        let direct = DirectConv::new(&values(weight.to_data())?, [channels_out, channels_in], [kh, kw], Some(&values(bias.to_data())?), true);
+        let host = values(x.to_data())?;
+        let ours = median_ms_of(runs, || direct.run(&host, height, width))?;
+        let giga = (channels_out * channels_in * kh * kw * height * width) as f64 / 1e6;
+        println!(
+            "  [{channels_out}, {channels_in}, {kh}, {kw}] at {height} x {width} | {flex:.2} | {ours:.2} | {:.1} | {:.1} | {:.2}",
+            giga / flex,
+            giga / ours,
+            ours / flex
+        );
+    }
+    // The encoder's pooling: flex's max_pool2d against the cost of fusing it into the
+    // stage's second convolution, at the finest level.
+    let [channels_out, channels_in, _, _] = net.convolution_shapes(input.dims())[1].0;
+    let [_, _, height, width] = input.dims().map(|side| side.next_multiple_of(32));
+    let x = Tensor::<4>::random([1, channels_out, height, width], Distribution::Normal(0.0, 1.0), &device);
+    let pool = burn::nn::pool::MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init();
+    let flex_pool = median_ms_of(runs, || pool.forward(x.clone()))?;
+    let weight = vec![0.01; channels_out * channels_in * 9];
+    let direct = DirectConv::new(&weight, [channels_out, channels_in], [3, 3], None, true);
+    let host = vec![0.5; channels_in * height * width];
+    let plain = median_ms_of(runs, || direct.run(&host, height, width))?;
+    let pooled = median_ms_of(runs, || direct.run_and_pool(&host, height, width))?;
+    println!(
+        "max pooling 2x2 of {channels_out} x {height} x {width}: flex max_pool2d {flex_pool:.2} ms; fused into the direct convolution before it: +{:.2} ms",
+        pooled - plain
+    );
     Ok(())
 }
 

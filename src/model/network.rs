@@ -416,6 +416,32 @@ impl SegmentationNet {
         self
     }
 
+    /// Each distinct shape `[out, in, kh, kw]` of the encoder's, VH-stage's and decoder's
+    /// convolutions with the map size `[h, w]` it runs at, for an input of `input` dims
+    /// (after the padding to a multiple of 32), in the order they run: what the
+    /// convolution benchmark times.
+    pub fn convolution_shapes(&self, input: [usize; 4]) -> Vec<([usize; 4], [usize; 2])> {
+        let size = |side: usize, level: usize| side.next_multiple_of(SIZE_MULTIPLE) >> level;
+        let at = |level: usize| [size(input[2], level), size(input[3], level)];
+        let mut layers: Vec<(&ConvBnRelu, usize)> = Vec::new();
+        for (level, stage) in self.enc.iter().enumerate() {
+            layers.extend([(&stage.conv1, level), (&stage.conv2, level)]);
+        }
+        if let Some(vh) = &self.vh {
+            layers.extend(vh.vertical.iter().chain(&vh.horizontal).chain(&vh.plain).map(|layer| (layer, 5)));
+        }
+        let levels = self.dec.len();
+        layers.extend(self.dec.iter().enumerate().map(|(index, layer)| (layer, levels - 1 - index)));
+        let mut shapes = Vec::new();
+        for (layer, level) in layers {
+            let shape = (layer.conv.weight.dims(), at(level));
+            if !shapes.contains(&shape) {
+                shapes.push(shape);
+            }
+        }
+        shapes
+    }
+
     /// Inference on the CPU, after [`Self::fold_batch_norm`]: every convolution + ReLU (3x3,
     /// and the VH-stage's tall and wide ones) runs as psvmark's [`DirectConv`] kernel instead
     /// of burn's convolution, which is slower for few channels on large maps, with the
