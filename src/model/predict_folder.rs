@@ -8,6 +8,7 @@ use crate::formats::mask_png::{write_mask, write_png};
 use crate::formats::overlay::overlay;
 use crate::output_guard::{claim_outputs, input_folders, refuse_input_folder};
 use anyhow::Context;
+use rayon::prelude::*;
 use image::{GrayImage, RgbImage};
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -59,24 +60,42 @@ pub fn predict_images(
         claim_outputs(dir, images.iter().map(|(stem, _)| format!("{stem}.png")))?;
     }
     let mut outcome = BatchOutcome::default();
-    for (stem, path) in images {
-        if let Some(image) = outcome.read_image(path) {
-            let mask = if uncertainty {
-                let (mask, score) = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
-                outcome.uncertainty.push((stem.clone(), score));
-                mask
-            } else {
-                predict_image(predictor, path, &image)?
-            };
-            write_mask(&out.join(format!("{stem}.png")), &mask)?;
-            if let Some(dir) = overlays {
-                let blended = overlay(&image, &mask, classes, 0.6);
-                write_png(&dir.join(format!("{stem}.png")), &image::DynamicImage::ImageRgb8(blended))?;
+    // As many images at a time as threads: on the 2-core machine two images in parallel
+    // beat the threads working inside one image by 13-23 % (docs/speed.md). Each image's own
+    // parallel loops still use idle threads.
+    for chunk in images.chunks(rayon::current_num_threads().max(1)) {
+        let results: Vec<anyhow::Result<Result<Option<f64>, crate::Error>>> = chunk
+            .par_iter()
+            .map(|(stem, path)| {
+                let image = match read_rgb(path) {
+                    Ok(image) => image,
+                    Err(unreadable) => return Ok(Err(unreadable)),
+                };
+                let (mask, score) = if uncertainty {
+                    let (mask, score) = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+                    (mask, Some(score))
+                } else {
+                    (predict_image(predictor, path, &image)?, None)
+                };
+                write_mask(&out.join(format!("{stem}.png")), &mask)?;
+                if let Some(dir) = overlays {
+                    let blended = overlay(&image, &mask, classes, 0.6);
+                    write_png(&dir.join(format!("{stem}.png")), &image::DynamicImage::ImageRgb8(blended))?;
+                }
+                Ok(Ok(score))
+            })
+            .collect();
+        for ((stem, _), result) in chunk.iter().zip(results) {
+            match result? {
+                Ok(score) => {
+                    outcome.uncertainty.extend(score.map(|score| (stem.clone(), score)));
+                    outcome.written += 1;
+                }
+                Err(unreadable) => outcome.skipped.push(unreadable),
             }
-            outcome.written += 1;
-        }
-        if !on_image(stem) {
-            break;
+            if !on_image(stem) {
+                return Ok(outcome);
+            }
         }
     }
     Ok(outcome)
