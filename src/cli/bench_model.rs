@@ -267,13 +267,15 @@ fn profile(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
 /// (3x3 and the VH-stage's), burn's `conv2d` on flex (+ bias + ReLU, as the plain path runs
 /// it after folding) against [`DirectConv`], on the same random input.
 fn kernels(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
-    use burn::prelude::{Tensor, TensorData};
+    use burn::prelude::Tensor;
     use burn::tensor::{Distribution, module::conv2d, ops::ConvOptions};
-    use psvmark::model::kernels::conv::DirectConv;
+    use psvmark::model::kernels::{conv::DirectConv, host_values};
     let device = Backend::Flex.device();
     let (net, info) = load_checkpoint(model, &device)?;
     let input = images_to_tensor(&[resize_for_network(image, &info.config)], &device);
     let shapes = net.convolution_shapes(input.dims());
+    // The finest stage's second convolution, the one the pooling follows.
+    let [pooled_channels, pooled_channels_in, _, _] = shapes[1].0;
     println!("convolution [out, in, kh, kw] at h x w | flex ms | direct ms | flex GMAC/s | direct GMAC/s | direct / flex");
     for ([channels_out, channels_in, kh, kw], [height, width]) in shapes {
         let x = Tensor::<4>::random([1, channels_in, height, width], Distribution::Normal(0.0, 1.0), &device);
@@ -281,22 +283,21 @@ fn kernels(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
         let bias = Tensor::<1>::random([channels_out], Distribution::Normal(0.0, 0.1), &device);
         let options = ConvOptions::new([1, 1], [kh / 2, kw / 2], [1, 1], 1);
         let flex = median_ms_of(runs, || burn::tensor::activation::relu(conv2d(x.clone(), weight.clone(), Some(bias.clone()), options.clone())))?;
-        let values = |t: TensorData| t.convert::<f32>().try_into_vec::<f32>().map_err(|error| anyhow::anyhow!("{error:?}"));
-        let direct = DirectConv::new(&values(weight.to_data())?, [channels_out, channels_in], [kh, kw], Some(&values(bias.to_data())?), true);
-        let host = values(x.to_data())?;
+        let direct = DirectConv::new(&host_values(weight), [channels_out, channels_in], [kh, kw], Some(&host_values(bias)), true);
+        let host = host_values(x);
         let ours = median_ms_of(runs, || direct.run(&host, height, width))?;
-        let giga = (channels_out * channels_in * kh * kw * height * width) as f64 / 1e6;
+        let mega_macs = (channels_out * channels_in * kh * kw * height * width) as f64 / 1e6;
         println!(
             "  [{channels_out}, {channels_in}, {kh}, {kw}] at {height} x {width} | {flex:.2} | {ours:.2} | {:.1} | {:.1} | {:.2}",
-            giga / flex,
-            giga / ours,
+            mega_macs / flex,
+            mega_macs / ours,
             ours / flex
         );
     }
     // The encoder's pooling: flex's max_pool2d against the cost of fusing it into the
     // stage's second convolution, at the finest level.
-    let [channels_out, channels_in, _, _] = net.convolution_shapes(input.dims())[1].0;
-    let [_, _, height, width] = input.dims().map(|side| side.next_multiple_of(32));
+    let (channels_out, channels_in) = (pooled_channels, pooled_channels_in);
+    let [_, _, height, width] = input.dims().map(|side| side.next_multiple_of(psvmark::model::config::SIZE_MULTIPLE));
     let x = Tensor::<4>::random([1, channels_out, height, width], Distribution::Normal(0.0, 1.0), &device);
     let pool = burn::nn::pool::MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init();
     let flex_pool = median_ms_of(runs, || pool.forward(x.clone()))?;

@@ -15,7 +15,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     config::ModelConfig,
-    kernels::upsample::bilinear_taps,
+    kernels::{host_values, upsample::bilinear_taps},
     network::{Outputs, SegmentationNet, StageDone},
     uncertainty::uncertainty,
     weights::{CheckpointInfo, load_checkpoint},
@@ -369,9 +369,8 @@ impl Predictor {
     pub fn predict_with_uncertainty(&self, image: &RgbImage) -> anyhow::Result<(GrayImage, f64)> {
         let views = self.view_logits(image, &mut |_| {})?;
         let averaged = average(views.clone());
-        let values = |logits: Tensor<4>| logits.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32");
-        let view_values: Vec<Vec<f32>> = views.into_iter().map(values).collect();
-        let score = uncertainty(&values(averaged.clone()), &view_values, self.config.num_classes);
+        let view_values: Vec<Vec<f32>> = views.into_iter().map(host_values).collect();
+        let score = uncertainty(&host_values(averaged.clone()), &view_values, self.config.num_classes);
         Ok((self.mask_at(averaged, image.width(), image.height()), score))
     }
 

@@ -31,7 +31,7 @@ use burn::{
     },
 };
 
-use super::kernels::{conv::DirectConv, upsample::add_upsampled};
+use super::kernels::{conv::DirectConv, host_values, upsample::add_upsampled};
 use super::config::{Architecture, ModelConfig, SIZE_MULTIPLE, VhCombine};
 
 /// Number of VH-stage layers per path ("each contains five convolution layers and Relu layers").
@@ -143,9 +143,8 @@ impl ConvBnRelu {
         if self.bn.is_some() || !plain || !same {
             return self;
         }
-        let values = |t: Tensor<1>| t.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32");
-        let weight = values(self.conv.weight.val().reshape([channels_out * channels_in * kernel_h * kernel_w]));
-        let bias = self.conv.bias.as_ref().map(|bias| values(bias.val()));
+        let weight = host_values(self.conv.weight.val());
+        let bias = self.conv.bias.as_ref().map(|bias| host_values(bias.val()));
         self.direct = Some(Arc::new(DirectConv::new(&weight, [channels_out, channels_in], [kernel_h, kernel_w], bias.as_deref(), true)));
         self
     }
@@ -169,7 +168,7 @@ fn on_host<const M: usize, const N: usize>(
     let [batch, channels_in, height, width] = inputs[0].dims();
     assert!(inputs.iter().all(|input| input.dims() == [batch, channels, height, width]), "inputs of {channels_in} channels where {channels} were expected");
     let device = inputs[0].device();
-    let values = inputs.map(|input| input.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32"));
+    let values = inputs.map(host_values);
     let plane = channels * height * width;
     let mut outputs: [Vec<f32>; N] = out.map(|shape| Vec::with_capacity(batch * shape.iter().product::<usize>()));
     for image in 0..batch {
@@ -185,13 +184,7 @@ fn on_host<const M: usize, const N: usize>(
     })
 }
 
-fn fold_all(layers: Vec<ConvBnRelu>) -> Vec<ConvBnRelu> {
-    layers.into_iter().map(ConvBnRelu::fold_batch_norm).collect()
-}
 
-fn direct_all(layers: Vec<ConvBnRelu>) -> Vec<ConvBnRelu> {
-    layers.into_iter().map(ConvBnRelu::with_direct_convolution).collect()
-}
 
 /// "the first down-sampling part for feature extraction" (Fig. 5): one of five stages.
 #[derive(Module, Debug)]
@@ -397,22 +390,26 @@ impl SegmentationNet {
     /// Inference only: every batch norm folded into its convolution (see
     /// [`ConvBnRelu::fold_batch_norm`]), which uses the running statistics, so training the
     /// result would no longer normalise by batch statistics.
-    pub fn fold_batch_norm(mut self) -> Self {
+    pub fn fold_batch_norm(self) -> Self {
+        self.map_conv_layers(ConvBnRelu::fold_batch_norm)
+    }
+
+    /// `change` applied to every conv + batch norm + ReLU layer: the encoder's, the
+    /// VH-stage's and the decoder's.
+    fn map_conv_layers(mut self, change: impl Fn(ConvBnRelu) -> ConvBnRelu) -> Self {
+        let all = |layers: Vec<ConvBnRelu>| layers.into_iter().map(&change).collect();
         self.enc = self
             .enc
             .into_iter()
-            .map(|stage| EncoderStage {
-                conv1: stage.conv1.fold_batch_norm(),
-                conv2: stage.conv2.fold_batch_norm(),
-            })
+            .map(|stage| EncoderStage { conv1: change(stage.conv1), conv2: change(stage.conv2) })
             .collect();
         self.vh = self.vh.map(|vh| VhStage {
-            vertical: fold_all(vh.vertical),
-            horizontal: fold_all(vh.horizontal),
-            plain: fold_all(vh.plain),
+            vertical: all(vh.vertical),
+            horizontal: all(vh.horizontal),
+            plain: all(vh.plain),
             concat: vh.concat,
         });
-        self.dec = fold_all(self.dec);
+        self.dec = all(self.dec);
         self
     }
 
@@ -449,24 +446,10 @@ impl SegmentationNet {
     /// are up-sampled on the host (docs/speed.md). Equal up to rounding. The model's tensors
     /// stay as they are (the kernel keeps its own copy of the weights), but the kernels work
     /// on host memory: use them on CPU devices only.
-    pub fn with_direct_convolutions(mut self) -> Self {
-        self.enc = self
-            .enc
-            .into_iter()
-            .map(|stage| EncoderStage {
-                conv1: stage.conv1.with_direct_convolution(),
-                conv2: stage.conv2.with_direct_convolution(),
-            })
-            .collect();
-        self.vh = self.vh.map(|vh| VhStage {
-            vertical: direct_all(vh.vertical),
-            horizontal: direct_all(vh.horizontal),
-            plain: direct_all(vh.plain),
-            concat: vh.concat,
-        });
-        self.dec = direct_all(self.dec);
-        self.upsample_on_host = true;
-        self
+    pub fn with_direct_convolutions(self) -> Self {
+        let mut net = self.map_conv_layers(ConvBnRelu::with_direct_convolution);
+        net.upsample_on_host = true;
+        net
     }
 
     /// Runs the network on `[batch, 3, h, w]` normalised images of any size: the input is
@@ -608,12 +591,11 @@ fn host_sum_of_upsampled(mut shares: Vec<Tensor<4>>, stage_done: StageDone) -> T
     let finest = shares.pop().expect("five decoder maps");
     let [batch, classes, height, width] = finest.dims();
     let device = finest.device();
-    let values = |t: Tensor<4>| t.into_data().convert::<f32>().try_into_vec::<f32>().expect("converted to f32");
-    let mut sum = values(finest);
+    let mut sum = host_values(finest);
     let plane = classes * height * width;
     for (index, share) in shares.into_iter().enumerate() {
         let [_, _, share_height, share_width] = share.dims();
-        let share = values(share);
+        let share = host_values(share);
         let share_plane = classes * share_height * share_width;
         for (sum, share) in sum.chunks_exact_mut(plane).zip(share.chunks_exact(share_plane)) {
             add_upsampled(sum, height, width, share, share_height, share_width);

@@ -247,7 +247,7 @@ fn with_padded<R>(inputs: &[&[f32]], channels: usize, [height, width]: [usize; 2
     let plane = (height + 2 * border_y) * row;
     let taps: Vec<usize> = (0..kernel[0]).flat_map(|ky| (0..kernel[1]).map(move |kx| ky * row + kx)).collect();
     let reach = (kernel[0] - 1) * row + kernel[1] - 1 + PIXEL_BLOCK;
-    let fill = |values: &mut Vec<f32>| {
+    let fill_and_work = |values: &mut Vec<f32>| {
         values.resize(channels * plane, 0.0);
         // Every value is written, so nothing of an earlier call is left.
         values[..channels * plane].par_chunks_mut(plane).enumerate().for_each(|(channel, padded)| {
@@ -266,23 +266,13 @@ fn with_padded<R>(inputs: &[&[f32]], channels: usize, [height, width]: [usize; 2
                 padded_row[border_x + width..].fill(0.0);
             }
         });
+        work(&PaddedInput { values: &values[..channels * plane], row, plane, taps, reach })
     };
-    PADDED.with(|buffer| {
+    PADDED.with(|buffer| match buffer.try_borrow_mut() {
+        Ok(mut kept) => fill_and_work(&mut kept),
         // A thread waiting inside a convolution may run another image's from rayon's queue
         // (images predicted in parallel): that one gets a buffer of its own.
-        let (mut kept, mut own);
-        let values: &mut Vec<f32> = match buffer.try_borrow_mut() {
-            Ok(borrowed) => {
-                kept = borrowed;
-                &mut kept
-            }
-            Err(_) => {
-                own = Vec::new();
-                &mut own
-            }
-        };
-        fill(values);
-        work(&PaddedInput { values: &values[..channels * plane], row, plane, taps, reach })
+        Err(_) => fill_and_work(&mut Vec::new()),
     })
 }
 
