@@ -17,6 +17,10 @@ pub struct TrainArgs {
     /// repeat it to train on a mix (the train splits together, validated on the val splits together)
     #[arg(long, required = true)]
     data: Vec<PathBuf>,
+    /// Show each train image of a --data folder N times an epoch (DIR=N, repeatable), to weigh
+    /// a small real set against a large synthetic one; each showing is augmented afresh
+    #[arg(long = "repeat", value_name = "DIR=N", value_parser = parse_repeat)]
+    repeats: Vec<(PathBuf, usize)>,
     /// Model config JSON (see configs/)
     #[arg(long)]
     config: PathBuf,
@@ -67,6 +71,22 @@ pub struct TrainArgs {
     max_steps: Option<usize>,
 }
 
+fn parse_repeat(text: &str) -> Result<(PathBuf, usize), String> {
+    let (dir, times) = text.rsplit_once('=').ok_or_else(|| format!("`{text}`: expected DIR=N"))?;
+    match times.parse::<usize>() {
+        Ok(times) if times >= 1 => Ok((PathBuf::from(dir), times)),
+        _ => Err(format!("`{text}`: N must be a whole number >= 1")),
+    }
+}
+
+/// How many times each --data folder's train split is listed: 1 unless --repeat names it.
+fn repeat_counts(data: &[PathBuf], repeats: &[(PathBuf, usize)]) -> anyhow::Result<Vec<usize>> {
+    for (dir, _) in repeats {
+        anyhow::ensure!(data.contains(dir), "--repeat {}: not one of the --data folders", dir.display());
+    }
+    Ok(data.iter().map(|root| repeats.iter().rev().find(|(dir, _)| dir == root).map_or(1, |(_, times)| *times)).collect())
+}
+
 fn at_least_one() -> clap::builder::RangedU64ValueParser<usize> {
     clap::builder::RangedU64ValueParser::new().range(1..)
 }
@@ -75,7 +95,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
     let config = ModelConfig::from_json_file(&args.config)?;
     check_trainable(&config).with_context(|| format!("{}", args.config.display()))?;
     let classes = ClassTable::for_datasets(&args.data)?;
-    let train_set = DatasetSamples::splits(&args.data, "train", &classes)?;
+    let train_set = DatasetSamples::splits_repeated(&args.data, &repeat_counts(&args.data, &args.repeats)?, "train", &classes)?;
     let val_set = DatasetSamples::splits(&args.data, "val", &classes)?;
     // The ground scale it learns: the config's, else the starting checkpoint's or the resumed
     // run's, else the first dataset's; every dataset is resampled to it.

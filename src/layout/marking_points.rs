@@ -135,7 +135,9 @@ pub struct PairOptions {
 }
 
 /// The marking points where one of `segments` (the parking_slot class's) ends on another,
-/// with the car at `centre` (an L's separator is the line leading away from the car).
+/// with the car at `centre`. Which of an L's two arms is the separator is told by the row:
+/// the entrance arm points along the line to a neighbouring mark; where no neighbour
+/// tells, the arm leading away from the car is the separator.
 pub fn find_marking_points(segments: &[Segment], centre: Point, options: &PointOptions) -> Vec<MarkingPoint> {
     let mut candidates = Vec::new();
     for (i, entrance) in segments.iter().enumerate() {
@@ -151,18 +153,104 @@ pub fn find_marking_points(segments: &[Segment], centre: Point, options: &PointO
     // A T first, then an L whose separator leads away from the car: where two candidates
     // are one point, the first is kept.
     let away = |p: &MarkingPoint| dot(p.direction, unit(sub(p.position, centre)));
-    candidates.sort_by(|a, b| (a.shape != PointShape::T).cmp(&(b.shape != PointShape::T)).then(away(b).total_cmp(&away(a))));
-    let mut points: Vec<MarkingPoint> = Vec::new();
+    candidates.sort_by(|(a, _), (b, _)| (a.shape != PointShape::T).cmp(&(b.shape != PointShape::T)).then(away(b).total_cmp(&away(a))));
+    let mut points: Vec<(MarkingPoint, Option<Point>)> = Vec::new();
     for candidate in candidates {
-        if points.iter().all(|p| norm(sub(p.position, candidate.position)) >= options.merge) {
+        if points.iter().all(|(p, _)| norm(sub(p.position, candidate.0.position)) >= options.merge) {
             points.push(candidate);
         }
     }
+    let positions: Vec<Point> = points.iter().map(|(p, _)| p.position).collect();
+    let row_runs_along = |from: Point, direction: Point| {
+        positions.iter().any(|&q| norm(sub(q, from)) >= options.merge && line_angle_deg(sub(q, from), direction) < ROW_ANGLE_DEG)
+    };
     points
+        .into_iter()
+        .map(|(mut point, entrance_arm)| {
+            if let Some(entrance_arm) = entrance_arm
+                && row_runs_along(point.position, point.direction)
+                && !row_runs_along(point.position, entrance_arm)
+            {
+                point.direction = entrance_arm;
+            }
+            point
+        })
+        .collect()
 }
 
-/// The marking point where `separator` ends on `entrance`'s line, if it does.
-fn junction(entrance: &Segment, separator: &Segment, options: &PointOptions) -> Option<MarkingPoint> {
+/// A neighbouring mark lies along an arm's line when within this of it (degrees).
+const ROW_ANGLE_DEG: f64 = 15.0;
+
+/// Sizes in pixels for [`find_open_ends`].
+#[derive(Debug, Clone, Copy)]
+pub struct OpenEndOptions {
+    /// A separator is at least this long.
+    pub min_separator: f64,
+    /// Neighbouring separators are this far apart across (a slot's width, perpendicular
+    /// to parallel).
+    pub width: (f64, f64),
+    /// Neighbouring separators run within this of one direction (degrees).
+    pub parallel_deg: f64,
+    /// The entrance between two ends meets the separators at least this steeply (degrees).
+    pub min_angle_deg: f64,
+    /// No other line passes this close to a free end.
+    pub max_gap: f64,
+    /// Ends this close to a found point, or to the image border, are not free ends.
+    pub merge: f64,
+    pub border: f64,
+}
+
+/// The L-shaped marking points of a row with no entrance line: the free end of each
+/// separator that faces the car (the aisle is on the car's side), when a neighbouring
+/// separator a slot's width away ends the same way and no mark holds its other end. `found` are the junction points
+/// already known; an end near one of them is not free. The image is `size` pixels.
+pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Point, size: (u32, u32), options: &OpenEndOptions) -> Vec<MarkingPoint> {
+    let in_from_border = |p: Point| p[0] >= options.border && p[1] >= options.border && p[0] <= size.0 as f64 - options.border && p[1] <= size.1 as f64 - options.border;
+    // Each separator's end nearer the car, with the direction from it along the separator.
+    let ends: Vec<(usize, Point, Point)> = segments
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.length() >= options.min_separator)
+        .filter_map(|(i, s)| {
+            let (a, b) = (norm(sub(s.a, centre)), norm(sub(s.b, centre)));
+            let (end, far, direction) = if a <= b { (s.a, s.b, s.direction()) } else { (s.b, s.a, [-s.direction()[0], -s.direction()[1]]) };
+            // A line with a mark at its far end is that mark's separator or an L's stem:
+            // its near end is a back end, not an entrance.
+            let marked_far = found.iter().any(|p| norm(sub(p.position, far)) < options.merge);
+            (!marked_far).then_some((i, end, direction))
+        })
+        .filter(|&(i, end, _)| {
+            let touches_another = segments.iter().enumerate().any(|(j, other)| j != i && distance_to_segment(end, other) <= options.max_gap);
+            let near_found = found.iter().any(|p| norm(sub(p.position, end)) < options.merge);
+            in_from_border(end) && !touches_another && !near_found
+        })
+        .collect();
+    let cos_parallel = options.parallel_deg.to_radians().cos();
+    ends.iter()
+        .filter(|&&(i, end, direction)| {
+            ends.iter().any(|&(j, other, other_direction)| {
+                let to_other = sub(other, end);
+                let across = cross(direction, to_other).abs();
+                j != i
+                    && dot(direction, other_direction) >= cos_parallel
+                    && (options.width.0..=options.width.1).contains(&across)
+                    && line_angle_deg(to_other, direction) >= options.min_angle_deg
+            })
+        })
+        .map(|&(_, position, direction)| MarkingPoint { position, direction, shape: PointShape::L })
+        .collect()
+}
+
+/// The distance from `p` to the nearest point of `segment`.
+pub fn distance_to_segment(p: Point, segment: &Segment) -> f64 {
+    let (offset, along) = segment.offset_and_position(p);
+    let beyond = (-along).max(along - segment.length()).max(0.0);
+    offset.hypot(beyond)
+}
+
+/// The marking point where `separator` ends on `entrance`'s line, if it does, and for an
+/// L the direction of its entrance arm.
+fn junction(entrance: &Segment, separator: &Segment, options: &PointOptions) -> Option<(MarkingPoint, Option<Point>)> {
     let d = entrance.direction();
     let s = separator.direction();
     let denominator = cross(d, s);
@@ -186,17 +274,19 @@ fn junction(entrance: &Segment, separator: &Segment, options: &PointOptions) -> 
         return None;
     };
     let arms = [t >= options.min_arm, entrance.length() - t >= options.min_arm];
-    let shape = match arms {
-        [true, true] => PointShape::T,
+    let (shape, entrance_arm) = match arms {
+        [true, true] => (PointShape::T, None),
         [false, false] => return None,
-        _ => PointShape::L,
+        [true, false] => (PointShape::L, Some([-d[0], -d[1]])),
+        [false, true] => (PointShape::L, Some(d)),
     };
-    Some(MarkingPoint { position, direction, shape })
+    Some((MarkingPoint { position, direction, shape }, entrance_arm))
 }
 
 /// The slots whose entrances join two of `points`, with depths from the back lines among
 /// `segments` where there are any. Each point opens at most one slot on each side of its
-/// separator (an L one), nearest partner first.
+/// separator, nearest partner first (an L too: in a row of L marks, or of bare
+/// separators, each mark bounds the slots on both sides).
 pub fn pair_marking_points(points: &[MarkingPoint], segments: &[Segment], options: &PairOptions) -> Vec<PointSlot> {
     let mut candidates: Vec<(f64, PointSlot)> = Vec::new();
     for i in 0..points.len() {
@@ -218,8 +308,7 @@ pub fn pair_marking_points(points: &[MarkingPoint], segments: &[Segment], option
         let [p, q] = slot.points;
         let side = |from: usize, to: usize| cross(slot.direction, sub(points[to].position, points[from].position)) > 0.0;
         let ends = [(p, side(p, q)), (q, side(q, p))];
-        let l_used = |index: usize| points[index].shape == PointShape::L && used.iter().any(|(u, _)| *u == index);
-        if ends.iter().any(|end| used.contains(end)) || l_used(p) || l_used(q) {
+        if ends.iter().any(|end| used.contains(end)) {
             continue;
         }
         used.extend(ends);
@@ -425,5 +514,46 @@ mod tests {
         assert!(find_marking_points(&cross_mark, [100.0, -500.0], &POINTS).is_empty());
         let shallow = [segment([0.0, 100.0], [200.0, 100.0]), segment([100.0, 100.0], [300.0, 150.0])];
         assert!(find_marking_points(&shallow, [100.0, -500.0], &POINTS).is_empty());
+    }
+
+    const OPEN_ENDS: OpenEndOptions = OpenEndOptions { min_separator: 60.0, width: (200.0, 750.0), parallel_deg: 8.0, min_angle_deg: 30.0, max_gap: 15.0, merge: 30.0, border: 10.0 };
+
+    #[test]
+    fn a_row_of_bare_separators_opens_slots_at_the_ends_facing_the_car() {
+        // Separators from y 300 down to 800, no entrance line; the car above at y 100.
+        let segments: Vec<Segment> = [100.0, 350.0, 600.0, 850.0].iter().map(|&x| segment([x, 300.0], [x, 800.0])).collect();
+        assert!(find_marking_points(&segments, [500.0, 100.0], &POINTS).is_empty(), "no junctions");
+        let points = find_open_ends(&segments, &[], [500.0, 100.0], (1000, 1000), &OPEN_ENDS);
+        assert_eq!(points.len(), 4, "{points:?}");
+        assert!(points.iter().all(|p| p.position[1] == 300.0 && p.direction == [0.0, 1.0] && p.shape == PointShape::L), "{points:?}");
+        assert_eq!(pair_marking_points(&points, &segments, &PAIRS).len(), 3);
+
+        // A lone separator has no neighbour to share a row with; an end at the image border
+        // is where the view cuts the line; an end already a junction is not free.
+        assert!(find_open_ends(&segments[..1], &[], [500.0, 100.0], (1000, 1000), &OPEN_ENDS).is_empty());
+        let cut: Vec<Segment> = [100.0, 350.0].iter().map(|&x| segment([x, 2.0], [x, 500.0])).collect();
+        assert!(find_open_ends(&cut, &[], [500.0, 900.0], (1000, 1000), &OPEN_ENDS).len() == 2, "the far ends face the car there");
+        assert!(find_open_ends(&cut, &[], [500.0, -100.0], (1000, 1000), &OPEN_ENDS).is_empty(), "the near ends touch the border");
+        let junction = MarkingPoint { position: [100.0, 300.0], direction: [0.0, 1.0], shape: PointShape::T };
+        let with_junction = find_open_ends(&segments, &[junction], [500.0, 100.0], (1000, 1000), &OPEN_ENDS);
+        assert_eq!(with_junction.len(), 3, "{with_junction:?}");
+    }
+
+    #[test]
+    fn an_l_row_takes_the_arm_across_the_row_for_its_separator() {
+        // L marks at y 800 with stems 160 up (towards the car at the centre) and feet 50 to the
+        // right: the foot leads further from the car, but the row runs along it, so the stem
+        // is the separator; the stems' free ends open no slot.
+        let mut segments = Vec::new();
+        for x in [70.0, 366.0, 662.0, 958.0] {
+            segments.push(segment([x, 800.0], [x, 640.0]));
+            segments.push(segment([x, 800.0], [x + 50.0, 800.0]));
+        }
+        let points = find_marking_points(&segments, [500.0, 500.0], &POINTS);
+        assert_eq!(points.len(), 4, "{points:?}");
+        assert!(points.iter().all(|p| p.shape == PointShape::L && p.direction == [0.0, -1.0]), "{points:?}");
+        assert!(find_open_ends(&segments, &points, [500.0, 500.0], (1000, 1000), &OPEN_ENDS).is_empty(), "stems of marks");
+        let slots = pair_marking_points(&points, &segments, &PAIRS);
+        assert_eq!(slots.len(), 3, "{slots:?}");
     }
 }

@@ -23,7 +23,7 @@ use crate::geometry::raster::rasterize;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
 use lanes::{LaneOptions, chain_lanes};
-use marking_points::{MarkingPoint, PairOptions, PointOptions, PointShape, SlotKind, find_marking_points, pair_marking_points};
+use marking_points::{MarkingPoint, OpenEndOptions, PairOptions, PointOptions, PointShape, SlotKind, find_marking_points, find_open_ends, pair_marking_points};
 use segments::{Segment, SegmentOptions, find_segments};
 use serde::{Deserialize, Serialize};
 use slots::{SlotOptions, arrange_slots};
@@ -123,6 +123,9 @@ const MIN_SLOT_ANGLE_DEG: f64 = 30.0;
 /// Marking points closer than this are one; a point this close to the entrance between
 /// two others separates them (cm).
 const POINT_MERGE_CM: f64 = 40.0;
+/// A line's end this close to the image border may be where the view cuts it, not where
+/// its paint ends (cm).
+const BORDER_CM: f64 = 10.0;
 /// Two slots whose entrance midpoints are this close and whose entrances differ by less
 /// than `SAME_SLOT_DEG` are one slot (cm): the rule `layout --truth` matches slots by.
 const SAME_SLOT_CM: f64 = score::SLOT_ENTRANCE_CM;
@@ -154,6 +157,17 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
             let between_separators = arrange_slots(&segments, centre, &slot_options);
             let point_options = PointOptions { max_gap: px(options.point_gap_cm), min_arm: px(options.point_arm_cm), min_angle_deg: MIN_SLOT_ANGLE_DEG, merge: px(POINT_MERGE_CM) };
             layout.marking_points = find_marking_points(&segments, centre, &point_options);
+            let open_end_options = OpenEndOptions {
+                min_separator: px(options.min_separator_cm),
+                width: (px(options.perpendicular_entrance_cm.0), px(options.parallel_entrance_cm.1)),
+                parallel_deg: SLOT_PARALLEL_DEG,
+                min_angle_deg: MIN_SLOT_ANGLE_DEG,
+                max_gap: px(options.point_gap_cm),
+                merge: px(POINT_MERGE_CM),
+                border: px(BORDER_CM),
+            };
+            let open_ends = find_open_ends(&segments, &layout.marking_points, centre, mask.dimensions(), &open_end_options);
+            layout.marking_points.extend(open_ends);
             let range = |(low, high): (f64, f64)| (px(low), px(high));
             let pair_options = PairOptions {
                 perpendicular_width: range(options.perpendicular_entrance_cm),
@@ -188,8 +202,9 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
 }
 
 /// The slots opened by marking points, with each slot found between separators that is
-/// not one of them; where both found a slot, the marking points give its entrance and the
-/// separators its depth, unless a back line gave it.
+/// not one of them (the same entrance, or separators through both of its points); where
+/// both found a slot, the marking points give its entrance and the separators its depth,
+/// unless a back line gave it.
 fn merge_slots(mut slots: Vec<slots::Slot>, between_separators: Vec<slots::Slot>, same_slot_px: f64) -> Vec<slots::Slot> {
     for other in between_separators {
         let midpoint = |slot: &slots::Slot| {
@@ -197,9 +212,16 @@ fn merge_slots(mut slots: Vec<slots::Slot>, between_separators: Vec<slots::Slot>
             [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0]
         };
         let entrance = |slot: &slots::Slot| Segment { a: slot.corners[0], b: slot.corners[1] };
+        // Its separators hold both of a point slot's entrance ends: one slot, whichever
+        // end of the separators each finder took for the entrance.
+        let [a, b, c, d] = other.corners;
+        let sides = [Segment { a, b: d }, Segment { a: b, b: c }];
+        let on_a_side = |p: Point| sides.iter().any(|side| marking_points::distance_to_segment(p, side) <= same_slot_px);
         let same = slots.iter_mut().find(|slot| {
             let (m, n) = (midpoint(slot), midpoint(&other));
-            (m[0] - n[0]).hypot(m[1] - n[1]) <= same_slot_px && entrance(slot).angle_to(&entrance(&other)) < SAME_SLOT_DEG
+            let same_entrance = (m[0] - n[0]).hypot(m[1] - n[1]) <= same_slot_px && entrance(slot).angle_to(&entrance(&other)) < SAME_SLOT_DEG;
+            let same_separators = slot.entrance_points.is_some() && slot.entrance().iter().all(|&p| on_a_side(p));
+            same_entrance || same_separators
         });
         match same {
             Some(slot) if !slot.depth_seen => {
@@ -228,10 +250,27 @@ fn class_segments(mask: &GrayImage, class: u8, min_area: usize, options: &Segmen
     let (x0, y0, x1, y1) = (x0.saturating_sub(1), y0.saturating_sub(1), (x1 + 2).min(mask.width()), (y1 + 2).min(mask.height()));
     let crop = image::imageops::crop_imm(mask, x0, y0, x1 - x0, y1 - y0).to_image();
     let shift = |p: Point| [p[0] + x0 as f64, p[1] + y0 as f64];
-    find_segments(&skeleton::skeletonize(&class_area(&crop, class, min_area)), options)
+    let area = class_area(&crop, class, min_area);
+    let skeleton = skeleton::skeletonize(&area);
+    // Thinning eats half a stroke's width at each free end of a line: find the lines as
+    // long as the paint less that, then give it back, so a short T bar or an L's foot
+    // counts at its painted length.
+    let half_width = half_stroke_width(&area, &skeleton);
+    let options = SegmentOptions { min_length: (options.min_length - 2.0 * half_width).max(options.min_length / 2.0), ..*options };
+    find_segments(&skeleton, &options)
         .into_iter()
-        .map(|s| Segment { a: shift(s.a), b: shift(s.b) })
+        .map(|s| {
+            let grown = s.extended(half_width);
+            Segment { a: shift(grown.a), b: shift(grown.b) }
+        })
         .collect()
+}
+
+/// Half the mean width of the strokes in `area`: its pixels over its skeleton's length.
+fn half_stroke_width(area: &GrayImage, skeleton: &GrayImage) -> f64 {
+    let count = |image: &GrayImage| image.as_raw().iter().filter(|&&v| v != 0).count() as f64;
+    let length = count(skeleton);
+    if length == 0.0 { 0.0 } else { count(area) / length / 2.0 }
 }
 
 /// The smallest box (x0, y0, x1, y1 inclusive) holding every pixel of `class`.
@@ -590,5 +629,25 @@ mod tests {
         let file = layout.to_file("s.png", &classes);
         assert!((file.lanes[0].length_cm - 600.0).abs() < 20.0, "{:?}", file.lanes);
         assert!(layout.slots.is_empty());
+    }
+
+    #[test]
+    fn short_t_bars_count_at_their_painted_length() {
+        // T marks whose bars are 60 cm (30 a side) and 12 cm wide: thinning leaves arms of
+        // about 24 cm, under the 25 cm an arm needs, unless the ends are given back.
+        let classes = ClassTable::default();
+        let slot = classes.index_of(PARKING_SLOT_CLASS).unwrap();
+        let mut regions = Vec::new();
+        for x in [200.0, 450.0, 700.0] {
+            regions.push(band([x - 30.0, 300.0], [x + 30.0, 300.0], 12.0));
+            regions.push(band([x, 300.0], [x, 150.0], 12.0));
+        }
+        let mask = rasterize(1000, 1000, regions.iter().map(|p| (p.as_slice(), slot)));
+        let layout = extract_layout(&mask, &classes, 1.0, &LayoutOptions::default());
+        let mut ts: Vec<f64> = layout.marking_points.iter().filter(|p| p.shape == PointShape::T).map(|p| p.position[0]).collect();
+        ts.sort_by(f64::total_cmp);
+        assert_eq!(ts.len(), 3, "{:?}", layout.marking_points);
+        assert!(ts.iter().zip([200.0, 450.0, 700.0]).all(|(x, want)| (x - want).abs() < 3.0), "{ts:?}");
+        assert_eq!(layout.slots.iter().filter(|s| s.entrance_points.is_some()).count(), 2, "{:?}", layout.slots);
     }
 }

@@ -25,6 +25,12 @@ impl Segment {
         [(self.b[0] - self.a[0]) / length, (self.b[1] - self.a[1]) / length]
     }
 
+    /// The same line, `by` longer at each end.
+    pub fn extended(&self, by: f64) -> Segment {
+        let d = self.direction();
+        Segment { a: [self.a[0] - d[0] * by, self.a[1] - d[1] * by], b: [self.b[0] + d[0] * by, self.b[1] + d[1] * by] }
+    }
+
     pub fn midpoint(&self) -> Point {
         [(self.a[0] + self.b[0]) / 2.0, (self.a[1] + self.b[1]) / 2.0]
     }

@@ -24,6 +24,7 @@ pub struct DatasetSamples {
     model_cm_per_px: Option<f64>,
 }
 
+#[derive(Clone)]
 struct Sample {
     image: PathBuf,
     truth: Truth,
@@ -31,6 +32,7 @@ struct Sample {
     cm_per_px: f64,
 }
 
+#[derive(Clone)]
 enum Truth {
     Polygons(PathBuf),
     IndexMask(PathBuf),
@@ -71,11 +73,22 @@ impl DatasetSamples {
 
     /// The same split of several dataset folders, one after the other.
     pub fn splits(roots: &[PathBuf], name: &str, classes: &ClassTable) -> anyhow::Result<Self> {
+        Self::splits_repeated(roots, &vec![1; roots.len()], name, classes)
+    }
+
+    /// The same split of several dataset folders, each one's samples listed `times[i]`
+    /// times: a small real set weighed against a large synthetic one (each showing is
+    /// augmented afresh). `times` is parallel to `roots`.
+    pub fn splits_repeated(roots: &[PathBuf], times: &[usize], name: &str, classes: &ClassTable) -> anyhow::Result<Self> {
+        ensure!(roots.len() == times.len(), "{} datasets but {} repeat counts", roots.len(), times.len());
         let mut items = Vec::new();
-        for root in roots {
+        for (root, &times) in roots.iter().zip(times) {
             let dataset = Dataset::open(root)?;
             ensure!(!dataset.images.is_empty(), "{}: no images (expected images/*.jpg or *.png)", root.display());
-            items.extend(Self::new(&dataset, &dataset.split_or_default(name)?, classes)?.items);
+            let once = Self::new(&dataset, &dataset.split_or_default(name)?, classes)?.items;
+            for _ in 0..times {
+                items.extend(once.iter().cloned());
+            }
         }
         Ok(Self { items, classes: classes.clone(), model_cm_per_px: None })
     }
@@ -190,5 +203,30 @@ mod tests {
         // Two datasets are one sample set.
         let both = DatasetSamples::splits(&[root.to_path_buf(), root.to_path_buf()], "all", &classes);
         assert!(both.err().unwrap().to_string().contains("unlabelled"), "every image of `all` needs a truth");
+    }
+
+    #[test]
+    fn a_repeated_dataset_lists_its_samples_that_many_times() {
+        let dir = tempfile::tempdir().unwrap();
+        let (small, large) = (dir.path().join("small"), dir.path().join("large"));
+        let classes = ClassTable::default();
+        for (root, stems) in [(&small, &["a"][..]), (&large, &["b", "c", "d"][..])] {
+            for sub in ["images", "masks", "splits"] {
+                std::fs::create_dir_all(root.join(sub)).unwrap();
+            }
+            for (value, stem) in stems.iter().enumerate() {
+                RgbImage::new(8, 8).save(root.join("images").join(format!("{stem}.png"))).unwrap();
+                write_mask(&root.join("masks").join(format!("{stem}.png")), &GrayImage::from_pixel(8, 8, image::Luma([value as u8 + 1]))).unwrap();
+            }
+            std::fs::write(root.join("splits/train.txt"), stems.join("\n")).unwrap();
+        }
+        let roots = [small.clone(), large.clone()];
+        let mixed = DatasetSamples::splits_repeated(&roots, &[3, 1], "train", &classes).unwrap();
+        assert_eq!(mixed.len(), 6);
+        let classes_served: Vec<u8> = (0..6).map(|i| mixed.load(i).unwrap().1.get_pixel(0, 0)[0]).collect();
+        assert_eq!(classes_served, [1, 1, 1, 1, 2, 3], "the small set three times, then the large one once");
+        assert_eq!(DatasetSamples::splits(&roots, "train", &classes).unwrap().len(), 4);
+        let err = DatasetSamples::splits_repeated(&roots, &[2], "train", &classes).err().unwrap().to_string();
+        assert!(err.contains("2 datasets but 1 repeat counts"), "{err}");
     }
 }

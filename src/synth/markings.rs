@@ -100,6 +100,17 @@ impl LabelMask {
         self.labelled.iter().filter(|&&l| l).count() as f64 / self.labelled.len() as f64
     }
 
+    /// Whether a labelled pixel lies within `radius` pixels (a square) of `p`, which may be
+    /// anywhere, in view or not.
+    pub fn near(&self, [x, y]: P, radius: f64) -> bool {
+        let range = |v: f64, size: usize| {
+            let (low, high) = ((v - radius).floor().max(0.0), (v + radius).floor().min(size as f64 - 1.0));
+            (low <= high).then_some(low as usize..=high as usize)
+        };
+        let (Some(columns), Some(rows)) = (range(x, self.width), range(y, self.height)) else { return false };
+        rows.into_iter().any(|row| self.labelled[row * self.width..][columns.clone()].contains(&true))
+    }
+
     pub fn overlaps(&self, poly: &[P]) -> bool {
         let mut hit = false;
         fill_polygon(poly, self.width, self.height, |y, x0, x1| {
@@ -192,6 +203,9 @@ pub fn generate(rng: &mut Rng, size: usize, car: &Rect) -> Layout {
     Layout { kind, frame, markings, spaces, labels, marks, slots }
 }
 
+/// A truth mark is on paint when labelled paint lies this close (cm at the PSV scale).
+const MARK_ON_PAINT_CM: f64 = 4.0;
+
 /// The rows' marking points that lie in view on labelled paint, outside the car, and the
 /// slots whose two marks both do.
 fn truth_marks(rows: &[RowMarks], frame: &RoadFrame, labels: &LabelMask, car: &Rect, size: usize) -> (Vec<TruthMark>, Vec<TruthSlot>) {
@@ -203,7 +217,8 @@ fn truth_marks(rows: &[RowMarks], frame: &RoadFrame, labels: &LabelMask, car: &R
             let ahead = frame.to_image(add(point, row.into));
             let [x, y] = position;
             let in_view = x >= 0.0 && y >= 0.0 && x < size as f64 && y < size as f64;
-            let on_paint = in_view && labels.labelled[y as usize * labels.width + x as usize];
+            // A separator's end is the edge of its paint: look a few cm around it.
+            let on_paint = in_view && labels.near(position, MARK_ON_PAINT_CM * size as f64 / 1000.0);
             let off_car = !(x > car.x0 && x < car.x1 && y > car.y0 && y < car.y1);
             if on_paint && off_car {
                 index_of.push(Some(marks.len()));
@@ -535,7 +550,7 @@ mod tests {
             let layout = generate(&mut rng, 1000, &car);
             for mark in &layout.marks {
                 let [x, y] = mark.position;
-                assert!(layout.labels.labelled[y as usize * 1000 + x as usize], "seed {seed}: {mark:?} off the paint");
+                assert!(layout.labels.near(mark.position, MARK_ON_PAINT_CM), "seed {seed}: {mark:?} off the paint");
                 assert!(!(x > car.x0 && x < car.x1 && y > car.y0 && y < car.y1));
                 assert!((length(mark.direction) - 1.0).abs() < 1e-9);
                 t_shaped += usize::from(mark.t_shaped);
@@ -550,6 +565,16 @@ mod tests {
             (marks, slots) = (marks + layout.marks.len(), slots + layout.slots.len());
         }
         assert!(marks > 40 && slots > 20 && t_shaped > 10, "{marks} marks ({t_shaped} T), {slots} slots");
+    }
+
+    #[test]
+    fn a_point_is_near_paint_within_the_radius_only() {
+        let mut labels = LabelMask::new(20, 10);
+        labels.draw(&[[5.0, 2.0], [9.0, 2.0], [9.0, 6.0], [5.0, 6.0]]);
+        assert!(labels.near([7.0, 4.0], 0.0), "on it");
+        assert!(labels.near([11.5, 4.0], 3.0) && !labels.near([11.5, 4.0], 2.0), "its right edge is pixel 8");
+        assert!(labels.near([7.0, -2.0], 4.0) && !labels.near([7.0, -3.5], 4.0), "a point above the image");
+        assert!(!labels.near([40.0, 40.0], 5.0), "far off the image");
     }
 
     /// A dashed lane is one label polygon holding all its painted dashes.
