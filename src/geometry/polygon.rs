@@ -63,6 +63,25 @@ pub fn nearest_on_segment(a: Point, b: Point, p: Point) -> Point {
     [a[0] + t * d[0], a[1] + t * d[1]]
 }
 
+/// Whether segment `a`–`b` passes through the box `[x0, y0, x1, y1]` (edges included):
+/// the segment clipped against each side in turn (Liang–Barsky) keeps a part.
+pub fn segment_crosses_box(a: Point, b: Point, [x0, y0, x1, y1]: [f64; 4]) -> bool {
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let (mut enter, mut leave) = (0.0f64, 1.0f64);
+    // Per side: the segment's run towards the outside, and how far inside `a` starts.
+    for (towards_outside, inside) in [(-d[0], a[0] - x0), (d[0], x1 - a[0]), (-d[1], a[1] - y0), (d[1], y1 - a[1])] {
+        if towards_outside == 0.0 {
+            if inside < 0.0 {
+                return false;
+            }
+        } else {
+            let t = inside / towards_outside;
+            if towards_outside < 0.0 { enter = enter.max(t) } else { leave = leave.min(t) }
+        }
+    }
+    enter <= leave
+}
+
 /// Where a point dropped at `p` should go so that neighbouring markings share
 /// corners and edges: the nearest vertex of `polygons` within `radius`, else the
 /// nearest point on one of their edges within `radius`, else `None`.
@@ -98,6 +117,18 @@ pub fn triangulate(points: &[Point]) -> Vec<[u32; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn segments_cross_a_box_when_a_part_of_them_lies_in_it() {
+        let unit_box = [0.0, 0.0, 10.0, 10.0];
+        assert!(segment_crosses_box([-5.0, 5.0], [15.0, 5.0], unit_box), "straight through");
+        assert!(segment_crosses_box([2.0, 2.0], [3.0, 3.0], unit_box), "wholly inside");
+        assert!(segment_crosses_box([-5.0, 5.0], [0.0, 5.0], unit_box), "touching an edge");
+        assert!(segment_crosses_box([-1.0, 8.0], [8.0, -1.0], unit_box), "across a corner");
+        assert!(!segment_crosses_box([-1.0, 12.0], [12.0, 11.0], unit_box), "passing above");
+        assert!(!segment_crosses_box([11.0, -5.0], [11.0, 15.0], unit_box), "beside, parallel to a side");
+        assert!(!segment_crosses_box([-3.0, 1.0], [1.0, -3.0], unit_box), "short of a corner");
+    }
 
     const L_SHAPE: [Point; 6] = [[0.0, 0.0], [2.0, 0.0], [2.0, 6.0], [6.0, 6.0], [6.0, 8.0], [0.0, 8.0]];
 

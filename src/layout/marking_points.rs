@@ -220,7 +220,7 @@ pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Poin
             (!marked_far).then_some((i, end, direction))
         })
         .filter(|&(i, end, _)| {
-            let touches_another = segments.iter().enumerate().any(|(j, other)| j != i && distance_to_segment(end, other) <= options.max_gap);
+            let touches_another = segments.iter().enumerate().any(|(j, other)| j != i && other.distance_to(end) <= options.max_gap);
             let near_found = found.iter().any(|p| norm(sub(p.position, end)) < options.merge);
             in_from_border(end) && !touches_another && !near_found
         })
@@ -241,12 +241,6 @@ pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Poin
         .collect()
 }
 
-/// The distance from `p` to the nearest point of `segment`.
-pub fn distance_to_segment(p: Point, segment: &Segment) -> f64 {
-    let (offset, along) = segment.offset_and_position(p);
-    let beyond = (-along).max(along - segment.length()).max(0.0);
-    offset.hypot(beyond)
-}
 
 /// The marking point where `separator` ends on `entrance`'s line, if it does, and for an
 /// L the direction of its entrance arm.

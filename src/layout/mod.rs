@@ -18,7 +18,7 @@ pub mod slots;
 
 use crate::classes::ClassTable;
 use crate::geometry::lane_band::lane_band;
-use crate::geometry::polygon::Point;
+use crate::geometry::polygon::{Point, segment_crosses_box};
 use crate::geometry::raster::rasterize;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
@@ -76,6 +76,9 @@ pub struct LayoutOptions {
     pub parallel_entrance_cm: (f64, f64),
     /// Depths when no back line is seen (cm): perpendicular and slanted, parallel.
     pub default_depth_cm: (f64, f64),
+    /// The ego car at the image centre, narrower and shorter than any car (cm, across and
+    /// along): an entrance through it joins marks on both sides of the driving lane.
+    pub ego_car_cm: (f64, f64),
     pub slot_sources: SlotSources,
 }
 
@@ -106,6 +109,7 @@ impl Default for LayoutOptions {
             perpendicular_entrance_cm: (200.0, 350.0),
             parallel_entrance_cm: (480.0, 750.0),
             default_depth_cm: (500.0, 250.0),
+            ego_car_cm: (150.0, 350.0),
             slot_sources: SlotSources::Both,
         }
     }
@@ -192,6 +196,12 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
                 SlotSources::Lines => between_separators,
                 SlotSources::Points => from_points.collect(),
             };
+            let (half_across, half_along) = (px(options.ego_car_cm.0) / 2.0, px(options.ego_car_cm.1) / 2.0);
+            let car = [centre[0] - half_across, centre[1] - half_along, centre[0] + half_across, centre[1] + half_along];
+            layout.slots.retain(|slot| {
+                let [a, b] = slot.entrance();
+                !segment_crosses_box(a, b, car)
+            });
         } else {
             let join = if class.name.contains("dashed") { options.dashed_join_cm } else { options.solid_join_cm };
             let lane_options = LaneOptions { max_join: px(join), max_turn_deg: LANE_TURN_DEG };
@@ -212,15 +222,17 @@ fn merge_slots(mut slots: Vec<slots::Slot>, between_separators: Vec<slots::Slot>
             [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0]
         };
         let entrance = |slot: &slots::Slot| Segment { a: slot.corners[0], b: slot.corners[1] };
-        // Its separators hold both of a point slot's entrance ends: one slot, whichever
-        // end of the separators each finder took for the entrance.
+        // The lines of its separators run through a point slot's two entrance ends, one
+        // each: one slot, whichever end of the separators each finder took for the entrance.
         let [a, b, c, d] = other.corners;
         let sides = [Segment { a, b: d }, Segment { a: b, b: c }];
-        let on_a_side = |p: Point| sides.iter().any(|side| marking_points::distance_to_segment(p, side) <= same_slot_px);
+        let on_side = |p: Point, side: &Segment| side.offset_and_position(p).0.abs() <= same_slot_px;
         let same = slots.iter_mut().find(|slot| {
             let (m, n) = (midpoint(slot), midpoint(&other));
             let same_entrance = (m[0] - n[0]).hypot(m[1] - n[1]) <= same_slot_px && entrance(slot).angle_to(&entrance(&other)) < SAME_SLOT_DEG;
-            let same_separators = slot.entrance_points.is_some() && slot.entrance().iter().all(|&p| on_a_side(p));
+            let [p, q] = slot.entrance();
+            let on_both_sides = (on_side(p, &sides[0]) && on_side(q, &sides[1])) || (on_side(p, &sides[1]) && on_side(q, &sides[0]));
+            let same_separators = slot.entrance_points.is_some() && on_both_sides && sides.iter().all(|side| side.angle_to(&entrance(slot)) >= MIN_SLOT_ANGLE_DEG);
             same_entrance || same_separators
         });
         match same {
@@ -571,11 +583,11 @@ mod tests {
         let slot = classes.index_of("parking_slot").unwrap();
         let dashed = classes.index_of("white_dashed").unwrap();
         let mut regions: Vec<(Vec<Point>, u8)> = Vec::new();
-        // Four T-topped separators 250 px apart in the lower half, 450 px deep.
+        // Four T-topped separators 250 px apart below the car, 300 px deep.
         for k in 0..4 {
             let x = 120.0 + 250.0 * k as f64;
-            regions.push((band([x, 540.0], [x, 990.0], 14.0), slot));
-            regions.push((band([x - 50.0, 540.0], [x + 50.0, 540.0], 14.0), slot));
+            regions.push((band([x, 690.0], [x, 990.0], 14.0), slot));
+            regions.push((band([x - 50.0, 690.0], [x + 50.0, 690.0], 14.0), slot));
         }
         // A dashed lane across the top: 100 px dashes, 80 px gaps (labelled as dashes only here).
         for k in 0..5 {
@@ -590,8 +602,8 @@ mod tests {
         assert_eq!(layout.slots.len(), 3, "{:?}", layout.slots);
         for slot in &layout.slots {
             assert!((slot.width() - 250.0).abs() < 4.0, "{slot:?}");
-            assert!((slot.depth() - 450.0).abs() < 15.0, "{slot:?}");
-            assert!(slot.entrance().iter().all(|p| (p[1] - 540.0).abs() < 10.0), "the entrance faces the car: {slot:?}");
+            assert!((slot.depth() - 300.0).abs() < 15.0, "{slot:?}");
+            assert!(slot.entrance().iter().all(|p| (p[1] - 690.0).abs() < 10.0), "the entrance faces the car: {slot:?}");
         }
         assert_eq!(layout.lanes.len(), 1, "{:?}", layout.lanes);
         let lane = &layout.lanes[0];
@@ -603,7 +615,7 @@ mod tests {
         // The car frame: x right, y forward (up), from the image centre.
         assert_eq!(layout.to_car_frame([500.0, 500.0]), [0.0, 0.0]);
         assert_eq!(layout.to_car_frame([600.0, 300.0]), [100.0, 200.0]);
-        assert!(file.slots.iter().all(|s| s.entrance_cm.iter().all(|p| (p[1] + 40.0).abs() < 10.0)), "{:?}", file.slots);
+        assert!(file.slots.iter().all(|s| s.entrance_cm.iter().all(|p| (p[1] + 190.0).abs() < 10.0)), "{:?}", file.slots);
         let text = serde_json::to_string(&file).unwrap();
         assert_eq!(serde_json::from_str::<LayoutFile>(&text).unwrap(), file);
 
@@ -614,7 +626,7 @@ mod tests {
         assert_eq!(drawing.get_pixel(middle[0] as u32, middle[1] as u32)[0], slot);
         let lane_point = lane.points[1];
         assert_eq!(drawing.get_pixel(lane_point[0] as u32, lane_point[1] as u32)[0], dashed);
-        assert_eq!(drawing.get_pixel(500, 700)[0], 0, "inside a slot is empty");
+        assert_eq!(drawing.get_pixel(500, 850)[0], 0, "inside a slot is empty");
     }
 
     #[test]
@@ -649,5 +661,21 @@ mod tests {
         assert_eq!(ts.len(), 3, "{:?}", layout.marking_points);
         assert!(ts.iter().zip([200.0, 450.0, 700.0]).all(|(x, want)| (x - want).abs() < 3.0), "{ts:?}");
         assert_eq!(layout.slots.iter().filter(|s| s.entrance_points.is_some()).count(), 2, "{:?}", layout.slots);
+    }
+
+    #[test]
+    fn an_entrance_across_the_ego_car_is_no_slot() {
+        // Two T marks 240 px apart on either side of the car's centre, separators down: the
+        // entrance between them runs through the car. The same marks 400 px lower open a slot.
+        let classes = ClassTable::default();
+        let slot = classes.index_of(PARKING_SLOT_CLASS).unwrap();
+        let marks = |y: f64| [380.0, 620.0].into_iter().flat_map(move |x| [band([x - 50.0, y], [x + 50.0, y], 14.0), band([x, y], [x, y + 300.0], 14.0)]);
+        for (y, slots) in [(480.0, 0), (880.0, 1)] {
+            let regions: Vec<Vec<Point>> = marks(y).collect();
+            let mask = rasterize(1000, 1200, regions.iter().map(|p| (p.as_slice(), slot)));
+            let layout = extract_layout(&mask, &classes, 1.0, &LayoutOptions::default());
+            assert_eq!(layout.marking_points.len(), 2, "{:?}", layout.marking_points);
+            assert_eq!(layout.slots.len(), slots, "marks at y {y}: {:?}", layout.slots);
+        }
     }
 }

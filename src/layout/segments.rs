@@ -2,7 +2,7 @@
 //! (paper §IV.C step 2), each line is cut where the skeleton leaves it, and similar
 //! segments are merged (step 3: "partition and merge similar lines").
 
-use crate::geometry::polygon::{Point, principal_axis};
+use crate::geometry::polygon::{Point, distance_sq, nearest_on_segment, principal_axis};
 use crate::geometry::vector::line_angle_deg;
 use image::GrayImage;
 use imageproc::hough::{LineDetectionOptions, PolarLine, detect_lines};
@@ -40,6 +40,11 @@ impl Segment {
         let d = self.direction();
         let (dx, dy) = (p[0] - self.a[0], p[1] - self.a[1]);
         (dx * -d[1] + dy * d[0], dx * d[0] + dy * d[1])
+    }
+
+    /// The distance from `p` to the nearest point of the segment.
+    pub fn distance_to(&self, p: Point) -> f64 {
+        distance_sq(p, nearest_on_segment(self.a, self.b, p)).sqrt()
     }
 
     /// The angle between the two segments' lines, 0..=90 degrees.
