@@ -194,6 +194,11 @@ fn bad_model_inputs_get_clear_errors() {
     let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]).args(["--pre-output-weight=-1"]));
     assert!(err.contains("--pre-output-weight"), "{err}");
 
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]).args(["--repeat", "elsewhere=2"]));
+    assert!(err.contains("--repeat elsewhere") && err.contains("not one of the --data folders"), "{err}");
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]).arg("--repeat").arg(format!("{}=0", data.display())));
+    assert!(err.contains("N must be a whole number >= 1"), "{err}");
+
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();
     let err = stderr_of(psvmark().args(["train", "--data", arg(&empty), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]));
@@ -212,7 +217,13 @@ fn models_run_each_dataset_at_its_ground_scale() {
     let run = dir.path().join("run");
     let out = psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run)]).args(["--epochs", "1", "--batch", "2", "--crop", "64", "--max-steps", "1"]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("at 10.417 cm per pixel"), "96 px views of 10 m: {}", String::from_utf8_lossy(&out.stdout));
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(stdout.contains("at 10.417 cm per pixel"), "96 px views of 10 m: {stdout}");
+    // --repeat lists a dataset's train images that many times an epoch.
+    let images = |stdout: &str| stdout.split_whitespace().skip_while(|w| *w != "training").nth(1).and_then(|n| n.parse::<usize>().ok()).unwrap();
+    let repeated = psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("repeated"))]).arg("--repeat").arg(format!("{}=3", data.display())).args(["--epochs", "1", "--batch", "2", "--crop", "64", "--max-steps", "1"]).output().unwrap();
+    assert!(repeated.status.success(), "{}", String::from_utf8_lossy(&repeated.stderr));
+    assert_eq!(images(&String::from_utf8_lossy(&repeated.stdout)), 3 * images(&stdout));
     let model = run.join("last.safetensors");
     let info = psvmark::model::weights::read_checkpoint_info(&model).unwrap();
     assert!((info.config.cm_per_px.unwrap() - 1000.0 / 96.0).abs() < 1e-9);
