@@ -678,4 +678,24 @@ mod tests {
             assert_eq!(layout.slots.len(), slots, "marks at y {y}: {:?}", layout.slots);
         }
     }
+
+    #[test]
+    fn a_slot_both_finders_see_from_opposite_ends_is_reported_once() {
+        // Separators from y 650 to 950 with T bars at their far ends: the separators' pair
+        // finder takes the ends nearer the car for the entrance, the marks give the far ones.
+        let classes = ClassTable::default();
+        let slot = classes.index_of(PARKING_SLOT_CLASS).unwrap();
+        let regions: Vec<Vec<Point>> = [100.0, 350.0, 600.0, 850.0]
+            .into_iter()
+            .flat_map(|x| [band([x, 650.0], [x, 950.0], 14.0), band([x - 50.0, 950.0], [x + 50.0, 950.0], 14.0)])
+            .collect();
+        let mask = rasterize(1000, 1000, regions.iter().map(|p| (p.as_slice(), slot)));
+        let only = |slot_sources| extract_layout(&mask, &classes, 1.0, &LayoutOptions { slot_sources, ..LayoutOptions::default() }).slots;
+        let (lines, points) = (only(SlotSources::Lines), only(SlotSources::Points));
+        assert!(lines.len() >= 2 && lines.iter().all(|s| s.entrance().iter().all(|p| (p[1] - 650.0).abs() < 10.0)), "{lines:?}");
+        assert_eq!(points.len(), 3, "{points:?}");
+        let merged = only(SlotSources::Both);
+        assert_eq!(merged.len(), 3, "{merged:?}");
+        assert!(merged.iter().all(|s| s.entrance_points.is_some() && s.entrance().iter().all(|p| (p[1] - 950.0).abs() < 5.0)), "the marks give the entrance: {merged:?}");
+    }
 }
