@@ -69,3 +69,30 @@ fn eval_scores_both_sets_as_one_each_at_its_ground_scale() {
     let labelled: Vec<u64> = report["confusion"].as_array().unwrap().iter().map(|row| row.as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).sum()).collect();
     assert!(labelled.iter().enumerate().all(|(class, &pixels)| class == 3 || pixels > 0), "{labelled:?}");
 }
+
+/// The real training set (`training/real-ps2`): each label fits its real image, and no
+/// training frame is a validation frame or within 20 frames of one in the same drive (the
+/// ps2.0 stems are `<date>-<drive>-<frame>`): near-duplicates would score the model on
+/// what it trained on.
+#[test]
+fn the_real_training_set_keeps_away_from_the_validation_frames() {
+    let Some(_) = shared_data() else { return };
+    let classes = ClassTable::default();
+    let frame = |stem: &str| {
+        let (drive, number) = stem.rsplit_once('-').unwrap();
+        (drive.to_string(), number.parse::<i64>().unwrap())
+    };
+    let validation: Vec<(String, i64)> = Dataset::open(&set("validation/real-ps2")).unwrap().split_or_default("val").unwrap().iter().map(|s| frame(s)).collect();
+    let training = Dataset::open(&set("training/real-ps2")).unwrap();
+    let train = training.split_or_default("train").unwrap();
+    assert!(train.len() >= 20, "{}", train.len());
+    assert!(training.split_or_default("val").unwrap().is_empty());
+    for stem in &train {
+        let (drive, number) = frame(stem);
+        assert!(validation.iter().all(|(d, n)| *d != drive || (n - number).abs() > 20), "{stem} is within 20 frames of a validation frame");
+        let label_path = training.label_path(stem);
+        let label = LabelFile::load(&label_path, &classes).unwrap();
+        let image = label.confined_image_path(&label_path).unwrap().unwrap_or_else(|| panic!("{}: its image is not found", label_path.display()));
+        assert_eq!(image::image_dimensions(&image).unwrap(), (label.width, label.height));
+    }
+}
