@@ -275,7 +275,7 @@ fn kernels(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
     let input = images_to_tensor(&[resize_for_network(image, &info.config)], &device);
     let shapes = net.convolution_shapes(input.dims());
     // The finest stage's second convolution, the one the pooling follows.
-    let [pooled_channels, pooled_channels_in, _, _] = shapes[1].0;
+    let pooled_shape = shapes[1].0;
     println!("convolution [out, in, kh, kw] at h x w | flex ms | direct ms | flex GMAC/s | direct GMAC/s | direct / flex");
     for ([channels_out, channels_in, kh, kw], [height, width]) in shapes {
         let x = Tensor::<4>::random([1, channels_in, height, width], Distribution::Normal(0.0, 1.0), &device);
@@ -296,7 +296,7 @@ fn kernels(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
     }
     // The encoder's pooling: flex's max_pool2d against the cost of fusing it into the
     // stage's second convolution, at the finest level.
-    let (channels_out, channels_in) = (pooled_channels, pooled_channels_in);
+    let [channels_out, channels_in, _, _] = pooled_shape;
     let [_, _, height, width] = input.dims().map(|side| side.next_multiple_of(psvmark::model::config::SIZE_MULTIPLE));
     let x = Tensor::<4>::random([1, channels_out, height, width], Distribution::Normal(0.0, 1.0), &device);
     let pool = burn::nn::pool::MaxPool2dConfig::new([2, 2]).with_strides([2, 2]).init();

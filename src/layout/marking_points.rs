@@ -202,10 +202,12 @@ pub struct OpenEndOptions {
 
 /// The L-shaped marking points of a row with no entrance line: the free end of each
 /// separator that faces the car (the aisle is on the car's side), when a neighbouring
-/// separator a slot's width away ends the same way and no mark holds its other end. `found` are the junction points
-/// already known; an end near one of them is not free. The image is `size` pixels.
+/// separator a slot's width away ends the same way and no mark holds its other end.
+/// `found` are the junction points already known; an end near one of them is not free.
+/// The image is `size` pixels.
 pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Point, size: (u32, u32), options: &OpenEndOptions) -> Vec<MarkingPoint> {
     let in_from_border = |p: Point| p[0] >= options.border && p[1] >= options.border && p[0] <= size.0 as f64 - options.border && p[1] <= size.1 as f64 - options.border;
+    let near_found = |q: Point| found.iter().any(|p| norm(sub(p.position, q)) < options.merge);
     // Each separator's end nearer the car, with the direction from it along the separator.
     let ends: Vec<(usize, Point, Point)> = segments
         .iter()
@@ -216,13 +218,11 @@ pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Poin
             let (end, far, direction) = if a <= b { (s.a, s.b, s.direction()) } else { (s.b, s.a, [-s.direction()[0], -s.direction()[1]]) };
             // A line with a mark at its far end is that mark's separator or an L's stem:
             // its near end is a back end, not an entrance.
-            let marked_far = found.iter().any(|p| norm(sub(p.position, far)) < options.merge);
-            (!marked_far).then_some((i, end, direction))
+            (!near_found(far)).then_some((i, end, direction))
         })
         .filter(|&(i, end, _)| {
             let touches_another = segments.iter().enumerate().any(|(j, other)| j != i && other.distance_to(end) <= options.max_gap);
-            let near_found = found.iter().any(|p| norm(sub(p.position, end)) < options.merge);
-            in_from_border(end) && !touches_another && !near_found
+            in_from_border(end) && !touches_another && !near_found(end)
         })
         .collect();
     let cos_parallel = options.parallel_deg.to_radians().cos();
@@ -240,7 +240,6 @@ pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Poin
         .map(|&(_, position, direction)| MarkingPoint { position, direction, shape: PointShape::L })
         .collect()
 }
-
 
 /// The marking point where `separator` ends on `entrance`'s line, if it does, and for an
 /// L the direction of its entrance arm.

@@ -184,8 +184,6 @@ fn on_host<const M: usize, const N: usize>(
     })
 }
 
-
-
 /// "the first down-sampling part for feature extraction" (Fig. 5): one of five stages.
 #[derive(Module, Debug)]
 pub struct EncoderStage {
