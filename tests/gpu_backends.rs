@@ -13,7 +13,7 @@ use psvmark::assets::{default_model_path, samples_dir};
 use psvmark::dataset::{Dataset, MaskFolder};
 use psvmark::formats::image_file::read_rgb;
 use psvmark::model::backend::{Backend, check_long_reductions};
-use psvmark::model::infer::{Predictor, images_to_tensor, resize_for_network};
+use psvmark::model::infer::{Predictor, images_to_tensor, prepare_for_network};
 use psvmark::model::loss::{Cost, LossKind, label_targets};
 use psvmark::model::train::train_step;
 use psvmark::model::weights::load_checkpoint;
@@ -46,7 +46,7 @@ fn assert_training_steps_agree(side: u32) {
     // The second loss shows the first update.
     let losses = |device: Device| -> Vec<f64> {
         let (mut model, info) = load_checkpoint(&default_model_path(), &device).unwrap();
-        let input = resize_for_network(&image, &info.config);
+        let input = prepare_for_network(&image, &info.config);
         let mut optimizer = AdamConfig::new().init();
         let mut losses = Vec::new();
         let inputs = [input.clone(), image::imageops::flip_vertical(&input)];

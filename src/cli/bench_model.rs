@@ -16,7 +16,7 @@ use image::{GrayImage, RgbImage};
 use psvmark::dataset::Dataset;
 use psvmark::formats::image_file::read_rgb;
 use psvmark::model::backend::Backend;
-use psvmark::model::infer::{FlipAveraging, Optimisations, Predictor, images_to_tensor, resize_for_network};
+use psvmark::model::infer::{FlipAveraging, Optimisations, Predictor, images_to_tensor, prepare_for_network};
 use psvmark::model::loss::{Cost, label_targets};
 use psvmark::model::network::SegmentationNet;
 use psvmark::assets::default_model_path;
@@ -141,7 +141,7 @@ fn train_step_ms(
     let mut optimizer = AdamConfig::new().init();
     let crop_image = image::imageops::crop_imm(image, 0, 0, crop, crop).to_image();
     let crop_mask = image::imageops::crop_imm(mask, 0, 0, crop, crop).to_image();
-    let inputs: Vec<RgbImage> = vec![resize_for_network(&crop_image, config); batch];
+    let inputs: Vec<RgbImage> = vec![prepare_for_network(&crop_image, config); batch];
     let size = inputs[0].dimensions();
     let labels = vec![crop_mask; batch];
     median_ms(runs, || {
@@ -158,7 +158,7 @@ fn train_step_ms(
 fn compare_with_torch(args: &BenchModelArgs, model: &Path, image_path: &Path) -> anyhow::Result<bool> {
     let image = &read_rgb(image_path)?;
     let (predictor, info) = Predictor::from_checkpoint(model, Backend::Flex.device())?;
-    let input = images_to_tensor(&[resize_for_network(image, &info.config)], predictor.device());
+    let input = images_to_tensor(&[prepare_for_network(image, &info.config)], predictor.device());
     let logits = predictor.network_logits(input.clone(), &mut |_| {});
     let temp = tempfile::tempdir()?;
     let folder = args.dump_tensors.clone().unwrap_or_else(|| temp.path().to_path_buf());
@@ -272,7 +272,7 @@ fn kernels(model: &Path, image: &RgbImage, runs: usize) -> anyhow::Result<()> {
     use psvmark::model::kernels::{conv::DirectConv, host_values};
     let device = Backend::Flex.device();
     let (net, info) = load_checkpoint(model, &device)?;
-    let input = images_to_tensor(&[resize_for_network(image, &info.config)], &device);
+    let input = images_to_tensor(&[prepare_for_network(image, &info.config)], &device);
     let shapes = net.convolution_shapes(input.dims());
     // The finest stage's second convolution, the one the pooling follows.
     let pooled_shape = shapes[1].0;

@@ -219,14 +219,14 @@ mod tests {
         assert!(!reopen(FlipAveraging::AllFlips).is_fresh("a"));
         let at_scale = |cm_per_px| PredictionCache::open(dir.path(), "m", &model, RunSettings { flips: FlipAveraging::Mirror, cm_per_px }).unwrap();
         assert!(!at_scale(1.6667).is_fresh("a"), "another ground scale: stale");
-        assert_eq!(RunSettings { flips: FlipAveraging::Mirror, cm_per_px: 1000.0 / 600.0 }.cache_key(), "mirror 1.6667cm");
+        assert_eq!(RunSettings { flips: FlipAveraging::Mirror, cm_per_px: 1000.0 / 600.0 }.cache_key(), "mirror 1.6667cm levelled");
         // The stamp names the flips by their fixed key, not by the text the app shows, so
         // existing caches survive a reworded menu; the keys are pinned here for that reason.
         let keys = FlipAveraging::ALL.map(FlipAveraging::cache_key);
         assert_eq!(keys, ["off", "mirror", "all-flips"]);
         assert_eq!(keys.map(|key| format!("\"{key}\"")), FlipAveraging::ALL.map(|flips| serde_json::to_string(&flips).unwrap()), "one name per choice, as in the settings");
         let stamps: Stamps = serde_json::from_str(&std::fs::read_to_string(cache.dir.join(STAMP_FILE)).unwrap()).unwrap();
-        assert!(stamps.masks["a"].ends_with(" mirror"), "{:?}", stamps.masks["a"]);
+        assert!(stamps.masks["a"].ends_with(" mirror levelled"), "{:?}", stamps.masks["a"]);
         std::fs::write(&model, b"weights v2").unwrap();
         let changed = reopen(FlipAveraging::Mirror);
         assert!(!changed.is_fresh("a"));

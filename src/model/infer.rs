@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use super::{
     config::ModelConfig,
     kernels::{host_values, upsample::bilinear_taps},
+    levels,
     network::{Outputs, SegmentationNet, StageDone},
     uncertainty::uncertainty,
     weights::{CheckpointInfo, load_checkpoint},
@@ -26,13 +27,14 @@ use super::{
 const PIXEL_MEAN: f32 = 0.5;
 const PIXEL_STD: f32 = 0.25;
 
-/// Resizes an image to the network input size of `config` (no copy when the scale is 1).
-pub fn resize_for_network(image: &RgbImage, config: &ModelConfig) -> RgbImage {
+/// Resizes an image to the network input size of `config` and levels it when it is
+/// under-exposed ([`levels::level_under_exposed`]): what the network sees, in training
+/// and in inference alike.
+pub fn prepare_for_network(image: &RgbImage, config: &ModelConfig) -> RgbImage {
     let (width, height) = config.scaled_size(image.width(), image.height());
-    if (width, height) == image.dimensions() {
-        return image.clone();
-    }
-    image::imageops::resize(image, width, height, FilterType::Triangle)
+    let mut prepared = if (width, height) == image.dimensions() { image.clone() } else { image::imageops::resize(image, width, height, FilterType::Triangle) };
+    levels::level_under_exposed(&mut prepared);
+    prepared
 }
 
 /// Stacks same-size images into a normalised `[batch, 3, h, w]` tensor. The batch must be
@@ -174,20 +176,21 @@ pub struct RunSettings {
     pub cm_per_px: f64,
 }
 
+/// Marks predictions made since under-exposed images are levelled, so that those cached
+/// before are made again.
+const LEVELLED: &str = "levelled";
+
 impl RunSettings {
     /// PSV images (1 cm per pixel) with these flips.
     pub fn psv(flips: FlipAveraging) -> Self {
         Self { flips, cm_per_px: crate::ground_scale::PSV_CM_PER_PX }
     }
 
-    /// Its key in prediction-cache stamps: the flips' key, and the scale unless it is the
-    /// PSV one (so the predictions cached before scales existed stay fresh).
+    /// Its key in prediction-cache stamps: the flips' key, the scale unless it is the PSV
+    /// one, and that the input is levelled.
     pub fn cache_key(&self) -> String {
-        if self.cm_per_px == crate::ground_scale::PSV_CM_PER_PX {
-            self.flips.cache_key().to_string()
-        } else {
-            format!("{} {:.4}cm", self.flips.cache_key(), self.cm_per_px)
-        }
+        let flips = self.flips.cache_key();
+        if self.cm_per_px == crate::ground_scale::PSV_CM_PER_PX { format!("{flips} {LEVELLED}") } else { format!("{flips} {:.4}cm {LEVELLED}", self.cm_per_px) }
     }
 
     /// `predictor` set to run this way: these flips, and the input scale that shows it
@@ -344,7 +347,7 @@ impl Predictor {
             width > 0 && height > 0,
             "cannot segment an empty {width}x{height} image"
         );
-        let resized = resize_for_network(image, &self.config);
+        let resized = prepare_for_network(image, &self.config);
         stage_done("resize input");
         let input = images_to_tensor(&[resized], &self.device);
         stage_done("to tensor");

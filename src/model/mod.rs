@@ -11,6 +11,7 @@ pub mod data;
 pub mod finetune;
 pub mod infer;
 pub mod labeling_loop;
+pub mod levels;
 pub mod loss;
 pub mod network;
 pub mod precision;

@@ -34,7 +34,7 @@ use super::{
     augment::{AugmentOptions, augment},
     backend::Backend,
     config::ModelConfig,
-    infer::{Predictor, images_to_tensor, resize_for_network},
+    infer::{Predictor, images_to_tensor, prepare_for_network},
     loss::{Cost, label_targets, total_loss},
     network::SegmentationNet,
     weights::{CheckpointInfo, save_checkpoint},
@@ -403,7 +403,7 @@ fn load_batch(
                 &options.augment,
                 &mut rng,
             );
-            Ok((resize_for_network(&image, config), label))
+            Ok((prepare_for_network(&image, config), label))
         })
         .collect::<anyhow::Result<_>>()?;
     let size = samples[0].0.dimensions();
