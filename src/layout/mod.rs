@@ -116,10 +116,10 @@ impl Default for LayoutOptions {
 }
 
 /// Skeleton pixels this close to a Hough line belong to it (px, the skeleton's own precision).
-const LINE_TOLERANCE_PX: f64 = 2.5;
+pub(crate) const LINE_TOLERANCE_PX: f64 = 2.5;
 /// Lines closer in direction than this are merged; slot separators closer than
 /// `SLOT_PARALLEL_DEG` are parallel; lanes turn less than `LANE_TURN_DEG` between pieces.
-const MERGE_ANGLE_DEG: f64 = 5.0;
+pub(crate) const MERGE_ANGLE_DEG: f64 = 5.0;
 const SLOT_PARALLEL_DEG: f64 = 8.0;
 const LANE_TURN_DEG: f64 = 20.0;
 /// Separators meet entrance lines at least this steeply (slanted slots lean to ~30°).
@@ -253,10 +253,11 @@ fn merge_slots(mut slots: Vec<slots::Slot>, between_separators: Vec<slots::Slot>
     slots
 }
 
-/// The segments along the skeleton of `class`'s areas. The work is done on the class's
-/// bounding box only: most classes cover a small part of a PSV image, or none of it
+/// The segments along the skeleton of `class`'s areas, at their painted length; connected
+/// areas under `min_area` pixels are left out. The work is done on the class's bounding
+/// box only: most classes cover a small part of a PSV image, or none of it
 /// (`psvmark bench`: 25 ms per 1000 x 1000 mask instead of 95 ms with whole-image passes).
-fn class_segments(mask: &GrayImage, class: u8, min_area: usize, options: &SegmentOptions) -> Vec<Segment> {
+pub fn class_segments(mask: &GrayImage, class: u8, min_area: usize, options: &SegmentOptions) -> Vec<Segment> {
     let Some((x0, y0, x1, y1)) = bounding_box(mask, class) else { return Vec::new() };
     // A pixel of margin, so the skeleton never touches the crop's border.
     let (x0, y0, x1, y1) = (x0.saturating_sub(1), y0.saturating_sub(1), (x1 + 2).min(mask.width()), (y1 + 2).min(mask.height()));

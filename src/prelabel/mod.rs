@@ -6,9 +6,12 @@ use crate::classes::ClassTable;
 use crate::formats::label_file::{LabelFile, Point, Region};
 use crate::geometry::lane_band::lane_band;
 use crate::geometry::polygon::principal_axis;
+use crate::layout::PARKING_SLOT_CLASS;
 use crate::geometry::polygonize::{MaskPolygon, PolygonizeOptions, polygonize, simplify_closed};
 use crate::geometry::raster::Rasterizer;
 use image::GrayImage;
+
+mod strokes;
 
 #[derive(Debug, Clone, Copy)]
 pub struct PrelabelOptions {
@@ -23,6 +26,12 @@ pub struct PrelabelOptions {
     /// dropped (fragments that would cost a delete each), unless they reach the image's
     /// edge, where a marking cut off by the border may be small yet real.
     pub min_region_px: u64,
+    /// Whether a connected area of slot markings becomes one region per painted stroke.
+    pub split_strokes: bool,
+    /// Slot-marking bars are at least this long (px)…
+    pub min_bar_px: f64,
+    /// …and a bar's centre line breaks for at most this long (px).
+    pub max_bar_gap_px: f64,
 }
 
 /// Pixels darker than this in every channel may be the ego car (SPEC §2: black).
@@ -66,6 +75,9 @@ impl Default for PrelabelOptions {
             max_offset_px: 12.0,
             max_gap_px: 450.0,
             min_region_px: MIN_REGION_PX,
+            split_strokes: true,
+            min_bar_px: 24.0,
+            max_bar_gap_px: 45.0,
         }
     }
 }
@@ -74,8 +86,12 @@ impl Default for PrelabelOptions {
 /// each dashed lane joined into one band, but not across the ego car (`ego_car`,
 /// see [`ego_car_mask`]). Classes whose name contains `dashed` are the dashed ones.
 pub fn prelabel_polygons(mask: &GrayImage, ego_car: &GrayImage, classes: &ClassTable, options: &PrelabelOptions) -> Vec<MaskPolygon> {
-    let (dashes, mut polygons): (Vec<MaskPolygon>, Vec<MaskPolygon>) =
+    let (dashes, polygons): (Vec<MaskPolygon>, Vec<MaskPolygon>) =
         polygonize(mask, &options.polygonize).into_iter().partition(|p| classes.name(p.class_index).contains("dashed"));
+    let mut polygons = match classes.index_of(PARKING_SLOT_CLASS) {
+        Some(slot_class) if options.split_strokes => strokes::split_into_strokes(polygons, mask, slot_class, options),
+        _ => polygons,
+    };
     polygons.extend(join_dashes(dashes, ego_car, options));
     polygons.retain(|p| p.area >= options.min_region_px || reaches_image_edge(p, mask.width(), mask.height()));
     polygons
