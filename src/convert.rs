@@ -16,6 +16,8 @@ use crate::formats::ps2::{PS2_EXTENSIONS, Ps2Labels};
 use crate::formats::{labelme, mask_png};
 use crate::layout::LayoutFile;
 use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
+use crate::prelabel::{PrelabelOptions, ego_car_mask, prelabel_polygons};
+use image::GrayImage;
 use std::path::{Path, PathBuf};
 
 /// Opacity of the class colours in overlay exports: markings stay readable underneath.
@@ -89,9 +91,19 @@ fn find_image(stem: &str, dirs: &[PathBuf], except: &Path) -> Option<PathBuf> {
     dirs.iter().filter(|d| d.is_dir()).find_map(|d| files_by_stem(d, &IMAGE_EXTENSIONS).ok()?.remove(stem).filter(|p| p != except))
 }
 
+/// How index masks become regions.
+#[derive(Debug, Clone, Copy)]
+pub enum MaskTracing {
+    /// Every connected area as it is: the regions rasterise back to the same mask.
+    Outlines(PolygonizeOptions),
+    /// By the labeling rule, as pre-labeling makes them ([`prelabel_polygons`]): the dashes
+    /// of a lane one band, slot markings one region per painted stroke.
+    LabelingRule(PrelabelOptions),
+}
+
 /// Reads every label of `dir` in `format`. A label file's image is read only inside its
 /// dataset folder or one of `image_folders`, the folders the user named for images.
-pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polygonize_options: &PolygonizeOptions, image_folders: &[PathBuf]) -> Result<Vec<LabelledImage>> {
+pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, tracing: &MaskTracing, image_folders: &[PathBuf]) -> Result<Vec<LabelledImage>> {
     let mut items = Vec::new();
     match format {
         SourceFormat::Psvmark => {
@@ -122,7 +134,21 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, polyg
                 let image = find_image(stem, &image_dirs, path);
                 let labels = LabelFile::new(String::new(), mask.width(), mask.height());
                 let mut item = LabelledImage { stem: stem.clone(), labels, image, source: path.clone() };
-                for polygon in polygonize(&mask, polygonize_options) {
+                let polygons = match tracing {
+                    MaskTracing::Outlines(options) => polygonize(&mask, options),
+                    MaskTracing::LabelingRule(options) => {
+                        // Lanes are not joined across the ego car; without the image there is none to see.
+                        let ego_car = match &item.image {
+                            Some(image) => {
+                                let image = read_rgb(image)?;
+                                ego_car_mask(image.width(), image.height(), image.pixels().map(|p| p.0))
+                            }
+                            None => GrayImage::new(mask.width(), mask.height()),
+                        };
+                        prelabel_polygons(&mask, &ego_car, classes, options)
+                    }
+                };
+                for polygon in polygons {
                     item.labels.push_region(classes.name(polygon.class_index), polygon.points);
                 }
                 item.labels.image = item.image_name();

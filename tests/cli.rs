@@ -430,6 +430,40 @@ fn masks_to_polygons_and_back_keeps_iou_per_region() {
 }
 
 #[test]
+fn masks_by_the_labeling_rule_give_one_region_per_stroke_and_per_dashed_lane() {
+    let dir = tempfile::tempdir().unwrap();
+    let masks = dir.path().join("masks");
+    std::fs::create_dir(&masks).unwrap();
+    let mut mask = image::GrayImage::new(400, 400);
+    let mut paint = |x: std::ops::Range<u32>, y: std::ops::Range<u32>, class: u8| {
+        for (xx, yy) in x.flat_map(|xx| y.clone().map(move |yy| (xx, yy))) {
+            mask.put_pixel(xx, yy, image::Luma([class]));
+        }
+    };
+    // A row of two T marks' slots: the entrance line and two separators (parking_slot)…
+    paint(20..380, 100..110, 1);
+    paint(95..105, 110..300, 1);
+    paint(295..305, 110..300, 1);
+    // …and a white dashed lane of three dashes.
+    for k in 0..3 {
+        paint(360..370, 150 + 80 * k..200 + 80 * k, 3);
+    }
+    write_mask(&masks.join("scene.png"), &mask).unwrap();
+    let classes = ClassTable::default();
+    let regions = |extra: &[&str]| {
+        let out = dir.path().join(format!("out{}", extra.len()));
+        psvmark().args(["convert", "--from", "masks", "--to", "psvmark", "--in"]).arg(&masks).arg("--out").arg(&out).args(extra).assert().success();
+        let labels = LabelFile::load(&out.join("labels/scene.json"), &classes).unwrap();
+        let count = |class: &str| labels.regions.iter().filter(|r| r.class == class).count();
+        (count("parking_slot"), count("white_dashed"))
+    };
+    assert_eq!(regions(&[]), (1, 3), "outlines: one per connected area");
+    assert_eq!(regions(&["--labeling-rule"]), (3, 1), "the rule: one per stroke, one per lane");
+    let refused = psvmark().args(["convert", "--from", "labelme", "--to", "psvmark", "--labeling-rule", "--in"]).arg(&masks).arg("--out").arg(dir.path().join("x")).output().unwrap();
+    assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("--from masks"));
+}
+
+#[test]
 fn labelme_and_coco_round_trip() {
     let dir = tempfile::tempdir().unwrap();
     let data = synth(dir.path(), 3, 12, 256);

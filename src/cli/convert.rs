@@ -1,8 +1,9 @@
 use clap::{Args, ValueEnum};
 use psvmark::ClassTable;
-use psvmark::convert::{self, LabelledImage, SourceFormat, TargetFormat};
+use psvmark::convert::{self, LabelledImage, MaskTracing, SourceFormat, TargetFormat};
 use psvmark::geometry::polygonize::PolygonizeOptions;
 use psvmark::output_guard::{input_folders, refuse_input_folder};
+use psvmark::prelabel::PrelabelOptions;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -26,6 +27,11 @@ pub struct ConvertArgs {
     /// Drop mask regions smaller than this many pixels
     #[arg(long, default_value_t = 1)]
     min_area: u64,
+    /// Trace masks by the labeling rule, as pre-labeling does: the dashes of a lane one
+    /// band over dashes and gaps, slot markings one region per painted stroke (separator,
+    /// T bar, L). Without it every connected area is one region, exactly the mask's pixels
+    #[arg(long)]
+    labeling_rule: bool,
     /// Also read label files' images from this folder, though it lies outside the dataset
     /// (repeatable); without it an image path leading out of the dataset is refused
     #[arg(long = "allow-images-in", value_name = "DIR")]
@@ -50,11 +56,17 @@ pub fn run(args: ConvertArgs) -> anyhow::Result<ExitCode> {
         return Ok(ExitCode::SUCCESS);
     }
     let classes = ClassTable::for_dataset(&args.input)?;
-    let options = PolygonizeOptions { tolerance: args.tolerance, min_area: args.min_area };
+    anyhow::ensure!(!args.labeling_rule || args.from == SourceFormat::Masks, "--labeling-rule traces masks: use it with --from masks");
+    let polygonize = PolygonizeOptions { tolerance: args.tolerance, min_area: args.min_area };
+    let tracing = if args.labeling_rule {
+        MaskTracing::LabelingRule(PrelabelOptions { polygonize, min_region_px: args.min_area, ..PrelabelOptions::default() })
+    } else {
+        MaskTracing::Outlines(polygonize)
+    };
     for folder in convert::output_folders(args.to, &args.out) {
         refuse_input_folder(&folder, &inputs)?;
     }
-    let items = convert::read_source(args.from, &args.input, &classes, &options, &args.image_folders)?;
+    let items = convert::read_source(args.from, &args.input, &classes, &tracing, &args.image_folders)?;
     let without_image: Vec<&LabelledImage> = items.iter().filter(|item| item.image.is_none()).collect();
     if let Some(first) = without_image.first() {
         eprintln!(

@@ -2,7 +2,7 @@
 //! labeling rule draws them, from a mask where they all touch.
 //!
 //! On perfect masks (the labels' own, 60 scenes of `synth --count 60 --seed 99`) pre-labeling
-//! took 576 clicks of 3097 from scratch with one region per connected area, 370 with strokes.
+//! took 576 clicks of 3097 from scratch with one region per connected area, 367 with strokes.
 
 use super::PrelabelOptions;
 use crate::formats::label_file::Point;
@@ -13,6 +13,7 @@ use crate::geometry::raster::{Rasterizer, covered_pixels};
 use crate::layout::{LINE_TOLERANCE_PX, MERGE_ANGLE_DEG, class_segments};
 use crate::layout::segments::{Segment, SegmentOptions};
 use image::GrayImage;
+use std::collections::HashSet;
 
 /// Slot markings are labelled one band per painted stroke (SPEC §2: the polygon through
 /// a marking's corners): a separator, a T's bar, an L or a U each one region, overlapping
@@ -52,17 +53,17 @@ const MIN_STROKE_COVER: f64 = 0.8;
 
 /// The share of `polygon`'s pixels of `class` that lie in one of `bands`.
 fn covered_share(mask: &GrayImage, class: u8, polygon: &MaskPolygon, bands: &[Vec<Point>]) -> f64 {
-    let mut in_bands = GrayImage::new(mask.width(), mask.height());
     let mut rasterizer = Rasterizer::new(mask.width(), mask.height());
+    let mut in_bands = HashSet::new();
     for band in bands {
-        rasterizer.fill(&mut in_bands, band, 1);
+        rasterizer.for_each_span(band, |y, x0, x1| in_bands.extend((x0..x1).map(|x| (x, y))));
     }
     let (mut total, mut covered) = (0u64, 0u64);
     rasterizer.for_each_span(&polygon.points, |y, x0, x1| {
         for x in x0..x1 {
             if mask.get_pixel(x, y)[0] == class {
                 total += 1;
-                covered += u64::from(in_bands.get_pixel(x, y)[0] != 0);
+                covered += u64::from(in_bands.contains(&(x, y)));
             }
         }
     });
@@ -74,7 +75,7 @@ fn covered_share(mask: &GrayImage, class: u8, polygon: &MaskPolygon, bands: &[Ve
 /// short spurs where bars meet, at odd angles; their bands cover paint the real bars
 /// already explain, and ground.
 fn explaining_bars(mask: &GrayImage, class: u8, mut candidates: Vec<Bar>) -> Vec<Bar> {
-    let mut explained = GrayImage::new(mask.width(), mask.height());
+    let mut explained = HashSet::new();
     let mut rasterizer = Rasterizer::new(mask.width(), mask.height());
     let mut chosen = Vec::new();
     loop {
@@ -87,7 +88,7 @@ fn explaining_bars(mask: &GrayImage, class: u8, mut candidates: Vec<Bar>) -> Vec
                     inside += 1;
                     if mask.get_pixel(x, y)[0] == class {
                         paint += 1;
-                        new += u64::from(explained.get_pixel(x, y)[0] == 0);
+                        new += u64::from(!explained.contains(&(x, y)));
                     }
                 }
             });
@@ -99,7 +100,7 @@ fn explaining_bars(mask: &GrayImage, class: u8, mut candidates: Vec<Bar>) -> Vec
         let Some((_, i)) = best else { break };
         let bar = candidates.swap_remove(i);
         if let Some(band) = lane_band(&[bar.segment.a, bar.segment.b], bar.width) {
-            rasterizer.fill(&mut explained, &band, 1);
+            rasterizer.for_each_span(&band, |y, x0, x1| explained.extend((x0..x1).map(|x| (x, y))));
         }
         chosen.push(bar);
     }
