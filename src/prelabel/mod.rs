@@ -86,14 +86,17 @@ impl Default for PrelabelOptions {
 /// each dashed lane joined into one band, but not across the ego car (`ego_car`,
 /// see [`ego_car_mask`]). Classes whose name contains `dashed` are the dashed ones.
 pub fn prelabel_polygons(mask: &GrayImage, ego_car: &GrayImage, classes: &ClassTable, options: &PrelabelOptions) -> Vec<MaskPolygon> {
-    let (dashes, polygons): (Vec<MaskPolygon>, Vec<MaskPolygon>) =
+    let (dashes, mut polygons): (Vec<MaskPolygon>, Vec<MaskPolygon>) =
         polygonize(mask, &options.polygonize).into_iter().partition(|p| classes.name(p.class_index).contains("dashed"));
+    // Small areas are specks, but a small stroke of a large area (a T's bar) is not one:
+    // areas are judged before they are split, dashes after they are joined.
+    let big_enough = |p: &MaskPolygon| p.area >= options.min_region_px || reaches_image_edge(p, mask.width(), mask.height());
+    polygons.retain(big_enough);
     let mut polygons = match classes.index_of(PARKING_SLOT_CLASS) {
         Some(slot_class) if options.split_strokes => strokes::split_into_strokes(polygons, mask, slot_class, options),
         _ => polygons,
     };
-    polygons.extend(join_dashes(dashes, ego_car, options));
-    polygons.retain(|p| p.area >= options.min_region_px || reaches_image_edge(p, mask.width(), mask.height()));
+    polygons.extend(join_dashes(dashes, ego_car, options).into_iter().filter(big_enough));
     polygons
 }
 

@@ -2,7 +2,7 @@
 //! labeling rule draws them, from a mask where they all touch.
 //!
 //! On perfect masks (the labels' own, 60 scenes of `synth --count 60 --seed 99`) pre-labeling
-//! took 576 clicks of 3097 from scratch with one region per connected area, 367 with strokes.
+//! took 576 clicks of 3097 from scratch with one region per connected area, 350 with strokes.
 
 use super::PrelabelOptions;
 use crate::formats::label_file::Point;
@@ -319,6 +319,18 @@ mod tests {
         paint(&mut mask, 20..80, 300..380);
         let found = regions(&mask);
         assert_found(&found, &[quad(50.0, 195.0, 350.0, 205.0), quad(195.0, 50.0, 205.0, 350.0), quad(20.0, 300.0, 80.0, 380.0)], 0.85);
+    }
+
+    #[test]
+    fn a_short_t_bar_of_a_large_area_is_kept_where_a_speck_of_its_size_is_dropped() {
+        let mut mask = GrayImage::new(400, 400);
+        // A separator (2 000 px) and its T bar (10 x 50: 500 px, under the 800 px speck size).
+        paint(&mut mask, 195..205, 100..300);
+        paint(&mut mask, 175..225, 300..310);
+        paint(&mut mask, 300..320, 50..70);
+        let no_car = GrayImage::new(400, 400);
+        let found = prelabel_polygons(&mask, &no_car, &ClassTable::default(), &PrelabelOptions::default());
+        assert_found(&found, &[quad(195.0, 100.0, 205.0, 305.0), quad(175.0, 300.0, 225.0, 310.0)], 0.85);
     }
 
     #[test]
