@@ -16,7 +16,7 @@ use crate::formats::ps2::{PS2_EXTENSIONS, Ps2Labels};
 use crate::formats::{labelme, mask_png};
 use crate::layout::LayoutFile;
 use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
-use crate::prelabel::{PrelabelOptions, ego_car_mask, prelabel_polygons};
+use crate::prelabel::{PrelabelOptions, ego_car_of, prelabel_polygons};
 use image::GrayImage;
 use std::path::{Path, PathBuf};
 
@@ -139,10 +139,7 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, traci
                     MaskTracing::LabelingRule(options) => {
                         // Lanes are not joined across the ego car; without the image there is none to see.
                         let ego_car = match &item.image {
-                            Some(image) => {
-                                let image = read_rgb(image)?;
-                                ego_car_mask(image.width(), image.height(), image.pixels().map(|p| p.0))
-                            }
+                            Some(image) => ego_car_of(&read_rgb(image)?),
                             None => GrayImage::new(mask.width(), mask.height()),
                         };
                         prelabel_polygons(&mask, &ego_car, classes, options)

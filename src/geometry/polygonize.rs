@@ -11,6 +11,7 @@
 //! empty. The result is still one ordinary polygon a labeler can edit.
 
 use super::polygon::{principal_axis, signed_area};
+use super::vector::line_intersection;
 use crate::classes::NUM_CLASSES;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
@@ -321,15 +322,7 @@ impl Line {
     }
 
     fn intersection(&self, other: &Line) -> Option<[f64; 2]> {
-        let [dx, dy] = self.direction;
-        let [ex, ey] = other.direction;
-        let cross = dx * ey - dy * ex;
-        if cross.abs() < 1e-9 {
-            return None;
-        }
-        let (wx, wy) = (other.centre[0] - self.centre[0], other.centre[1] - self.centre[1]);
-        let t = (wx * ey - wy * ex) / cross;
-        Some([self.centre[0] + t * dx, self.centre[1] + t * dy])
+        line_intersection(self.centre, self.direction, other.centre, other.direction)
     }
 }
 

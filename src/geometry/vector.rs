@@ -21,6 +21,16 @@ pub fn add_scaled(a: Point, d: Point, k: f64) -> Point {
     [a[0] + d[0] * k, a[1] + d[1] * k]
 }
 
+/// Where the line through `a` along `da` crosses the one through `b` along `db`; `None`
+/// when they are parallel.
+pub fn line_intersection(a: Point, da: Point, b: Point, db: Point) -> Option<Point> {
+    let denominator = cross(da, db);
+    if denominator.abs() < 1e-9 {
+        return None;
+    }
+    Some(add_scaled(a, da, cross(sub(b, a), db) / denominator))
+}
+
 pub fn norm(a: Point) -> f64 {
     a[0].hypot(a[1])
 }
@@ -50,5 +60,12 @@ mod tests {
         assert_eq!(unit([0.0, 0.0]), [0.0, 0.0]);
         assert!((line_angle_deg([2.0, 0.0], [-1.0, 1.0]) - 45.0).abs() < 1e-9, "lines, not directions");
         assert_eq!(line_angle_deg([0.0, 3.0], [1.0, 0.0]), 90.0);
+    }
+
+    #[test]
+    fn lines_cross_where_both_pass_and_parallel_ones_never() {
+        // The line y = 1 (through x = 5) and the diagonal through the origin, unnormalised.
+        assert_eq!(line_intersection([5.0, 1.0], [-1.0, 0.0], [0.0, 0.0], [2.0, 2.0]), Some([1.0, 1.0]));
+        assert_eq!(line_intersection([0.0, 0.0], [1.0, 1.0], [0.0, 3.0], [2.0, 2.0]), None);
     }
 }

@@ -46,6 +46,11 @@ pub fn ego_car_mask(width: u32, height: u32, pixels: impl Iterator<Item = [u8; 3
     GrayImage::from_raw(width, height, dark).unwrap_or_else(|| GrayImage::new(width, height))
 }
 
+/// [`ego_car_mask`] of an RGB image.
+pub fn ego_car_of(image: &image::RgbImage) -> GrayImage {
+    ego_car_mask(image.width(), image.height(), image.pixels().map(|p| p.0))
+}
+
 /// Whether the straight line from `a` to `b` runs over [`EGO_CAR_RUN_PX`] dark pixels in a row.
 fn crosses_ego_car(ego_car: &GrayImage, a: Point, b: Point) -> bool {
     let steps = (a[0] - b[0]).hypot(a[1] - b[1]).ceil() as usize;
@@ -301,8 +306,7 @@ pub fn click_savings(reference: &LabelFile, machine: &[Region]) -> ClickCount {
 /// [`click_savings`] of pre-labeling `image` with `prediction` (an index mask) the way the
 /// app does, against the finished `labels`.
 pub fn prelabel_clicks(labels: &LabelFile, prediction: &GrayImage, image: &image::RgbImage, classes: &ClassTable) -> ClickCount {
-    let ego_car = ego_car_mask(image.width(), image.height(), image.pixels().map(|p| p.0));
-    let polygons = prelabel_polygons(prediction, &ego_car, classes, &PrelabelOptions::default());
+    let polygons = prelabel_polygons(prediction, &ego_car_of(image), classes, &PrelabelOptions::default());
     let mut machine = LabelFile::new(&labels.image, labels.width, labels.height);
     add_prelabels(&mut machine, &polygons, classes, "model:measure");
     click_savings(labels, &machine.regions)

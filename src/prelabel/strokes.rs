@@ -9,7 +9,8 @@ use crate::formats::label_file::Point;
 use crate::geometry::lane_band::lane_band;
 use crate::geometry::polygon::{contains, distance_sq};
 use crate::geometry::polygonize::{MaskPolygon, simplify_closed};
-use crate::geometry::raster::{Rasterizer, covered_pixels};
+use crate::geometry::vector::{add_scaled, line_intersection};
+use crate::geometry::raster::Rasterizer;
 use crate::layout::{LINE_TOLERANCE_PX, MERGE_ANGLE_DEG, class_segments};
 use crate::layout::segments::{Segment, SegmentOptions};
 use image::GrayImage;
@@ -22,42 +23,55 @@ use std::collections::HashSet;
 pub(super) fn split_into_strokes(polygons: Vec<MaskPolygon>, mask: &GrayImage, slot_class: u8, options: &PrelabelOptions) -> Vec<MaskPolygon> {
     let segment_options = SegmentOptions { min_length: options.min_bar_px, max_gap: options.max_bar_gap_px, tolerance: LINE_TOLERANCE_PX, merge_angle_deg: MERGE_ANGLE_DEG };
     let bars = class_segments(mask, slot_class, options.polygonize.min_area as usize, &segment_options);
+    let mut rasterizer = Rasterizer::new(mask.width(), mask.height());
     let mut split = Vec::with_capacity(polygons.len());
     for polygon in polygons {
-        let inside: Vec<Bar> = if polygon.class_index == slot_class {
-            let candidates = bars.iter().filter(|s| contains(&polygon.points, s.midpoint())).map(|&segment| fit_to_paint(mask, slot_class, segment));
-            explaining_bars(mask, slot_class, candidates.collect())
-        } else {
-            Vec::new()
-        };
+        if polygon.class_index != slot_class {
+            split.push(polygon);
+            continue;
+        }
+        let candidates = bars.iter().filter(|s| contains(&polygon.points, s.midpoint())).map(|&segment| fit_to_paint(mask, slot_class, segment));
+        let inside = explaining_bars(mask, slot_class, candidates.collect(), &mut rasterizer);
         if inside.len() < 2 {
             split.push(polygon);
             continue;
         }
-        let bands: Vec<Vec<Point>> = strokes(&inside).iter().filter_map(|(line, width)| lane_band(line, *width)).collect();
-        if covered_share(mask, slot_class, &polygon, &bands) < MIN_STROKE_COVER {
+        let bands: Vec<(Vec<Point>, Pixels)> = strokes(&inside)
+            .iter()
+            .filter_map(|(line, width)| lane_band(line, *width))
+            .map(|band| {
+                let pixels = pixels_of(&band, &mut rasterizer);
+                (band, pixels)
+            })
+            .collect();
+        if covered_share(mask, slot_class, &polygon, bands.iter().flat_map(|(_, pixels)| pixels), &mut rasterizer) < MIN_STROKE_COVER {
             split.push(polygon);
             continue;
         }
-        for band in bands {
-            let area = covered_pixels(mask.width(), mask.height(), &band);
-            split.push(MaskPolygon { class_index: slot_class, points: simplify_closed(&band, options.polygonize.tolerance), area });
+        for (band, pixels) in bands {
+            split.push(MaskPolygon { class_index: slot_class, points: simplify_closed(&band, options.polygonize.tolerance), area: pixels.len() as u64 });
         }
     }
     split
+}
+
+/// Pixels as (x, y).
+type Pixels = Vec<(u32, u32)>;
+
+/// The pixels whose centres lie in `polygon`.
+fn pixels_of(polygon: &[Point], rasterizer: &mut Rasterizer) -> Pixels {
+    let mut pixels = Vec::new();
+    rasterizer.for_each_span(polygon, |y, x0, x1| pixels.extend((x0..x1).map(|x| (x, y))));
+    pixels
 }
 
 /// The strokes must cover this share of an area's pixels to replace its outline: a
 /// blot that is not made of bars stays as traced.
 const MIN_STROKE_COVER: f64 = 0.8;
 
-/// The share of `polygon`'s pixels of `class` that lie in one of `bands`.
-fn covered_share(mask: &GrayImage, class: u8, polygon: &MaskPolygon, bands: &[Vec<Point>]) -> f64 {
-    let mut rasterizer = Rasterizer::new(mask.width(), mask.height());
-    let mut in_bands = HashSet::new();
-    for band in bands {
-        rasterizer.for_each_span(band, |y, x0, x1| in_bands.extend((x0..x1).map(|x| (x, y))));
-    }
+/// The share of `polygon`'s pixels of `class` that are among `covered_pixels`.
+fn covered_share<'a>(mask: &GrayImage, class: u8, polygon: &MaskPolygon, covered_pixels: impl Iterator<Item = &'a (u32, u32)>, rasterizer: &mut Rasterizer) -> f64 {
+    let in_bands: HashSet<(u32, u32)> = covered_pixels.copied().collect();
     let (mut total, mut covered) = (0u64, 0u64);
     rasterizer.for_each_span(&polygon.points, |y, x0, x1| {
         for x in x0..x1 {
@@ -74,34 +88,31 @@ fn covered_share(mask: &GrayImage, class: u8, polygon: &MaskPolygon, bands: &[Ve
 /// a bar is taken while most of its band is paint not yet explained. Thinning leaves
 /// short spurs where bars meet, at odd angles; their bands cover paint the real bars
 /// already explain, and ground.
-fn explaining_bars(mask: &GrayImage, class: u8, mut candidates: Vec<Bar>) -> Vec<Bar> {
+fn explaining_bars(mask: &GrayImage, class: u8, candidates: Vec<Bar>, rasterizer: &mut Rasterizer) -> Vec<Bar> {
+    // Each candidate with the pixels of its band, and those of them that are paint.
+    let mut candidates: Vec<(Bar, Pixels, Pixels)> = candidates
+        .into_iter()
+        .filter_map(|bar| {
+            let band = pixels_of(&lane_band(&[bar.segment.a, bar.segment.b], bar.width)?, rasterizer);
+            let paint = band.iter().copied().filter(|&(x, y)| mask.get_pixel(x, y)[0] == class).collect();
+            Some((bar, band, paint))
+        })
+        .collect();
     let mut explained = HashSet::new();
-    let mut rasterizer = Rasterizer::new(mask.width(), mask.height());
     let mut chosen = Vec::new();
     loop {
-        let mut best: Option<(u64, usize)> = None;
-        for (i, bar) in candidates.iter().enumerate() {
-            let Some(band) = lane_band(&[bar.segment.a, bar.segment.b], bar.width) else { continue };
-            let (mut inside, mut paint, mut new) = (0u64, 0u64, 0u64);
-            rasterizer.for_each_span(&band, |y, x0, x1| {
-                for x in x0..x1 {
-                    inside += 1;
-                    if mask.get_pixel(x, y)[0] == class {
-                        paint += 1;
-                        new += u64::from(!explained.contains(&(x, y)));
-                    }
-                }
-            });
-            let explains = inside > 0 && paint as f64 >= MIN_BAR_PAINT * inside as f64 && new as f64 >= MIN_BAR_NEW * inside as f64;
+        let mut best: Option<(usize, usize)> = None;
+        for (i, (_, band, paint)) in candidates.iter().enumerate() {
+            let new = paint.iter().filter(|pixel| !explained.contains(*pixel)).count();
+            let inside = band.len() as f64;
+            let explains = !band.is_empty() && paint.len() as f64 >= MIN_BAR_PAINT * inside && new as f64 >= MIN_BAR_NEW * inside;
             if explains && best.is_none_or(|(most, _)| new > most) {
                 best = Some((new, i));
             }
         }
         let Some((_, i)) = best else { break };
-        let bar = candidates.swap_remove(i);
-        if let Some(band) = lane_band(&[bar.segment.a, bar.segment.b], bar.width) {
-            rasterizer.for_each_span(&band, |y, x0, x1| explained.extend((x0..x1).map(|x| (x, y))));
-        }
+        let (bar, band, _) = candidates.swap_remove(i);
+        explained.extend(band);
         chosen.push(bar);
     }
     chosen
@@ -167,7 +178,8 @@ fn strokes(bars: &[Bar]) -> Vec<(Vec<Point>, f64)> {
             let exit = 1 - entry;
             match links[current][exit] {
                 Some((next, next_entry)) if !used[next] => {
-                    line.push(corner(&bars[current].segment, &bars[next].segment).unwrap_or(bars[current].end(exit)));
+                    let (here, there) = (&bars[current].segment, &bars[next].segment);
+                    line.push(line_intersection(here.a, here.direction(), there.a, there.direction()).unwrap_or(bars[current].end(exit)));
                     (current, entry) = (next, next_entry);
                 }
                 _ => {
@@ -187,33 +199,21 @@ const CORNER_MIN_DEG: f64 = 20.0;
 /// …and their ends are at most this many stroke widths apart.
 const CORNER_REACH_WIDTHS: f64 = 1.5;
 
-/// Where the lines through `a` and `b` cross.
-fn corner(a: &Segment, b: &Segment) -> Option<Point> {
-    let (da, db) = (a.direction(), b.direction());
-    let denominator = da[0] * db[1] - da[1] * db[0];
-    if denominator.abs() < 1e-9 {
-        return None;
-    }
-    let t = ((b.a[0] - a.a[0]) * db[1] - (b.a[1] - a.a[1]) * db[0]) / denominator;
-    Some([a.a[0] + t * da[0], a.a[1] + t * da[1]])
-}
-
 /// `bar` fitted to `class`'s paint: centred on it and as wide as it (the medians over
 /// cross-sections every pixel along it), its ends where the paint ends along its axis.
 /// The skeleton a bar comes from is half a pixel off on even widths, and its grown ends
 /// are a few pixels off; on a 10 px line either costs a tenth of the region's IoU.
 fn fit_to_paint(mask: &GrayImage, class: u8, bar: Segment) -> Bar {
     let is_paint = |p: Point| p[0] >= 0.0 && p[1] >= 0.0 && mask.get_pixel_checked(p[0] as u32, p[1] as u32).is_some_and(|v| v[0] == class);
-    let at = |from: Point, direction: Point, distance: f64| [from[0] + direction[0] * distance, from[1] + direction[1] * distance];
     // How far the paint goes on from `from` towards `direction`, up to `limit`.
     let reach = |from: Point, direction: Point, limit: f64| {
-        (1..=(limit / FIT_STEP_PX) as usize).take_while(|&k| is_paint(at(from, direction, k as f64 * FIT_STEP_PX))).count() as f64 * FIT_STEP_PX
+        (1..=(limit / FIT_STEP_PX) as usize).take_while(|&k| is_paint(add_scaled(from, direction, k as f64 * FIT_STEP_PX))).count() as f64 * FIT_STEP_PX
     };
     let d = bar.direction();
     let normal = [-d[1], d[0]];
     let (mut widths, mut offsets) = (Vec::new(), Vec::new());
     for t in 0..bar.length() as usize {
-        let p = at(bar.a, d, t as f64);
+        let p = add_scaled(bar.a, d, t as f64);
         if is_paint(p) {
             let (left, right) = (reach(p, normal, MAX_BAR_WIDTH_PX), reach(p, [-normal[0], -normal[1]], MAX_BAR_WIDTH_PX));
             widths.push(left + right + FIT_STEP_PX);
@@ -225,16 +225,16 @@ fn fit_to_paint(mask: &GrayImage, class: u8, bar: Segment) -> Bar {
         values.get(values.len() / 2).copied()
     };
     let (Some(width), Some(offset)) = (median(&mut widths), median(&mut offsets)) else { return Bar { segment: bar, width: 1.0 } };
-    let (a, b) = (at(bar.a, normal, offset), at(bar.b, normal, offset));
+    let (a, b) = (add_scaled(bar.a, normal, offset), add_scaled(bar.b, normal, offset));
     // Each end moves out while the paint goes on, or in while it has stopped, by at most a width.
     let end = |from: Point, outward: Point| {
         let out = reach(from, outward, width);
         if is_paint(from) {
-            at(from, outward, out + FIT_STEP_PX / 2.0)
+            add_scaled(from, outward, out + FIT_STEP_PX / 2.0)
         } else {
             let inward = [-outward[0], -outward[1]];
-            let gap = (1..=(width / FIT_STEP_PX) as usize).find(|&k| is_paint(at(from, inward, k as f64 * FIT_STEP_PX))).map_or(0.0, |k| k as f64 * FIT_STEP_PX);
-            at(from, inward, (gap - FIT_STEP_PX / 2.0).max(0.0))
+            let gap = (1..=(width / FIT_STEP_PX) as usize).find(|&k| is_paint(add_scaled(from, inward, k as f64 * FIT_STEP_PX))).map_or(0.0, |k| k as f64 * FIT_STEP_PX);
+            add_scaled(from, inward, (gap - FIT_STEP_PX / 2.0).max(0.0))
         }
     };
     Bar { segment: Segment { a: end(a, [-d[0], -d[1]]), b: end(b, d) }, width }
