@@ -118,6 +118,16 @@ fn train_infer_eval_resume_end_to_end() {
     let wide_json: Value = serde_json::from_str(&std::fs::read_to_string(&wide_report).unwrap()).unwrap();
     let miou = |json: &Value| json["summary"]["miou"].as_f64().unwrap();
     assert!((miou(&wide_json) - miou(&json)).abs() < 0.01, "{} vs {}", miou(&wide_json), miou(&json));
+    // so does widening only the coarsest stage (with the VH-stage); a stage that is not one is refused
+    let late = dir.path().join("late.safetensors");
+    let out = psvmark().args(["widen", "--model", arg(&model), "--out", arg(&late), "--stages", "4"]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let late_report = dir.path().join("late.json");
+    psvmark().args(["eval", "--model", arg(&late), "--data", arg(&data), "--out", arg(&late_report)]).assert().success();
+    let late_json: Value = serde_json::from_str(&std::fs::read_to_string(&late_report).unwrap()).unwrap();
+    assert!((miou(&late_json) - miou(&json)).abs() < 0.01, "{} vs {}", miou(&late_json), miou(&json));
+    let err = stderr_of(psvmark().args(["widen", "--model", arg(&model), "--out", arg(&late), "--stages", "2,5"]));
+    assert!(err.contains("5 is not a stage"), "{err}");
 
     // half precision halves the file; eval reads it and scores as the f32 model does
     let half = dir.path().join("half.safetensors");
