@@ -174,6 +174,9 @@ struct RowMarks {
     into: P,
     kind: u8,
     angle_deg: f64,
+    /// How far to each side of a mark its paint lies by design (cm): half a U's gap, the
+    /// mark being the point between its two lines; 0 where a line runs through the mark.
+    paint_reach_cm: f64,
 }
 
 /// Designs a scene around the ego car `car` (image pixels).
@@ -205,20 +208,27 @@ pub fn generate(rng: &mut Rng, size: usize, car: &Rect) -> Layout {
 
 /// A truth mark is on paint when labelled paint lies this close (cm at the PSV scale).
 const MARK_ON_PAINT_CM: f64 = 4.0;
+/// A truth mark's separator must be painted this far into its slot (road-frame cm; stems
+/// are at least 30 cm long): a mark whose separator was dropped (to keep a scene's paint
+/// share down) or lies out of view is no junction a finder could see.
+const SEPARATOR_SEEN_CM: f64 = 20.0;
 
-/// The rows' marking points that lie in view on labelled paint, outside the car, and the
-/// slots whose two marks both do.
+/// The rows' marking points that lie in view on labelled paint, with their separators
+/// painted, outside the car, and the slots whose two marks both do.
 fn truth_marks(rows: &[RowMarks], frame: &RoadFrame, labels: &LabelMask, car: &Rect, size: usize) -> (Vec<TruthMark>, Vec<TruthSlot>) {
     let (mut marks, mut slots) = (Vec::new(), Vec::new());
     for row in rows {
         let mut index_of = Vec::new();
+        // A separator's end is the edge of its paint: look a few cm around it (and as far
+        // as a U's lines lie to each side of the mark between them).
+        let radius = MARK_ON_PAINT_CM * size as f64 / 1000.0 + frame.px(row.paint_reach_cm);
         for &(point, t_shaped) in &row.points {
             let position = frame.to_image(point);
             let ahead = frame.to_image(add(point, row.into));
+            let along_separator = frame.to_image(add(point, mul(row.into, SEPARATOR_SEEN_CM)));
             let [x, y] = position;
             let in_view = x >= 0.0 && y >= 0.0 && x < size as f64 && y < size as f64;
-            // A separator's end is the edge of its paint: look a few cm around it.
-            let on_paint = in_view && labels.near(position, MARK_ON_PAINT_CM * size as f64 / 1000.0);
+            let on_paint = in_view && labels.near(position, radius) && labels.near(along_separator, radius);
             let off_car = !(x > car.x0 && x < car.x1 && y > car.y0 && y < car.y1);
             if on_paint && off_car {
                 index_of.push(Some(marks.len()));
@@ -290,7 +300,7 @@ impl SlotRow {
         let points = (self.first..=self.last).map(|k| (self.entrance(k), t_shaped(k))).collect();
         let angle_deg = dot(self.along, self.into).abs().min(1.0).acos().to_degrees();
         let kind = if angle_deg < 78.0 { 2 } else if self.pitch > 420.0 { 1 } else { 0 };
-        RowMarks { points, into: self.into, kind, angle_deg }
+        RowMarks { points, into: self.into, kind, angle_deg, paint_reach_cm: 0.0 }
     }
 
     fn entrance(&self, k: i64) -> P {
@@ -478,7 +488,11 @@ impl<'a> Designer<'a> {
         if row.style == SlotStyle::Rectangle {
             stroke(vec![row.entrance(row.first), row.entrance(row.last)]);
         }
-        self.rows.push(row.marks());
+        let mut marks = row.marks();
+        if row.style == SlotStyle::U {
+            marks.paint_reach_cm = gap / 2.0;
+        }
+        self.rows.push(marks);
         let clear_width = row.pitch * cross(row.along, row.into).abs() - width;
         for k in row.first..row.last {
             let centre = add(row.entrance(k), add(mul(row.along, row.pitch / 2.0), mul(row.into, row.depth / 2.0)));
@@ -550,7 +564,11 @@ mod tests {
             let layout = generate(&mut rng, 1000, &car);
             for mark in &layout.marks {
                 let [x, y] = mark.position;
-                assert!(layout.labels.near(mark.position, MARK_ON_PAINT_CM), "seed {seed}: {mark:?} off the paint");
+                // (a U's mark lies between its two lines, up to about 16 cm from either)
+                let reach = MARK_ON_PAINT_CM + 20.0;
+                assert!(layout.labels.near(mark.position, reach), "seed {seed}: {mark:?} off the paint");
+                let along_separator = add(mark.position, mul(mark.direction, 0.7 * SEPARATOR_SEEN_CM));
+                assert!(layout.labels.near(along_separator, reach), "seed {seed}: {mark:?} has no separator");
                 assert!(!(x > car.x0 && x < car.x1 && y > car.y0 && y < car.y1));
                 assert!((length(mark.direction) - 1.0).abs() < 1e-9);
                 t_shaped += usize::from(mark.t_shaped);
@@ -565,6 +583,38 @@ mod tests {
             (marks, slots) = (marks + layout.marks.len(), slots + layout.slots.len());
         }
         assert!(marks > 40 && slots > 20 && t_shaped > 10, "{marks} marks ({t_shaped} T), {slots} slots");
+    }
+
+    /// Labels of lines 12 cm wide in a frame of 1 px per cm centred on the image.
+    fn painted(frame: &RoadFrame, lines: &[[P; 2]]) -> LabelMask {
+        let mut labels = LabelMask::new(1000, 1000);
+        for &[a, b] in lines {
+            let side = mul(perp(normalize(sub(b, a))), 6.0);
+            labels.draw(&frame.points_to_image(&[add(a, side), add(b, side), sub(b, side), sub(a, side)]));
+        }
+        labels
+    }
+
+    #[test]
+    fn a_mark_counts_only_with_its_separator_painted_and_a_u_mark_between_its_lines() {
+        let frame = RoadFrame::new(1000.0, [500.0, 500.0], 1.0, 0.0);
+        let car = Rect { x0: 0.0, y0: 0.0, x1: 1.0, y1: 1.0 };
+        let xs = [-300.0, 0.0, 300.0];
+        let row = |paint_reach_cm: f64, xs: &[f64]| RowMarks { points: xs.iter().map(|&x| ([x, 100.0], true)).collect(), into: [0.0, 1.0], kind: 0, angle_deg: 90.0, paint_reach_cm };
+        let separator = |x: f64| [[x, 100.0], [x, 400.0]];
+        let entrance = [[-400.0, 100.0], [400.0, 100.0]];
+        let whole = painted(&frame, &[entrance, separator(-300.0), separator(0.0), separator(300.0)]);
+        let (marks, slots) = truth_marks(&[row(0.0, &xs)], &frame, &whole, &car, 1000);
+        assert_eq!((marks.len(), slots.len()), (3, 2));
+        // the middle separator dropped: its mark is no junction, and neither slot has two marks
+        let gapped = painted(&frame, &[entrance, separator(-300.0), separator(300.0)]);
+        let (marks, slots) = truth_marks(&[row(0.0, &xs)], &frame, &gapped, &car, 1000);
+        assert_eq!((marks.len(), slots.len()), (2, 0));
+        // a U row: each mark between two lines 15 cm to its sides
+        let u_lines: Vec<[P; 2]> = [-15.0, 15.0, 285.0, 315.0].iter().map(|&x| separator(x)).collect();
+        let u = painted(&frame, &u_lines);
+        assert_eq!(truth_marks(&[row(15.0, &[0.0, 300.0])], &frame, &u, &car, 1000).1.len(), 1);
+        assert_eq!(truth_marks(&[row(0.0, &[0.0, 300.0])], &frame, &u, &car, 1000).0.len(), 0, "9 cm from paint");
     }
 
     #[test]
