@@ -97,6 +97,10 @@ fn train_infer_eval_resume_end_to_end() {
     image::imageops::flip_vertical(&image).save(pair.join("b.png")).unwrap();
     psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips"]).assert().success();
     assert_eq!(image::imageops::flip_vertical(&read("a")), read("b"));
+    // multi-scale averaging keeps that symmetry and the image size
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips", "--multi-scale"]).assert().success();
+    assert_eq!(image::imageops::flip_vertical(&read("a")), read("b"));
+    assert_eq!(read("a").dimensions(), image.dimensions());
     let err = stderr_of(psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips", "--no-mirror"]));
     assert!(err.contains("cannot be used with"), "{err}");
 

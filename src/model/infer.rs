@@ -246,12 +246,17 @@ impl Optimisations {
     ];
 }
 
+/// Input-scale factors that multi-scale averaging runs besides the image's own scale
+/// (0.8x and 1.2x: the finer and coarser views of a line a few per cent of scale off).
+pub const OTHER_SCALES: [f64; 2] = [0.8, 1.2];
+
 /// Runs a model on images of any size.
 pub struct Predictor {
     model: SegmentationNet,
     config: ModelConfig,
     device: Device,
     flip_averaging: FlipAveraging,
+    multi_scale: bool,
     outputs: Outputs,
     resize_in_argmax: bool,
 }
@@ -279,6 +284,7 @@ impl Predictor {
             config,
             device,
             flip_averaging: FlipAveraging::Off,
+            multi_scale: false,
             outputs: if optimisations.fuse_at_low_resolution { Outputs::FinalOnly } else { Outputs::All },
             resize_in_argmax: optimisations.resize_in_argmax,
         }
@@ -313,6 +319,13 @@ impl Predictor {
         self
     }
 
+    /// Multi-scale test-time augmentation: the (flip-averaged) logits at the input scale
+    /// and at [`OTHER_SCALES`] times it, averaged; about three times the time.
+    pub fn with_multi_scale(mut self, multi_scale: bool) -> Self {
+        self.multi_scale = multi_scale;
+        self
+    }
+
     /// The network's final logits for a prepared input (`[batch, 3, h, w]`, see
     /// [`images_to_tensor`]), at its size, without flip averaging.
     pub fn network_logits(&self, input: Tensor<4>, stage_done: StageDone) -> Tensor<4> {
@@ -334,20 +347,38 @@ impl Predictor {
         Ok(logits)
     }
 
-    /// Flip-averaged logits at the network input size.
+    /// Flip-averaged (and scale-averaged) logits at the network input size.
     fn network_size_logits(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
-        Ok(average(self.view_logits(image, stage_done)?))
+        let flip_mean = average(self.view_logits(image, &self.config, stage_done)?);
+        self.averaged_over_scales(image, flip_mean, stage_done)
+    }
+
+    /// `logits` (flip-averaged at the input scale) averaged with those at the other scales,
+    /// resized to its size, when multi-scale averaging is on.
+    fn averaged_over_scales(&self, image: &RgbImage, logits: Tensor<4>, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
+        if !self.multi_scale {
+            return Ok(logits);
+        }
+        let [_, _, height, width] = logits.dims();
+        let mut scales = vec![logits];
+        for factor in OTHER_SCALES {
+            let config = ModelConfig { input_scale: self.config.input_scale * factor, ..self.config.clone() };
+            config.validate()?;
+            let at_scale = average(self.view_logits(image, &config, stage_done)?);
+            scales.push(resize_bilinear(at_scale, [height, width]));
+        }
+        Ok(average(scales))
     }
 
     /// The logits of the image and of each flipped copy (flipped back), at the network
-    /// input size.
-    fn view_logits(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Vec<Tensor<4>>> {
+    /// input size for `config`'s input scale.
+    fn view_logits(&self, image: &RgbImage, config: &ModelConfig, stage_done: StageDone) -> anyhow::Result<Vec<Tensor<4>>> {
         let (width, height) = image.dimensions();
         ensure!(
             width > 0 && height > 0,
             "cannot segment an empty {width}x{height} image"
         );
-        let resized = prepare_for_network(image, &self.config);
+        let resized = prepare_for_network(image, config);
         stage_done("resize input");
         let input = images_to_tensor(&[resized], &self.device);
         stage_done("to tensor");
@@ -368,13 +399,14 @@ impl Predictor {
     }
 
     /// [`Self::predict`] and how unsure the model is of it ([`uncertainty`]), from the
-    /// same network passes.
+    /// same network passes (the flips at the input scale).
     pub fn predict_with_uncertainty(&self, image: &RgbImage) -> anyhow::Result<(GrayImage, f64)> {
-        let views = self.view_logits(image, &mut |_| {})?;
+        let views = self.view_logits(image, &self.config, &mut |_| {})?;
         let averaged = average(views.clone());
         let view_values: Vec<Vec<f32>> = views.into_iter().map(host_values).collect();
         let score = uncertainty(&host_values(averaged.clone()), &view_values, self.config.num_classes);
-        Ok((self.mask_at(averaged, image.width(), image.height()), score))
+        let logits = self.averaged_over_scales(image, averaged, &mut |_| {})?;
+        Ok((self.mask_at(logits, image.width(), image.height()), score))
     }
 
     /// Index mask (class per pixel) of the image's own size.
@@ -410,6 +442,25 @@ mod tests {
         assert_eq!(mask.dimensions(), (75, 41));
         assert!(mask.pixels().all(|p| p[0] < 6));
         assert!(predictor.predict(&RgbImage::new(0, 5)).is_err());
+    }
+
+    #[test]
+    fn multi_scale_averages_the_logits_of_three_input_scales() {
+        let device = Device::flex();
+        let config = ModelConfig { width: None, channels: Some([2, 3, 4, 5, 6]), input_scale: 0.5, ..Default::default() };
+        let model = SegmentationNet::new(&config, &device);
+        let at_scale = |input_scale: f64| Predictor::new(model.clone(), ModelConfig { input_scale, ..config.clone() }, device.clone());
+        let image = RgbImage::from_fn(90, 70, |x, y| image::Rgb([(x * 3) as u8, (y * 3) as u8, ((x * y) % 251) as u8]));
+        let single = at_scale(0.5).network_size_logits(&image, &mut |_| {}).unwrap();
+        let [_, _, height, width] = single.dims();
+        let others: Vec<Tensor<4>> = [0.4, 0.6].iter().map(|&s| resize_bilinear(at_scale(s).network_size_logits(&image, &mut |_| {}).unwrap(), [height, width])).collect();
+        let expected = average([vec![single.clone()], others].concat());
+        let multi = at_scale(0.5).with_multi_scale(true);
+        let logits = multi.network_size_logits(&image, &mut |_| {}).unwrap();
+        assert_eq!(logits.dims(), single.dims());
+        assert!((logits.clone() - expected).abs().max().into_scalar::<f32>() < 1e-5);
+        assert!((logits - single).abs().max().into_scalar::<f32>() > 1e-4, "the other scales change the logits");
+        assert_eq!(multi.predict(&image).unwrap().dimensions(), (90, 70));
     }
 
     /// How far the logits of `image` flipped by `flip` are from the logits of the flipped image.
