@@ -82,6 +82,10 @@ impl PsvApp {
                 .on_hover_text("Average each prediction over flipped copies of the image: the mirror (default, as `psvmark infer`) costs 2 passes, all four flips 4 and about 0.3-0.5 mIoU points more");
         });
         self.set_flip_averaging(flips);
+        let mut multi_scale = self.reviewer.multi_scale;
+        ui.add_enabled(!busy, egui::Checkbox::new(&mut multi_scale, "multi-scale"))
+            .on_hover_text("Also run at 0.8x and 1.2x the input scale and average (as `psvmark infer --multi-scale`): the default model gains about 1.4 mIoU points on real images, at three times the time");
+        self.set_multi_scale(multi_scale);
         ui.horizontal(|ui| {
             if ui.add_enabled(usable && !busy, egui::Button::new("Run on this image")).on_hover_text("Predict the current image (cached)").clicked() {
                 self.run_model(false);

@@ -90,7 +90,7 @@ impl PsvApp {
             },
             filter: ImageFilter::default(),
             help_open: false,
-            reviewer: Reviewer::new(models, settings.flip_averaging),
+            reviewer: Reviewer::new(models, settings.flip_averaging, settings.multi_scale),
             message: None,
             settings,
             settings_path,
@@ -160,6 +160,7 @@ impl PsvApp {
         self.settings.fill_opacity = self.style.fill_opacity;
         self.settings.outline_only = self.style.outline_only;
         self.settings.flip_averaging = self.reviewer.flips;
+        self.settings.multi_scale = self.reviewer.multi_scale;
         if let Some(path) = &self.settings_path
             && let Err(error) = self.settings.save(path)
         {

@@ -62,7 +62,7 @@ impl PsvApp {
     /// How every model runs here: the chosen flips, at the dataset's ground scale.
     pub fn run_settings(&self) -> RunSettings {
         let cm_per_px = self.session.as_ref().map_or(crate::ground_scale::PSV_CM_PER_PX, |s| s.ground_scale().cm_per_px);
-        RunSettings { flips: self.reviewer.flips, cm_per_px }
+        RunSettings { flips: self.reviewer.flips, cm_per_px, multi_scale: self.reviewer.multi_scale }
     }
 
     /// Sets (or, with `None`, clears) the dataset's ground scale in its dataset.json: the
@@ -86,10 +86,21 @@ impl PsvApp {
     /// Switches the test-time flips of every model: the predictions made the other way
     /// stay on disk but are not shown or scored, and the numbers are redone.
     pub fn set_flip_averaging(&mut self, flips: FlipAveraging) {
-        if flips == self.reviewer.flips || self.reviewer.is_busy() {
+        self.change_how_models_run(|reviewer| std::mem::replace(&mut reviewer.flips, flips) != flips);
+    }
+
+    /// Switches multi-scale averaging of every model, as [`Self::set_flip_averaging`] does
+    /// the flips.
+    pub fn set_multi_scale(&mut self, multi_scale: bool) {
+        self.change_how_models_run(|reviewer| std::mem::replace(&mut reviewer.multi_scale, multi_scale) != multi_scale);
+    }
+
+    /// Applies `change` (which says whether it changed anything) unless a job runs; a
+    /// change hides the predictions made the old way, saves the settings and redoes the numbers.
+    fn change_how_models_run(&mut self, change: impl FnOnce(&mut super::reviewer::Reviewer) -> bool) {
+        if self.reviewer.is_busy() || !change(&mut self.reviewer) {
             return;
         }
-        self.reviewer.flips = flips;
         self.reviewer.forget_predictions();
         self.save_settings();
         self.refresh_scores();

@@ -168,6 +168,8 @@ pub struct Reviewer {
     pub models: ModelList,
     /// The test-time flips every model runs with here (see [`FlipAveraging`]).
     pub flips: FlipAveraging,
+    /// Whether every model also runs at 0.8x and 1.2x the input scale (`--multi-scale`).
+    pub multi_scale: bool,
     /// The ground scale being typed in the Models tab, applied with its button.
     pub scale_draft: Option<f64>,
     pub job: Option<Job>,
@@ -202,10 +204,11 @@ pub struct Reviewer {
 }
 
 impl Reviewer {
-    pub fn new(models: ModelList, flips: FlipAveraging) -> Self {
+    pub fn new(models: ModelList, flips: FlipAveraging, multi_scale: bool) -> Self {
         Self {
             models,
             flips,
+            multi_scale,
             scale_draft: None,
             job: None,
             finetune: None,

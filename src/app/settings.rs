@@ -23,6 +23,8 @@ pub struct Settings {
     pub models: Vec<PathBuf>,
     /// The test-time flips the app's predictions use.
     pub flip_averaging: FlipAveraging,
+    /// Whether they also average over input scales (off: three times the time).
+    pub multi_scale: bool,
     /// How the Models tab fine-tunes.
     pub finetune: FinetuneSettings,
 }
@@ -38,6 +40,7 @@ impl Default for Settings {
             models: Vec::new(),
             // What `psvmark infer` and `eval` run by default.
             flip_averaging: FlipAveraging::Mirror,
+            multi_scale: false,
             finetune: FinetuneSettings::default(),
         }
     }
