@@ -19,7 +19,7 @@ pub struct InferenceArgs {
     #[arg(long)]
     pub all_flips: bool,
     /// Also run each image at 0.8x and 1.2x its input scale and average the logits
-    /// (multi-scale): default model +1.1 mIoU points on the real validation set, +0.6 on
+    /// (multi-scale): default model +1.4 mIoU points on the real validation set, +0.5 on
     /// held-out synthetic scenes, three times the time
     #[arg(long)]
     pub multi_scale: bool,
