@@ -212,6 +212,8 @@ fn bad_model_inputs_get_clear_errors() {
     assert!(err.contains("--repeat elsewhere") && err.contains("not one of the --data folders"), "{err}");
     let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]).arg("--repeat").arg(format!("{}=0", data.display())));
     assert!(err.contains("N must be a whole number >= 1"), "{err}");
+    let err = stderr_of(psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("r"))]).args(["--devices", "3", "--batch", "2"]));
+    assert!(err.contains("3 devices need a batch of at least 3 images"), "{err}");
 
     let empty = dir.path().join("empty");
     std::fs::create_dir_all(&empty).unwrap();
@@ -233,10 +235,13 @@ fn models_run_each_dataset_at_its_ground_scale() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
     assert!(stdout.contains("at 10.417 cm per pixel"), "96 px views of 10 m: {stdout}");
-    // --repeat lists a dataset's train images that many times an epoch.
+    // --repeat lists a dataset's train images that many times an epoch; this run also
+    // trains on two devices (burn's multi-device step; the CPU's one device twice).
     let images = |stdout: &str| stdout.split_whitespace().skip_while(|w| *w != "training").nth(1).and_then(|n| n.parse::<usize>().ok()).unwrap();
-    let repeated = psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("repeated"))]).arg("--repeat").arg(format!("{}=3", data.display())).args(["--epochs", "1", "--batch", "2", "--crop", "64", "--max-steps", "1"]).output().unwrap();
+    let repeated = psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("repeated"))]).arg("--repeat").arg(format!("{}=3", data.display())).args(["--epochs", "1", "--batch", "2", "--crop", "64", "--max-steps", "1", "--devices", "2"]).output().unwrap();
     assert!(repeated.status.success(), "{}", String::from_utf8_lossy(&repeated.stderr));
+    assert!(String::from_utf8_lossy(&repeated.stdout).contains("(Flex x 2,"), "{}", String::from_utf8_lossy(&repeated.stdout));
+    assert!(dir.path().join("repeated/last.safetensors").exists());
     assert_eq!(images(&String::from_utf8_lossy(&repeated.stdout)), 3 * images(&stdout));
     let model = run.join("last.safetensors");
     let info = psvmark::model::weights::read_checkpoint_info(&model).unwrap();

@@ -45,6 +45,11 @@ pub struct TrainArgs {
     /// flex (default, fast CPU), ndarray, or wgpu / cuda in a build with that feature
     #[arg(long, default_value = "flex")]
     backend: Backend,
+    /// Train on N devices at once with burn's multi-device data parallelism: each step's
+    /// batch is cut into N shards, their gradients summed (GPUs 0..N with cuda; on a CPU
+    /// backend, N workers on its one device)
+    #[arg(long, default_value_t = 1, value_parser = at_least_one())]
+    devices: usize,
     /// Continue from the run folder's last completed epoch
     #[arg(long)]
     resume: bool,
@@ -137,6 +142,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         loss,
         seed: args.seed,
         backend: args.backend,
+        devices: args.devices,
         out_dir: args.out.clone(),
         resume: args.resume,
         init: args.init.clone(),
@@ -145,10 +151,11 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         ..TrainOptions::default()
     };
     println!(
-        "training {} images, validating on {} ({:?}, {} epochs, batch {}, lr {} {}, at {learnt:.3} cm per pixel)",
+        "training {} images, validating on {} ({:?} x {}, {} epochs, batch {}, lr {} {}, at {learnt:.3} cm per pixel)",
         train_set.len(),
         val_set.len(),
         args.backend,
+        args.devices,
         args.epochs,
         args.batch,
         args.lr,

@@ -31,6 +31,18 @@ impl Backend {
             Backend::Cuda => Device::cuda(0),
         }
     }
+
+    /// `count` devices to train on at once: the GPUs 0..count, or the one CPU device `count`
+    /// times (burn's CPU backends have a single device; its workers share its threads).
+    pub fn devices(self, count: usize) -> Vec<Device> {
+        match self {
+            #[cfg(feature = "wgpu")]
+            Backend::Wgpu if count > 1 => (0..count).map(|index| Device::wgpu(burn::tensor::DeviceKind::DiscreteGpu(index))).collect(),
+            #[cfg(feature = "cuda")]
+            Backend::Cuda => (0..count).map(Device::cuda).collect(),
+            _ => vec![self.device(); count],
+        }
+    }
 }
 
 /// Length of the row [`check_long_reductions`] sums: more than 65 532 lines of 4 values, and

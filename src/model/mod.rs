@@ -8,6 +8,7 @@ pub mod cache;
 pub mod config;
 pub mod kernels;
 pub mod data;
+pub mod data_parallel;
 pub mod finetune;
 pub mod infer;
 pub mod labeling_loop;

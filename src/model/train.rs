@@ -34,6 +34,7 @@ use super::{
     augment::{AugmentOptions, augment},
     backend::Backend,
     config::ModelConfig,
+    data_parallel::{DataParallel, Shard},
     infer::{Predictor, images_to_tensor, prepare_for_network},
     loss::{Cost, label_targets, total_loss},
     network::SegmentationNet,
@@ -66,6 +67,10 @@ pub struct TrainOptions {
     pub loss: Cost,
     pub seed: u64,
     pub backend: Backend,
+    /// Devices to train on at once (data parallel, [`super::data_parallel`]): each step's
+    /// batch is cut into this many shards. CPU backends have one device, which then runs
+    /// that many workers.
+    pub devices: usize,
     pub out_dir: PathBuf,
     /// Continue from `out_dir/resume/` instead of starting afresh.
     pub resume: bool,
@@ -93,6 +98,7 @@ impl Default for TrainOptions {
             loss: Cost::default(),
             seed: 42,
             backend: Backend::Flex,
+            devices: 1,
             out_dir: PathBuf::from("runs/vh-hfcn"),
             resume: false,
             init: None,
@@ -190,9 +196,20 @@ pub fn train(
     ensure!(!train.is_empty(), "the training set is empty");
     ensure!(options.batch_size > 0, "batch_size must be at least 1");
     ensure!(options.epochs > 0, "the number of epochs must be at least 1");
+    ensure!(options.devices > 0, "the number of devices must be at least 1");
+    ensure!(
+        options.devices <= options.batch_size,
+        "{} devices need a batch of at least {} images, one for each (the batch is {})",
+        options.devices,
+        options.devices,
+        options.batch_size
+    );
     // Before any data is read: a device that is refused needs no validation samples.
-    let base_device = options.backend.device();
-    super::backend::check_long_reductions(&base_device)?;
+    let devices = options.backend.devices(options.devices);
+    let base_device = devices[0].clone();
+    for device in &devices {
+        super::backend::check_long_reductions(device)?;
+    }
     // A broken sample would otherwise surface mid-epoch (training) or after a whole epoch
     // (validation), hours into a run. Reading them all costs about as much as a few steps.
     for (source, role) in [(train, "training"), (val, "validation")] {
@@ -203,6 +220,7 @@ pub fn train(
 
     base_device.seed(options.seed);
     let device = base_device.clone().autodiff();
+    let parallel = (devices.len() > 1).then(|| DataParallel::new(devices.iter().map(|d| d.clone().autodiff()).collect()));
     let mut model = SegmentationNet::new(config, &device);
     if let Some(path) = &options.init {
         let (initial, info) = super::weights::load_checkpoint(path, &device)?;
@@ -255,21 +273,22 @@ pub fn train(
                 return Ok(summary);
             }
             let started = Instant::now();
-            let (images, targets) = load_batch(train, indices, config, options, epoch, &device)?;
             let learning_rate = options.schedule.rate(
                 options.learning_rate,
                 (epoch - 1) * steps_per_epoch + step,
                 options.epochs * steps_per_epoch,
             );
             let loss;
-            (model, loss) = train_step(
-                model,
-                &mut optimizer,
-                images,
-                targets,
-                learning_rate,
-                options.loss,
-            );
+            (model, loss) = match &parallel {
+                None => {
+                    let (images, targets) = load_batch(train, indices, config, options, epoch, &device)?;
+                    train_step(model, &mut optimizer, images, targets, learning_rate, options.loss)
+                }
+                Some(parallel) => {
+                    let shards = load_shards(parallel, train, indices, config, options, epoch)?;
+                    parallel.step(model, &mut optimizer, shards, learning_rate)?
+                }
+            };
             // Weights that produced a NaN or infinite loss are broken too: stop before any
             // checkpoint of them is saved.
             ensure!(
@@ -419,6 +438,28 @@ fn load_batch(
     let (images, labels): (Vec<_>, Vec<_>) = samples.into_iter().unzip();
     let targets = label_targets(&labels, size, config.num_classes, device)?;
     Ok((images_to_tensor(&images, device), targets))
+}
+
+/// [`load_batch`] for each device's shard of the batch `indices`, on its device; each
+/// sample is augmented as on one device.
+fn load_shards(
+    parallel: &DataParallel,
+    source: &dyn SampleSource,
+    indices: &[usize],
+    config: &ModelConfig,
+    options: &TrainOptions,
+    epoch: usize,
+) -> anyhow::Result<Vec<Shard>> {
+    parallel
+        .split(indices)
+        .into_iter()
+        .zip(parallel.devices())
+        .map(|(part, device)| {
+            let (images, targets) = load_batch(source, part, config, options, epoch, device)?;
+            let share = part.len() as f64 / indices.len() as f64;
+            Ok(Shard { images, targets, share, cost: options.loss })
+        })
+        .collect()
 }
 
 fn resume_dir(out_dir: &Path) -> PathBuf {
@@ -607,6 +648,25 @@ mod tests {
             resumed_mious[0] > mious[0] + 0.2,
             "resumed run restarted from scratch: {resumed_mious:?}"
         );
+    }
+
+    #[test]
+    fn learns_on_two_devices_and_refuses_more_devices_than_a_batch_has_images() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut mious = Vec::new();
+        let two_devices = TrainOptions { devices: 2, ..options(dir.path(), 12) };
+        let summary = train(&config(), &two_devices, &Stripes, &Stripes, &mut |event| {
+            if let TrainEvent::Validated { miou, .. } = event {
+                mious.push(miou.unwrap());
+            }
+        })
+        .unwrap();
+        assert_eq!(summary.epochs_completed, 12);
+        assert!(mious.last().unwrap() > &(mious[0] + 0.2), "mIoU did not rise on two devices: {mious:?}");
+
+        let three_devices = TrainOptions { devices: 3, ..options(dir.path(), 1) };
+        let error = train(&config(), &three_devices, &Stripes, &Stripes, &mut |_| {}).unwrap_err();
+        assert!(error.to_string().contains("3 devices need a batch of at least 3 images"), "{error}");
     }
 
     #[test]
