@@ -31,6 +31,19 @@ pub fn line_intersection(a: Point, da: Point, b: Point, db: Point) -> Option<Poi
     Some(add_scaled(a, da, cross(sub(b, a), db) / denominator))
 }
 
+/// Where the segment `a`–`b` crosses the segment `c`–`d`, as the fraction of the way from
+/// `a` to `b`; `None` when they do not meet or are parallel.
+pub fn segment_crossing(a: Point, b: Point, c: Point, d: Point) -> Option<f64> {
+    let (along_ab, along_cd) = (sub(b, a), sub(d, c));
+    let denominator = cross(along_ab, along_cd);
+    if denominator.abs() < 1e-9 {
+        return None;
+    }
+    let a_to_c = sub(c, a);
+    let (t, u) = (cross(a_to_c, along_cd) / denominator, cross(a_to_c, along_ab) / denominator);
+    ((0.0..=1.0).contains(&t) && (0.0..=1.0).contains(&u)).then_some(t)
+}
+
 pub fn norm(a: Point) -> f64 {
     a[0].hypot(a[1])
 }
@@ -58,6 +71,10 @@ mod tests {
         assert_eq!(add_scaled([1.0, 1.0], [0.0, 1.0], 2.0), [1.0, 3.0]);
         assert_eq!((norm([3.0, 4.0]), unit([3.0, 4.0])), (5.0, [0.6, 0.8]));
         assert_eq!(unit([0.0, 0.0]), [0.0, 0.0]);
+        assert_eq!(segment_crossing([0.0, 0.0], [4.0, 0.0], [1.0, -1.0], [1.0, 1.0]), Some(0.25));
+        assert_eq!(segment_crossing([0.0, 0.0], [4.0, 0.0], [1.0, 1.0], [1.0, 3.0]), None, "the other segment stops short");
+        assert_eq!(segment_crossing([0.0, 0.0], [4.0, 0.0], [5.0, -1.0], [5.0, 1.0]), None, "beyond b");
+        assert_eq!(segment_crossing([0.0, 0.0], [4.0, 0.0], [0.0, 1.0], [4.0, 1.0]), None, "parallel");
         assert!((line_angle_deg([2.0, 0.0], [-1.0, 1.0]) - 45.0).abs() < 1e-9, "lines, not directions");
         assert_eq!(line_angle_deg([0.0, 3.0], [1.0, 0.0]), 90.0);
     }

@@ -20,6 +20,7 @@ use crate::classes::ClassTable;
 use crate::geometry::lane_band::lane_band;
 use crate::geometry::polygon::{Point, segment_crosses_box};
 use crate::geometry::raster::rasterize;
+use crate::geometry::vector;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
 use lanes::{LaneOptions, chain_lanes};
@@ -196,19 +197,34 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
                 SlotSources::Lines => between_separators,
                 SlotSources::Points => from_points.collect(),
             };
-            let (half_across, half_along) = (px(options.ego_car_cm.0) / 2.0, px(options.ego_car_cm.1) / 2.0);
-            let car = [centre[0] - half_across, centre[1] - half_along, centre[0] + half_across, centre[1] + half_along];
-            layout.slots.retain(|slot| {
-                let [a, b] = slot.entrance();
-                !segment_crosses_box(a, b, car)
-            });
         } else {
             let join = if class.name.contains("dashed") { options.dashed_join_cm } else { options.solid_join_cm };
             let lane_options = LaneOptions { max_join: px(join), max_turn_deg: LANE_TURN_DEG };
             layout.lanes.extend(chain_lanes(&segments, &lane_options).into_iter().map(|points| Lane { class_index: class.index, points }));
         }
     }
+    // An entrance through the ego car, or across a lane line, joins marks on both sides of
+    // a driving aisle: no slot is entered across the aisle it opens onto.
+    let (half_across, half_along) = (px(options.ego_car_cm.0) / 2.0, px(options.ego_car_cm.1) / 2.0);
+    let car = [centre[0] - half_across, centre[1] - half_along, centre[0] + half_across, centre[1] + half_along];
+    let lanes = &layout.lanes;
+    layout.slots.retain(|slot| {
+        let [a, b] = slot.entrance();
+        !segment_crosses_box(a, b, car) && !crosses_a_lane(a, b, lanes, px(POINT_MERGE_CM))
+    });
     layout
+}
+
+/// Whether the entrance `a`–`b` crosses one of `lanes` at least `MIN_SLOT_ANGLE_DEG` steeply
+/// and further than `margin` from both of its ends (a lane may pass a slot's corner mark, or
+/// run along its entrance).
+fn crosses_a_lane(a: Point, b: Point, lanes: &[Lane], margin: f64) -> bool {
+    let length = vector::norm(vector::sub(b, a));
+    let inside = (margin / length.max(f64::EPSILON))..=(1.0 - margin / length.max(f64::EPSILON));
+    lanes.iter().flat_map(|lane| lane.points.windows(2)).any(|piece| {
+        vector::line_angle_deg(vector::sub(b, a), vector::sub(piece[1], piece[0])) >= MIN_SLOT_ANGLE_DEG
+            && vector::segment_crossing(a, b, piece[0], piece[1]).is_some_and(|t| inside.contains(&t))
+    })
 }
 
 /// The slots opened by marking points, with each slot found between separators that is
@@ -677,6 +693,24 @@ mod tests {
             let layout = extract_layout(&mask, &classes, 1.0, &LayoutOptions::default());
             assert_eq!(layout.marking_points.len(), 2, "{:?}", layout.marking_points);
             assert_eq!(layout.slots.len(), slots, "marks at y {y}: {:?}", layout.slots);
+        }
+    }
+
+    #[test]
+    fn an_entrance_across_a_lane_line_is_no_slot() {
+        // Two T marks 250 px apart, separators down, away from the car: a slot; a white solid
+        // line crossing their entrance between them (the aisle's lane, the marks on both
+        // sides of it) leaves none, one along the entrance's far side leaves it.
+        let classes = ClassTable::default();
+        let slot = classes.index_of(PARKING_SLOT_CLASS).unwrap();
+        let lane = classes.index_of("white_solid").unwrap();
+        let marks: Vec<Vec<Point>> = [200.0, 450.0].into_iter().flat_map(|x| [band([x - 50.0, 100.0], [x + 50.0, 100.0], 14.0), band([x, 100.0], [x, 400.0], 14.0)]).collect();
+        for (line, slots) in [(None, 1), (Some(band([325.0, 20.0], [325.0, 180.0], 14.0)), 0), (Some(band([100.0, 70.0], [550.0, 70.0], 14.0)), 1)] {
+            let mut regions: Vec<(&[Point], u8)> = marks.iter().map(|p| (p.as_slice(), slot)).collect();
+            regions.extend(line.as_ref().map(|p| (p.as_slice(), lane)));
+            let mask = rasterize(1000, 1200, regions.into_iter());
+            let layout = extract_layout(&mask, &classes, 1.0, &LayoutOptions::default());
+            assert_eq!(layout.slots.len(), slots, "lane {line:?}: {:?} (lanes {:?})", layout.slots, layout.lanes);
         }
     }
 
