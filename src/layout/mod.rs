@@ -708,7 +708,7 @@ mod tests {
         for (line, slots) in [(None, 1), (Some(band([325.0, 20.0], [325.0, 180.0], 14.0)), 0), (Some(band([100.0, 70.0], [550.0, 70.0], 14.0)), 1)] {
             let mut regions: Vec<(&[Point], u8)> = marks.iter().map(|p| (p.as_slice(), slot)).collect();
             regions.extend(line.as_ref().map(|p| (p.as_slice(), lane)));
-            let mask = rasterize(1000, 1200, regions.into_iter());
+            let mask = rasterize(1000, 1200, regions);
             let layout = extract_layout(&mask, &classes, 1.0, &LayoutOptions::default());
             assert_eq!(layout.slots.len(), slots, "lane {line:?}: {:?} (lanes {:?})", layout.slots, layout.lanes);
         }
