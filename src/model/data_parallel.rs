@@ -62,6 +62,8 @@ impl TrainStep for SegmentationNet {
     }
 }
 
+/// burn-train's multi-device step takes models that can also validate (`LearnerModel`):
+/// a shard's weighted loss without the backward pass.
 impl InferenceStep for SegmentationNet {
     type Input = Shard;
     type Output = ShardLoss;
