@@ -212,7 +212,36 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
         let [a, b] = slot.entrance();
         !segment_crosses_box(a, b, car) && !crosses_a_lane(a, b, lanes, px(POINT_MERGE_CM))
     });
+    // A line along a slot's entrance is that slot's entrance line (parking_slot by the
+    // labeling rule), however broken its paint looks: not a lane.
+    let slots = &layout.slots;
+    layout.lanes.retain(|lane| !runs_along_an_entrance(&lane.points, slots, px(ENTRANCE_LINE_CM)));
     layout
+}
+
+/// A lane within this of a slot's entrance, along it, runs on the entrance line (cm): the
+/// synthetic scenes paint lanes 20 cm or more beside a row's entrance line (a road's edge
+/// line beside parallel slots), which 15 cm here took for the entrance line.
+const ENTRANCE_LINE_CM: f64 = 8.0;
+
+/// Whether most of the polyline `lane` lies within `tolerance` of one of `slots`' entrances
+/// and along it (within `SAME_SLOT_DEG`), sampled every pixel of its length.
+fn runs_along_an_entrance(lane: &[Point], slots: &[slots::Slot], tolerance: f64) -> bool {
+    let entrances: Vec<Segment> = slots.iter().map(|slot| slot.entrance()).map(|[a, b]| Segment { a, b }).collect();
+    let (mut along, mut total) = (0.0, 0.0);
+    for piece in lane.windows(2) {
+        let piece = Segment { a: piece[0], b: piece[1] };
+        let length = piece.length();
+        let samples = length.ceil().max(1.0) as usize;
+        for i in 0..samples {
+            let p = vector::add_scaled(piece.a, piece.direction(), (i as f64 + 0.5) * length / samples as f64);
+            if entrances.iter().any(|entrance| entrance.distance_to(p) <= tolerance && entrance.angle_to(&piece) < SAME_SLOT_DEG) {
+                along += length / samples as f64;
+            }
+        }
+        total += length;
+    }
+    total > 0.0 && along > total / 2.0
 }
 
 /// Whether the entrance `a`–`b` crosses one of `lanes` at least `MIN_SLOT_ANGLE_DEG` steeply
@@ -711,6 +740,23 @@ mod tests {
             let mask = rasterize(1000, 1200, regions);
             let layout = extract_layout(&mask, &classes, 1.0, &LayoutOptions::default());
             assert_eq!(layout.slots.len(), slots, "lane {line:?}: {:?} (lanes {:?})", layout.slots, layout.lanes);
+        }
+    }
+
+    #[test]
+    fn a_dashed_line_along_a_slots_entrance_is_its_entrance_not_a_lane() {
+        // Two T marks 500 px apart (a parallel slot), their entrance painted in pieces the
+        // model took for a dashed lane; the same dashes 60 cm beside the entrance are a lane.
+        let classes = ClassTable::default();
+        let slot = classes.index_of(PARKING_SLOT_CLASS).unwrap();
+        let dashed = classes.index_of("white_dashed").unwrap();
+        let marks: Vec<Vec<Point>> = [150.0, 650.0].into_iter().flat_map(|x| [band([x - 50.0, 150.0], [x + 50.0, 150.0], 14.0), band([x, 150.0], [x, 400.0], 14.0)]).collect();
+        for (y, lanes) in [(150.0, 0), (90.0, 1)] {
+            let dashes: Vec<Vec<Point>> = [230.0, 350.0, 470.0].into_iter().map(|x| band([x, y], [x + 80.0, y], 14.0)).collect();
+            let regions = marks.iter().map(|p| (p.as_slice(), slot)).chain(dashes.iter().map(|p| (p.as_slice(), dashed)));
+            let layout = extract_layout(&rasterize(1000, 1200, regions), &classes, 1.0, &LayoutOptions::default());
+            assert_eq!(layout.slots.len(), 1, "dashes at y {y}: {:?}", layout.slots);
+            assert_eq!(layout.lanes.len(), lanes, "dashes at y {y}: {:?}", layout.lanes);
         }
     }
 
