@@ -231,12 +231,14 @@ fn runs_along_an_entrance(lane: &[Point], slots: &[slots::Slot], tolerance: f64)
     let (mut along, mut total) = (0.0, 0.0);
     for piece in lane.windows(2) {
         let piece = Segment { a: piece[0], b: piece[1] };
-        let length = piece.length();
+        let (length, direction) = (piece.length(), piece.direction());
         let samples = length.ceil().max(1.0) as usize;
+        let step = length / samples as f64;
+        let parallel: Vec<&Segment> = entrances.iter().filter(|entrance| entrance.angle_to(&piece) < SAME_SLOT_DEG).collect();
         for i in 0..samples {
-            let p = vector::add_scaled(piece.a, piece.direction(), (i as f64 + 0.5) * length / samples as f64);
-            if entrances.iter().any(|entrance| entrance.distance_to(p) <= tolerance && entrance.angle_to(&piece) < SAME_SLOT_DEG) {
-                along += length / samples as f64;
+            let p = vector::add_scaled(piece.a, direction, (i as f64 + 0.5) * step);
+            if parallel.iter().any(|entrance| entrance.distance_to(p) <= tolerance) {
+                along += step;
             }
         }
         total += length;
@@ -248,8 +250,8 @@ fn runs_along_an_entrance(lane: &[Point], slots: &[slots::Slot], tolerance: f64)
 /// and further than `margin` from both of its ends (a lane may pass a slot's corner mark, or
 /// run along its entrance).
 fn crosses_a_lane(a: Point, b: Point, lanes: &[Lane], margin: f64) -> bool {
-    let length = vector::norm(vector::sub(b, a));
-    let inside = (margin / length.max(f64::EPSILON))..=(1.0 - margin / length.max(f64::EPSILON));
+    let length = Segment { a, b }.length().max(f64::EPSILON);
+    let inside = (margin / length)..=(1.0 - margin / length);
     lanes.iter().flat_map(|lane| lane.points.windows(2)).any(|piece| {
         vector::line_angle_deg(vector::sub(b, a), vector::sub(piece[1], piece[0])) >= MIN_SLOT_ANGLE_DEG
             && vector::segment_crossing(a, b, piece[0], piece[1]).is_some_and(|t| inside.contains(&t))
@@ -591,6 +593,11 @@ mod tests {
         vec![[a[0] + nx, a[1] + ny], [b[0] + nx, b[1] + ny], [b[0] - nx, b[1] - ny], [a[0] - nx, a[1] - ny]]
     }
 
+    /// T marks at `xs` on the line `y`: a bar 100 px wide and a separator `stem` px down.
+    fn t_marks(xs: &[f64], y: f64, stem: f64) -> Vec<Vec<Point>> {
+        xs.iter().flat_map(|&x| [band([x - 50.0, y], [x + 50.0, y], 14.0), band([x, y], [x, y + stem], 14.0)]).collect()
+    }
+
     #[test]
     fn a_layout_file_reads_back_as_the_slots_and_points_it_holds() {
         let slot = slots::Slot { corners: [[10.0, 50.0], [160.0, 50.0], [160.0, 350.0], [10.0, 350.0]], kind: SlotKind::Perpendicular, entrance_points: Some([0, 1]), depth_seen: false };
@@ -715,9 +722,8 @@ mod tests {
         // entrance between them runs through the car. The same marks 400 px lower open a slot.
         let classes = ClassTable::default();
         let slot = classes.index_of(PARKING_SLOT_CLASS).unwrap();
-        let marks = |y: f64| [380.0, 620.0].into_iter().flat_map(move |x| [band([x - 50.0, y], [x + 50.0, y], 14.0), band([x, y], [x, y + 300.0], 14.0)]);
         for (y, slots) in [(480.0, 0), (880.0, 1)] {
-            let regions: Vec<Vec<Point>> = marks(y).collect();
+            let regions = t_marks(&[380.0, 620.0], y, 300.0);
             let mask = rasterize(1000, 1200, regions.iter().map(|p| (p.as_slice(), slot)));
             let layout = extract_layout(&mask, &classes, 1.0, &LayoutOptions::default());
             assert_eq!(layout.marking_points.len(), 2, "{:?}", layout.marking_points);
@@ -733,7 +739,7 @@ mod tests {
         let classes = ClassTable::default();
         let slot = classes.index_of(PARKING_SLOT_CLASS).unwrap();
         let lane = classes.index_of("white_solid").unwrap();
-        let marks: Vec<Vec<Point>> = [200.0, 450.0].into_iter().flat_map(|x| [band([x - 50.0, 100.0], [x + 50.0, 100.0], 14.0), band([x, 100.0], [x, 400.0], 14.0)]).collect();
+        let marks = t_marks(&[200.0, 450.0], 100.0, 300.0);
         for (line, slots) in [(None, 1), (Some(band([325.0, 20.0], [325.0, 180.0], 14.0)), 0), (Some(band([100.0, 70.0], [550.0, 70.0], 14.0)), 1)] {
             let mut regions: Vec<(&[Point], u8)> = marks.iter().map(|p| (p.as_slice(), slot)).collect();
             regions.extend(line.as_ref().map(|p| (p.as_slice(), lane)));
@@ -750,7 +756,7 @@ mod tests {
         let classes = ClassTable::default();
         let slot = classes.index_of(PARKING_SLOT_CLASS).unwrap();
         let dashed = classes.index_of("white_dashed").unwrap();
-        let marks: Vec<Vec<Point>> = [150.0, 650.0].into_iter().flat_map(|x| [band([x - 50.0, 150.0], [x + 50.0, 150.0], 14.0), band([x, 150.0], [x, 400.0], 14.0)]).collect();
+        let marks = t_marks(&[150.0, 650.0], 150.0, 250.0);
         for (y, lanes) in [(150.0, 0), (90.0, 1)] {
             let dashes: Vec<Vec<Point>> = [230.0, 350.0, 470.0].into_iter().map(|x| band([x, y], [x + 80.0, y], 14.0)).collect();
             let regions = marks.iter().map(|p| (p.as_slice(), slot)).chain(dashes.iter().map(|p| (p.as_slice(), dashed)));

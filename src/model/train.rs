@@ -207,7 +207,10 @@ pub fn train(
     // Before any data is read: a device that is refused needs no validation samples.
     let devices = options.backend.devices(options.devices);
     let base_device = devices[0].clone();
-    for device in &devices {
+    // A CPU backend lists its one device N times: check each device once.
+    let mut distinct = devices.clone();
+    distinct.dedup();
+    for device in &distinct {
         super::backend::check_long_reductions(device)?;
     }
     // A broken sample would otherwise surface mid-epoch (training) or after a whole epoch
