@@ -101,7 +101,8 @@ fn clicks_saved_by_pre_labeling_on_the_sample_set() {
         let image = image::open(root.join(format!("images/{stem}.jpg"))).unwrap().to_rgb8();
         let predicted = cache.load(&stem).unwrap().unwrap();
         let truth = read_mask(&root.join(format!("masks/{stem}.png"))).unwrap();
-        let counts = [prelabel_clicks(&labels, &predicted, &image, &classes), prelabel_clicks(&labels, &truth, &image, &classes)];
+        let sure = cache.load_sure(&stem).unwrap().unwrap();
+        let counts = [prelabel_clicks(&labels, &predicted, Some(&sure), &image, &classes), prelabel_clicks(&labels, &truth, None, &image, &classes)];
         println!(
             "{stem:<14} {:>8} | {:>14} {:>5} {:>7} {:>5} | {:>14} {:>5} {:>7} {:>5}",
             counts[0].from_scratch, counts[0].with_prelabel, counts[0].kept, counts[0].deleted, counts[0].drawn,

@@ -12,7 +12,7 @@ use crate::layout::{LayoutOptions, SceneLayout, extract_layout};
 use crate::model::cache::PredictionCache;
 use crate::model::infer::{FlipAveraging, RunSettings};
 use crate::model::weights::CheckpointInfo;
-use crate::prelabel::{PrelabelOptions, add_prelabels, ego_car_mask, prelabel_polygons};
+use crate::prelabel::{PrelabelOptions, add_prelabels, ego_car_mask, keep_sure, prelabel_polygons};
 use crate::report::{self, ReportFiles};
 use crate::review::{self, accept_machine_regions, model_source};
 use image::GrayImage;
@@ -320,11 +320,19 @@ impl PsvApp {
             self.run_model(false);
             return;
         };
+        // Predictions cached before the sure pixels were kept have none (nor has an unreadable
+        // file any): then every region stays, as before.
+        let sure = self.session.as_ref().map(|s| s.entry().stem.clone()).and_then(|stem| self.cache(&model)?.load_sure(&stem)).and_then(Result::ok);
         let Some(session) = self.session.as_ref() else { return };
         let Ok(image) = session.image.as_ref() else { return };
         let ego_car = ego_car_mask(image.size[0] as u32, image.size[1] as u32, image.pixels.iter().map(|p| [p.r(), p.g(), p.b()]));
         let classes = session.classes.clone();
-        let polygons = prelabel_polygons(&mask, &ego_car, &classes, &PrelabelOptions::default());
+        let options = PrelabelOptions::default();
+        let polygons = prelabel_polygons(&mask, &ego_car, &classes, &options);
+        let polygons = match sure {
+            Some(sure) => keep_sure(polygons, &sure, &options),
+            None => polygons,
+        };
         let source = model_source(&model);
         let added = self.edit(now, |labels| add_prelabels(labels, &polygons, &classes, &source));
         self.message = added.map(|n| format!("{n} regions from {model}: edit them or accept them"));

@@ -8,7 +8,9 @@
 //! pixel (e.g. `a5f3c0-…e1 mirror`, `a5f3c0-…e1 mirror 1.6667cm`). Masks without an entry
 //! (written by `infer`, or by an older model) are never trusted, never deleted:
 //! they are overwritten when the model runs on that image again. The stamp file also keeps
-//! each prediction's uncertainty score (see `uncertainty.rs`), fresh with its mask.
+//! each prediction's uncertainty score (see `uncertainty.rs`), fresh with its mask, and
+//! `sure/<stem>.png` the pixels the model was sure of (`infer::Prediction::sure`), which
+//! pre-labeling uses to leave out regions the model barely believes in.
 
 use super::infer::{Predictor, RunSettings};
 use super::predict_folder::BatchOutcome;
@@ -28,6 +30,8 @@ use std::time::{Duration, SystemTime};
 pub const PREDICTIONS_DIR: &str = "predictions";
 /// Which model file made each cached mask; its leading dot keeps it out of stem listings.
 const STAMP_FILE: &str = ".psvmark-cache.json";
+/// The sub-folder of the sure pixels, out of the masks' folder that `report --pred` reads.
+const SURE_DIR: &str = "sure";
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 struct Stamps {
@@ -113,6 +117,16 @@ impl PredictionCache {
         self.is_fresh(stem).then(|| read_mask(&self.mask_path(stem)))
     }
 
+    /// The sure pixels of `stem`'s fresh prediction, when they were recorded with it.
+    pub fn load_sure(&self, stem: &str) -> Option<Result<GrayImage>> {
+        let path = self.sure_path(stem);
+        (self.is_fresh(stem) && path.is_file()).then(|| read_mask(&path))
+    }
+
+    fn sure_path(&self, stem: &str) -> PathBuf {
+        self.dir.join(SURE_DIR).join(format!("{stem}.png"))
+    }
+
     /// The uncertainty score of `stem`'s fresh prediction, when it was recorded.
     pub fn uncertainty(&self, stem: &str) -> Option<f64> {
         self.is_fresh(stem).then(|| self.stamps.uncertainty.get(stem).copied()).flatten()
@@ -128,7 +142,7 @@ impl PredictionCache {
     /// not write is refused.
     pub fn store(&mut self, stem: &str, mask: &GrayImage, uncertainty: Option<f64>) -> Result<()> {
         self.claim([stem])?;
-        self.write_prediction(stem, mask, uncertainty)
+        self.write_prediction(stem, mask, None, uncertainty)
     }
 
     /// Claims the mask files of `stems` in the cache folder (creating it). A mask the
@@ -140,8 +154,18 @@ impl PredictionCache {
         if unknown.is_empty() { Ok(()) } else { crate::output_guard::claim_outputs(&self.dir, unknown) }
     }
 
-    /// [`Self::store`] of a stem already claimed.
-    fn write_prediction(&mut self, stem: &str, mask: &GrayImage, uncertainty: Option<f64>) -> Result<()> {
+    /// [`Self::store`] of a stem already claimed, with its sure pixels when there are any;
+    /// an older prediction's sure pixels never outlive it.
+    fn write_prediction(&mut self, stem: &str, mask: &GrayImage, sure: Option<&GrayImage>, uncertainty: Option<f64>) -> Result<()> {
+        let sure_path = self.sure_path(stem);
+        match sure {
+            Some(sure) => {
+                create_dir(&self.dir.join(SURE_DIR))?;
+                write_mask(&sure_path, sure)?;
+            }
+            None if sure_path.is_file() => std::fs::remove_file(&sure_path).map_err(|e| Error::io(&sure_path, e))?,
+            None => {}
+        }
         write_mask(&self.mask_path(stem), mask)?;
         self.stamps.masks.insert(stem.to_string(), self.stamp.clone());
         match uncertainty {
@@ -176,8 +200,8 @@ impl PredictionCache {
             if !reused
                 && let Some(image) = outcome.read_image(path)
             {
-                let (mask, uncertainty) = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
-                self.write_prediction(stem, &mask, Some(uncertainty))?;
+                let prediction = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+                self.write_prediction(stem, &prediction.mask, Some(&prediction.sure), Some(prediction.uncertainty))?;
                 outcome.written += 1;
             }
             if !on_image(stem, reused) {

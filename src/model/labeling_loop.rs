@@ -141,11 +141,11 @@ pub fn simulate(source: &Path, base_model: &Path, work: &Path, strategy: Strateg
         let mut predicted = BTreeMap::new();
         for stem in &remaining {
             let image = read_rgb(&dataset.images[stem])?;
-            let (mask, uncertainty) = predictor.predict_with_uncertainty(&image)?;
+            let prediction = predictor.predict_with_uncertainty(&image)?;
             let mut matrix = ConfusionMatrix::new();
-            matrix.add_masks(truth[stem].to_mask(&classes).as_raw(), mask.as_raw())?;
+            matrix.add_masks(truth[stem].to_mask(&classes).as_raw(), prediction.mask.as_raw())?;
             matrices.push(matrix);
-            predicted.insert(stem.clone(), (image, mask, uncertainty));
+            predicted.insert(stem.clone(), (image, prediction));
         }
         // Without fine-tuning the model never changes: the rest after k images is the list
         // from k on, all predicted now.
@@ -156,12 +156,12 @@ pub fn simulate(source: &Path, base_model: &Path, work: &Path, strategy: Strateg
             result.remaining_miou.insert(labelled + skip, pooled.miou());
         }
         if strategy == Strategy::MostUncertain {
-            remaining.sort_by(|a, b| predicted[b].2.total_cmp(&predicted[a].2).then_with(|| a.cmp(b)));
+            remaining.sort_by(|a, b| predicted[b].1.uncertainty.total_cmp(&predicted[a].1.uncertainty).then_with(|| a.cmp(b)));
         }
         let take = if strategy == Strategy::NoFinetune { remaining.len() } else { options.every.min(remaining.len()) };
         for stem in remaining.drain(..take) {
-            let (image, mask, _) = &predicted[&stem];
-            let clicks = prelabel_clicks(&truth[&stem], mask, image, &classes);
+            let (image, prediction) = &predicted[&stem];
+            let clicks = prelabel_clicks(&truth[&stem], &prediction.mask, Some(&prediction.sure), image, &classes);
             result.images.push(LabeledImage { stem: stem.clone(), position: result.images.len(), from_scratch: clicks.from_scratch, with_prelabel: clicks.with_prelabel });
             let mut finished = truth[&stem].clone();
             finished.image = format!("../images/{}", dataset.images[&stem].file_name().expect("an image file").to_string_lossy());

@@ -72,8 +72,8 @@ pub fn predict_images(
                     Err(unreadable) => return Ok(Err(unreadable)),
                 };
                 let (mask, score) = if uncertainty {
-                    let (mask, score) = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
-                    (mask, Some(score))
+                    let prediction = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+                    (prediction.mask, Some(prediction.uncertainty))
                 } else {
                     (predict_image(predictor, path, &image)?, None)
                 };
@@ -154,6 +154,13 @@ mod tests {
         // The mask that comes with the score is the plain prediction, with flips too.
         let image = read_rgb(&images[0].1).unwrap();
         let mirrored = Predictor::new(SegmentationNet::new(&config, &device), config.clone(), device.clone()).with_flip_averaging(FlipAveraging::AllFlips);
-        assert_eq!(mirrored.predict_with_uncertainty(&image).unwrap().0, mirrored.predict(&image).unwrap());
+        let prediction = mirrored.predict_with_uncertainty(&image).unwrap();
+        assert_eq!(prediction.mask, mirrored.predict(&image).unwrap());
+        // Sure pixels are predicted pixels of the same class.
+        assert!(prediction.sure.pixels().zip(prediction.mask.pixels()).all(|(sure, class)| sure[0] == 0 || sure[0] == class[0]));
+        assert!(cache.load_sure("a").is_some_and(|sure| sure.is_ok()), "the cache keeps the sure pixels beside the mask");
+        cache.store("a", &prediction.mask, None).unwrap();
+        assert!(cache.load_sure("a").is_none(), "a mask stored without sure pixels drops the older ones");
+        assert!(!cache.dir.join("sure/a.png").exists());
     }
 }
