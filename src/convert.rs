@@ -16,7 +16,7 @@ use crate::formats::ps2::{PS2_EXTENSIONS, Ps2Labels};
 use crate::formats::{labelme, mask_png};
 use crate::layout::LayoutFile;
 use crate::geometry::polygonize::{PolygonizeOptions, polygonize};
-use crate::prelabel::{PrelabelOptions, ego_car_of, prelabel_polygons};
+use crate::prelabel::{PrelabelOptions, ego_car_of, keep_sure, prelabel_polygons};
 use image::GrayImage;
 use std::path::{Path, PathBuf};
 
@@ -91,14 +91,27 @@ fn find_image(stem: &str, dirs: &[PathBuf], except: &Path) -> Option<PathBuf> {
     dirs.iter().filter(|d| d.is_dir()).find_map(|d| files_by_stem(d, &IMAGE_EXTENSIONS).ok()?.remove(stem).filter(|p| p != except))
 }
 
+/// The sure pixels at `path` of `mask`: an index mask of its size.
+fn read_sure_mask(path: &Path, mask: &GrayImage) -> Result<GrayImage> {
+    if !path.is_file() {
+        return Err(Error::invalid(path, "no sure mask for this mask: `psvmark infer --sure DIR` writes them beside its masks"));
+    }
+    let sure = mask_png::read_mask(path)?;
+    if sure.dimensions() != mask.dimensions() {
+        return Err(Error::invalid(path, format!("the sure mask is {}x{}, its mask {}x{}", sure.width(), sure.height(), mask.width(), mask.height())));
+    }
+    Ok(sure)
+}
+
 /// How index masks become regions.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub enum MaskTracing {
     /// Every connected area as it is: the regions rasterise back to the same mask.
     Outlines(PolygonizeOptions),
     /// By the labeling rule, as pre-labeling makes them ([`prelabel_polygons`]): the dashes
-    /// of a lane one band, slot markings one region per painted stroke.
-    LabelingRule(PrelabelOptions),
+    /// of a lane one band, slot markings one region per painted stroke; with a folder of
+    /// the masks' sure pixels (`infer --sure`), only the regions they back ([`keep_sure`]).
+    LabelingRule { options: PrelabelOptions, sure: Option<PathBuf> },
 }
 
 /// Reads every label of `dir` in `format`. A label file's image is read only inside its
@@ -136,13 +149,17 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, traci
                 let mut item = LabelledImage { stem: stem.clone(), labels, image, source: path.clone() };
                 let polygons = match tracing {
                     MaskTracing::Outlines(options) => polygonize(&mask, options),
-                    MaskTracing::LabelingRule(options) => {
+                    MaskTracing::LabelingRule { options, sure } => {
                         // Lanes are not joined across the ego car; without the image there is none to see.
                         let ego_car = match &item.image {
                             Some(image) => ego_car_of(&read_rgb(image)?),
                             None => GrayImage::new(mask.width(), mask.height()),
                         };
-                        prelabel_polygons(&mask, &ego_car, classes, options)
+                        let polygons = prelabel_polygons(&mask, &ego_car, classes, options);
+                        match sure {
+                            Some(dir) => keep_sure(polygons, &read_sure_mask(&dir.join(format!("{stem}.png")), &mask)?, options),
+                            None => polygons,
+                        }
                     }
                 };
                 for polygon in polygons {

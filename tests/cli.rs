@@ -459,6 +459,24 @@ fn masks_by_the_labeling_rule_give_one_region_per_stroke_and_per_dashed_lane() {
     };
     assert_eq!(regions(&[]), (1, 3), "outlines: one per connected area");
     assert_eq!(regions(&["--labeling-rule"]), (3, 1), "the rule: one per stroke, one per lane");
+    // Sure pixels (as `infer --sure` writes them) on the left separator and one dash: the
+    // other strokes, which no sure pixel backs, are left out.
+    let sure_dir = dir.path().join("sure");
+    std::fs::create_dir(&sure_dir).unwrap();
+    let mut sure = image::GrayImage::new(400, 400);
+    for (x, y, class) in [(100, 200, 1), (365, 170, 3)] {
+        for (dx, dy) in (0..5).flat_map(|dx| (0..40).map(move |dy| (dx, dy))) {
+            sure.put_pixel(x - 2 + dx, y - 20 + dy, image::Luma([class]));
+        }
+    }
+    write_mask(&sure_dir.join("scene.png"), &sure).unwrap();
+    let sure_arg = sure_dir.to_str().unwrap();
+    assert_eq!(regions(&["--labeling-rule", "--sure", sure_arg]), (1, 1), "only the strokes the sure pixels back");
+    std::fs::remove_file(sure_dir.join("scene.png")).unwrap();
+    let missing = psvmark().args(["convert", "--from", "masks", "--to", "psvmark", "--labeling-rule", "--sure", sure_arg, "--in"]).arg(&masks).arg("--out").arg(dir.path().join("y")).output().unwrap();
+    assert!(!missing.status.success() && String::from_utf8_lossy(&missing.stderr).contains("scene.png: no sure mask"), "{}", String::from_utf8_lossy(&missing.stderr));
+    let without_rule = psvmark().args(["convert", "--from", "masks", "--to", "psvmark", "--sure", sure_arg, "--in"]).arg(&masks).arg("--out").arg(dir.path().join("z")).output().unwrap();
+    assert!(!without_rule.status.success() && String::from_utf8_lossy(&without_rule.stderr).contains("--labeling-rule"));
     let refused = psvmark().args(["convert", "--from", "labelme", "--to", "psvmark", "--labeling-rule", "--in"]).arg(&masks).arg("--out").arg(dir.path().join("x")).output().unwrap();
     assert!(!refused.status.success() && String::from_utf8_lossy(&refused.stderr).contains("--from masks"));
 }

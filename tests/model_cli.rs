@@ -62,7 +62,8 @@ fn train_infer_eval_resume_end_to_end() {
     let model = run.join("last.safetensors");
     let pred = dir.path().join("pred");
     let order = dir.path().join("order.csv");
-    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&pred), "--overlay", "--uncertainty", arg(&order)]).assert().success();
+    let sure = dir.path().join("sure");
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&pred), "--overlay", "--uncertainty", arg(&order), "--sure", arg(&sure)]).assert().success();
     // --uncertainty: every image once, most uncertain first, each score in 0..=1
     let rows: Vec<(String, f64)> = std::fs::read_to_string(&order).unwrap().lines().skip(1).map(|line| {
         let (stem, score) = line.split_once(',').unwrap();
@@ -74,6 +75,10 @@ fn train_infer_eval_resume_end_to_end() {
     assert!(pred.join("overlays/synth_000003.png").is_file());
     let mask = psvmark::formats::mask_png::read_mask(&pred.join("synth_000003.png")).unwrap();
     assert_eq!(mask.dimensions(), (96, 96));
+    // --sure: a mask per image, its marking pixels a subset of the prediction's, same class.
+    assert_eq!(png_files(&sure), 20);
+    let sure_mask = psvmark::formats::mask_png::read_mask(&sure.join("synth_000003.png")).unwrap();
+    assert!(sure_mask.pixels().zip(mask.pixels()).all(|(s, m)| s[0] == 0 || s[0] == m[0]));
     // Another input scale still gives masks at the image's own size; a bad one is refused.
     let rescaled = dir.path().join("rescaled");
     psvmark().args(["infer", "--model", arg(&model), "--images", arg(&data), "--out", arg(&rescaled), "--input-scale", "0.5"]).assert().success();

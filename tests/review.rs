@@ -25,9 +25,19 @@ fn click_label(h: &mut egui_kittest::Harness<'_, psvmark::app::PsvApp>, label: &
 /// Puts the ground-truth mask of `stem` into the default model's cache, as if the
 /// model had predicted it perfectly (the tests must not depend on its accuracy).
 fn fake_prediction(root: &std::path::Path, stem: &str) {
+    fake_prediction_sure_of(root, stem, None);
+}
+
+/// [`fake_prediction`] with sure pixels: the mask's pixels of the classes `sure_of`.
+fn fake_prediction_sure_of(root: &std::path::Path, stem: &str, sure_of: Option<&[u8]>) {
     let model = default_model_path();
     let mut cache = PredictionCache::open(root, "default", &model, RunSettings::psv(FlipAveraging::Mirror)).unwrap();
-    cache.store(stem, &read_mask(&root.join(format!("masks/{stem}.png"))).unwrap(), None).unwrap();
+    let mask = read_mask(&root.join(format!("masks/{stem}.png"))).unwrap();
+    let sure = sure_of.map(|classes| image::GrayImage::from_fn(mask.width(), mask.height(), |x, y| {
+        let class = mask.get_pixel(x, y)[0];
+        image::Luma([if classes.contains(&class) { class } else { 0 }])
+    }));
+    cache.store(stem, &mask, sure.as_ref(), None).unwrap();
 }
 
 fn default_cache(root: &std::path::Path, flips: FlipAveraging) -> PredictionCache {
@@ -179,6 +189,26 @@ fn prelabel_an_image_then_accept_one_region_and_all_with_undo() {
     assert!(saved(root, "synth_000001").regions.iter().all(|r| !is_machine_made(r)));
     key_with(&mut h, Modifiers::COMMAND, Key::Z);
     assert_eq!(machine(&h), labels.regions.len(), "accepting all is one undo step");
+}
+
+#[test]
+fn prelabels_leave_out_the_regions_the_model_is_not_sure_of() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    let reference = saved(root, "synth_000001");
+    std::fs::remove_file(label_path(root, "synth_000001")).unwrap();
+    // Sure only of the dashed lanes (white 3, yellow 5).
+    fake_prediction_sure_of(root, "synth_000001", Some(&[3, 5]));
+    let mut h = review_harness(root);
+    h.state_mut().go_to_image(1);
+    h.run();
+    click_label(&mut h, "Review");
+    click_label(&mut h, "Pre-label with default");
+    settle(&mut h);
+    let labels = saved(root, "synth_000001");
+    let dashed = |l: &psvmark::formats::label_file::LabelFile| l.regions.iter().filter(|r| r.class.contains("dashed")).count();
+    assert!(dashed(&reference) > 0 && reference.regions.len() > dashed(&reference), "the sample has dashed lanes and more");
+    assert_eq!(labels.regions.len(), dashed(&reference), "only the lanes it is sure of: {:?}", labels.regions.iter().map(|r| &r.class).collect::<Vec<_>>());
 }
 
 #[test]

@@ -32,6 +32,10 @@ pub struct ConvertArgs {
     /// T bar, L). Without it every connected area is one region, exactly the mask's pixels
     #[arg(long)]
     labeling_rule: bool,
+    /// With --labeling-rule: leave out the regions under 5 % sure pixels of their class,
+    /// as the app's pre-labels do; DIR holds the sure masks `infer --sure DIR` wrote
+    #[arg(long, value_name = "DIR", requires = "labeling_rule")]
+    sure: Option<PathBuf>,
     /// Also read label files' images from this folder, though it lies outside the dataset
     /// (repeatable); without it an image path leading out of the dataset is refused
     #[arg(long = "allow-images-in", value_name = "DIR")]
@@ -59,7 +63,7 @@ pub fn run(args: ConvertArgs) -> anyhow::Result<ExitCode> {
     anyhow::ensure!(!args.labeling_rule || args.from == SourceFormat::Masks, "--labeling-rule traces masks: use it with --from masks");
     let polygonize = PolygonizeOptions { tolerance: args.tolerance, min_area: args.min_area };
     let tracing = if args.labeling_rule {
-        MaskTracing::LabelingRule(PrelabelOptions { polygonize, min_region_px: args.min_area, ..PrelabelOptions::default() })
+        MaskTracing::LabelingRule { options: PrelabelOptions { polygonize, min_region_px: args.min_area, ..PrelabelOptions::default() }, sure: args.sure.clone() }
     } else {
         MaskTracing::Outlines(polygonize)
     };

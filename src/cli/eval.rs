@@ -3,7 +3,7 @@ use clap::Args;
 use psvmark::ClassTable;
 use psvmark::dataset::{Dataset, MaskFolder, MaskKind};
 use psvmark::assets::default_model_path;
-use psvmark::model::predict_folder::predict_images;
+use psvmark::model::predict_folder::{BatchExtras, predict_images};
 use psvmark::report::{self, ReportOptions, table_iii};
 use std::collections::BTreeSet;
 use std::path::PathBuf;
@@ -58,7 +58,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
         let scale = dataset.ground_scale(args.scale.cm_per_px, &images[0].1)?;
         let predictor = super::infer::at_ground_scale(args.inference.load(&model)?, args.scale.input_scale, scale)?;
         let bar = progress::bar(images.len(), "inferring");
-        let outcome = predict_images(&predictor, &images, &pred_dir, None, &classes, false, &mut |_| {
+        let outcome = predict_images(&predictor, &images, &pred_dir, BatchExtras::default(), &classes, &mut |_| {
             bar.inc(1);
             true
         })?;

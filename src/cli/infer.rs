@@ -6,7 +6,7 @@ use psvmark::dataset::Dataset;
 use psvmark::assets::default_model_path;
 use psvmark::model::infer::Predictor;
 use psvmark::model::weights::CheckpointInfo;
-use psvmark::model::predict_folder::predict_images;
+use psvmark::model::predict_folder::{BatchExtras, predict_images};
 use psvmark::ground_scale::{GroundScale, ScaleSource, check_cm_per_px};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -29,6 +29,11 @@ pub struct InferArgs {
     /// first: the order to label them in
     #[arg(long)]
     uncertainty: Option<PathBuf>,
+    /// Also write the pixels the model is sure of (index masks: a marking class whose
+    /// logit leads the background's by 2 or more, else 0) to this folder, <stem>.png, for
+    /// `convert --labeling-rule --sure`, which then leaves out the regions they do not back
+    #[arg(long)]
+    sure: Option<PathBuf>,
     #[command(flatten)]
     inference: InferenceArgs,
     #[command(flatten)]
@@ -56,7 +61,8 @@ pub fn run(args: InferArgs) -> anyhow::Result<ExitCode> {
     let classes = ClassTable::for_dataset(&args.images)?;
     let overlays = args.overlay.then(|| args.out.join("overlays"));
     let bar = progress::bar(images.len(), "inferring");
-    let outcome = predict_images(&predictor, &images, &args.out, overlays.as_deref(), &classes, args.uncertainty.is_some(), &mut |_| {
+    let extras = BatchExtras { overlays: overlays.as_deref(), sure: args.sure.as_deref(), uncertainty: args.uncertainty.is_some() };
+    let outcome = predict_images(&predictor, &images, &args.out, extras, &classes, &mut |_| {
         bar.inc(1);
         true
     })?;

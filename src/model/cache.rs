@@ -138,11 +138,11 @@ impl PredictionCache {
     }
 
     /// Writes `mask` as the prediction of `stem` (atomically), then records it as fresh,
-    /// with its uncertainty score when there is one; a file of that name that psvmark did
-    /// not write is refused.
-    pub fn store(&mut self, stem: &str, mask: &GrayImage, uncertainty: Option<f64>) -> Result<()> {
+    /// with its sure pixels and uncertainty score when there are any; a file of that name
+    /// that psvmark did not write is refused.
+    pub fn store(&mut self, stem: &str, mask: &GrayImage, sure: Option<&GrayImage>, uncertainty: Option<f64>) -> Result<()> {
         self.claim([stem])?;
-        self.write_prediction(stem, mask, None, uncertainty)
+        self.write_prediction(stem, mask, sure, uncertainty)
     }
 
     /// Claims the mask files of `stems` in the cache folder (creating it). A mask the
@@ -226,7 +226,7 @@ mod tests {
         assert_eq!(cache.dir, dir.path().join("predictions/m"));
         assert!(cache.load("a").is_none());
         let mask = GrayImage::from_raw(2, 1, vec![0, 3]).unwrap();
-        cache.store("a", &mask, Some(0.25)).unwrap();
+        cache.store("a", &mask, None, Some(0.25)).unwrap();
         assert_eq!(cache.load("a").unwrap().unwrap(), mask);
         assert_eq!((cache.uncertainty("a"), cache.uncertainty("b")), (Some(0.25), None));
         assert_eq!(cache.uncertainties().len(), 1);

@@ -38,25 +38,35 @@ impl BatchOutcome {
     }
 }
 
-/// Predicts every `(stem, image path)` into `out/<stem>.png`, and into
-/// `overlays/<stem>.png` when given, skipping images that cannot be read, and scores each
-/// image's uncertainty when `uncertainty` is set. `on_image` runs after each image;
-/// returning `false` stops early (cancel).
+/// What a batch writes besides the masks.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct BatchExtras<'a> {
+    /// Colour overlays of the masks, `<dir>/<stem>.png`.
+    pub overlays: Option<&'a Path>,
+    /// The pixels the model is sure of (`infer::Prediction::sure`), `<dir>/<stem>.png`.
+    pub sure: Option<&'a Path>,
+    /// Score each image's uncertainty.
+    pub uncertainty: bool,
+}
+
+/// Predicts every `(stem, image path)` into `out/<stem>.png`, with the `extras` asked for,
+/// skipping images that cannot be read. `on_image` runs after each image; returning `false`
+/// stops early (cancel).
 pub fn predict_images(
     predictor: &Predictor,
     images: &[(String, PathBuf)],
     out: &Path,
-    overlays: Option<&Path>,
+    extras: BatchExtras,
     classes: &ClassTable,
-    uncertainty: bool,
     on_image: &mut dyn FnMut(&str) -> bool,
 ) -> anyhow::Result<BatchOutcome> {
     let image_folders: BTreeSet<&Path> = images.iter().filter_map(|(_, image)| image.parent()).collect();
     let inputs = input_folders(image_folders);
-    for dir in std::iter::once(out).chain(overlays) {
+    let (overlays, sure) = (extras.overlays, extras.sure);
+    for dir in std::iter::once(out).chain(overlays).chain(sure) {
         refuse_input_folder(dir, &inputs)?;
     }
-    for dir in std::iter::once(out).chain(overlays) {
+    for dir in std::iter::once(out).chain(overlays).chain(sure) {
         claim_outputs(dir, images.iter().map(|(stem, _)| format!("{stem}.png")))?;
     }
     let mut outcome = BatchOutcome::default();
@@ -71,9 +81,12 @@ pub fn predict_images(
                     Ok(image) => image,
                     Err(unreadable) => return Ok(Err(unreadable)),
                 };
-                let (mask, score) = if uncertainty {
+                let (mask, score) = if extras.uncertainty || sure.is_some() {
                     let prediction = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
-                    (prediction.mask, Some(prediction.uncertainty))
+                    if let Some(dir) = sure {
+                        write_mask(&dir.join(format!("{stem}.png")), &prediction.sure)?;
+                    }
+                    (prediction.mask, extras.uncertainty.then_some(prediction.uncertainty))
                 } else {
                     (predict_image(predictor, path, &image)?, None)
                 };
@@ -132,7 +145,8 @@ mod tests {
 
         let out = dir.path().join("pred");
         let mut seen = Vec::new();
-        let outcome = predict_images(&predictor, &images, &out, Some(&out.join("overlays")), &ClassTable::default(), false, &mut |stem| {
+        let extras = BatchExtras { overlays: Some(&out.join("overlays")), sure: Some(&out.join("sure")), uncertainty: false };
+        let outcome = predict_images(&predictor, &images, &out, extras, &ClassTable::default(), &mut |stem| {
             seen.push(stem.to_string());
             true
         })
@@ -141,7 +155,8 @@ mod tests {
         assert_eq!(outcome.written, 2);
         assert_eq!(outcome.skipped.len(), 1);
         assert!(outcome.skipped[0].to_string().starts_with(&images[1].1.display().to_string()), "{}", outcome.skipped[0]);
-        assert!(out.join("a.png").is_file() && out.join("c.png").is_file() && out.join("overlays/c.png").is_file());
+        assert!(out.join("a.png").is_file() && out.join("c.png").is_file() && out.join("overlays/c.png").is_file() && out.join("sure/c.png").is_file());
+        assert!(outcome.uncertainty.is_empty(), "scores only when asked for");
         assert!(!out.join("broken.png").exists());
 
         let model = dir.path().join("m.safetensors");
@@ -159,7 +174,7 @@ mod tests {
         // Sure pixels are predicted pixels of the same class.
         assert!(prediction.sure.pixels().zip(prediction.mask.pixels()).all(|(sure, class)| sure[0] == 0 || sure[0] == class[0]));
         assert!(cache.load_sure("a").is_some_and(|sure| sure.is_ok()), "the cache keeps the sure pixels beside the mask");
-        cache.store("a", &prediction.mask, None).unwrap();
+        cache.store("a", &prediction.mask, None, None).unwrap();
         assert!(cache.load_sure("a").is_none(), "a mask stored without sure pixels drops the older ones");
         assert!(!cache.dir.join("sure/a.png").exists());
     }
