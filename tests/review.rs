@@ -209,6 +209,8 @@ fn prelabels_leave_out_the_regions_the_model_is_not_sure_of() {
     let dashed = |l: &psvmark::formats::label_file::LabelFile| l.regions.iter().filter(|r| r.class.contains("dashed")).count();
     assert!(dashed(&reference) > 0 && reference.regions.len() > dashed(&reference), "the sample has dashed lanes and more");
     assert_eq!(labels.regions.len(), dashed(&reference), "only the lanes it is sure of: {:?}", labels.regions.iter().map(|r| &r.class).collect::<Vec<_>>());
+    let message = h.state().message.clone().unwrap_or_default();
+    assert!(message.contains("left out: the model was not sure of them"), "the labeler is told: {message}");
 }
 
 #[test]

@@ -329,13 +329,18 @@ impl PsvApp {
         let classes = session.classes.clone();
         let options = PrelabelOptions::default();
         let polygons = prelabel_polygons(&mask, &ego_car, &classes, &options);
+        let traced = polygons.len();
         let polygons = match sure {
             Some(sure) => keep_sure(polygons, &sure, &options),
             None => polygons,
         };
+        let left_out = match traced - polygons.len() {
+            0 => String::new(),
+            n => format!(" ({n} left out: the model was not sure of them)"),
+        };
         let source = model_source(&model);
         let added = self.edit(now, |labels| add_prelabels(labels, &polygons, &classes, &source));
-        self.message = added.map(|n| format!("{n} regions from {model}: edit them or accept them"));
+        self.message = added.map(|n| format!("{n} regions from {model}: edit them or accept them{left_out}"));
     }
 
     /// Accepts the machine-made region with `id`, or all of them (one undoable edit).

@@ -200,7 +200,7 @@ impl PredictionCache {
             if !reused
                 && let Some(image) = outcome.read_image(path)
             {
-                let prediction = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+                let prediction = predictor.predict_for_labeling(&image).with_context(|| format!("{}: inference failed", path.display()))?;
                 self.write_prediction(stem, &prediction.mask, Some(&prediction.sure), Some(prediction.uncertainty))?;
                 outcome.written += 1;
             }

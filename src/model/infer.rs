@@ -261,8 +261,8 @@ pub const OTHER_SCALES: [f64; 2] = [0.8, 1.2];
 
 /// How much more likely than the background a marking class must be for a pixel to be
 /// *sure* (a logit lead of 2: about 7 to 1). On 40 daylight scenes (`synth --count 40 --seed
-/// 5`) the default model's pre-label regions with almost no sure pixel were 203 of 383, and
-/// one of them matched a true region (`prelabel::keep_sure`).
+/// 5`) 47 of the default model's 212 pre-label regions had under 5 % sure pixels, and one
+/// of them matched a true region (`prelabel::keep_sure`, docs/labeling-loop.md).
 pub const SURE_MARGIN: f32 = 2.0;
 
 /// One image's prediction as the labeling loop uses it.
@@ -423,9 +423,10 @@ impl Predictor {
         }
     }
 
-    /// [`Self::predict`], the pixels it is sure of and how unsure the model is of the image
-    /// ([`uncertainty`]), from the same network passes (the flips at the input scale).
-    pub fn predict_with_uncertainty(&self, image: &RgbImage) -> anyhow::Result<Prediction> {
+    /// What pre-labeling needs: [`Self::predict`], the pixels it is sure of and how unsure
+    /// the model is of the image ([`uncertainty`]), from the same network passes (the
+    /// uncertainty from the flips at the input scale).
+    pub fn predict_for_labeling(&self, image: &RgbImage) -> anyhow::Result<Prediction> {
         let views = self.view_logits(image, &self.config, &mut |_| {})?;
         let averaged = average(views.clone());
         let view_values: Vec<Vec<f32>> = views.into_iter().map(host_values).collect();

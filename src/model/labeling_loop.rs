@@ -141,7 +141,7 @@ pub fn simulate(source: &Path, base_model: &Path, work: &Path, strategy: Strateg
         let mut predicted = BTreeMap::new();
         for stem in &remaining {
             let image = read_rgb(&dataset.images[stem])?;
-            let prediction = predictor.predict_with_uncertainty(&image)?;
+            let prediction = predictor.predict_for_labeling(&image)?;
             let mut matrix = ConfusionMatrix::new();
             matrix.add_masks(truth[stem].to_mask(&classes).as_raw(), prediction.mask.as_raw())?;
             matrices.push(matrix);

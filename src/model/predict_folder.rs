@@ -82,7 +82,7 @@ pub fn predict_images(
                     Err(unreadable) => return Ok(Err(unreadable)),
                 };
                 let (mask, score) = if extras.uncertainty || sure.is_some() {
-                    let prediction = predictor.predict_with_uncertainty(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+                    let prediction = predictor.predict_for_labeling(&image).with_context(|| format!("{}: inference failed", path.display()))?;
                     if let Some(dir) = sure {
                         write_mask(&dir.join(format!("{stem}.png")), &prediction.sure)?;
                     }
@@ -169,7 +169,7 @@ mod tests {
         // The mask that comes with the score is the plain prediction, with flips too.
         let image = read_rgb(&images[0].1).unwrap();
         let mirrored = Predictor::new(SegmentationNet::new(&config, &device), config.clone(), device.clone()).with_flip_averaging(FlipAveraging::AllFlips);
-        let prediction = mirrored.predict_with_uncertainty(&image).unwrap();
+        let prediction = mirrored.predict_for_labeling(&image).unwrap();
         assert_eq!(prediction.mask, mirrored.predict(&image).unwrap());
         // Sure pixels are predicted pixels of the same class.
         assert!(prediction.sure.pixels().zip(prediction.mask.pixels()).all(|(sure, class)| sure[0] == 0 || sure[0] == class[0]));
