@@ -199,7 +199,8 @@ fn prelabels_leave_out_the_regions_the_model_is_not_sure_of() {
     std::fs::remove_file(label_path(root, "synth_000001")).unwrap();
     // Sure only of the dashed lanes (white 3, yellow 5).
     fake_prediction_sure_of(root, "synth_000001", Some(&[3, 5]));
-    let mut h = review_harness(root);
+    let settings = root.join("settings.json");
+    let mut h = review_harness_with_settings(root, Some(settings.clone()));
     h.state_mut().go_to_image(1);
     h.run();
     click_label(&mut h, "Review");
@@ -211,6 +212,17 @@ fn prelabels_leave_out_the_regions_the_model_is_not_sure_of() {
     assert_eq!(labels.regions.len(), dashed(&reference), "only the lanes it is sure of: {:?}", labels.regions.iter().map(|r| &r.class).collect::<Vec<_>>());
     let message = h.state().message.clone().unwrap_or_default();
     assert!(message.contains("left out: the model was not sure of them"), "the labeler is told: {message}");
+
+    // Asked for, the unsure regions are offered too: every region of the prediction.
+    key_with(&mut h, Modifiers::COMMAND, Key::Z);
+    assert!(h.state().session.as_ref().unwrap().labels().unwrap().regions.is_empty(), "the pre-label is one undo step");
+    click_label(&mut h, "Offer regions the model is not sure of");
+    assert!(psvmark::app::settings::Settings::load(&settings).prelabel_unsure_regions, "remembered");
+    click_label(&mut h, "Pre-label with default");
+    settle(&mut h);
+    let all = saved(root, "synth_000001");
+    assert!(all.regions.len() > labels.regions.len(), "{} regions with the unsure ones, {} without", all.regions.len(), labels.regions.len());
+    assert_eq!(dashed(&all), dashed(&reference));
 }
 
 #[test]

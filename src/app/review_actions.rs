@@ -331,12 +331,12 @@ impl PsvApp {
         let polygons = prelabel_polygons(&mask, &ego_car, &classes, &options);
         let traced = polygons.len();
         let polygons = match sure {
-            Some(sure) => keep_sure(polygons, &sure, &options),
-            None => polygons,
+            Some(sure) if !self.settings.prelabel_unsure_regions => keep_sure(polygons, &sure, &options),
+            _ => polygons,
         };
         let left_out = match traced - polygons.len() {
             0 => String::new(),
-            n => format!(" ({n} left out: the model was not sure of them)"),
+            n => format!(" ({n} left out: the model was not sure of them; \"Offer regions the model is not sure of\" shows them)"),
         };
         let source = model_source(&model);
         let added = self.edit(now, |labels| add_prelabels(labels, &polygons, &classes, &source));

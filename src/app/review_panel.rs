@@ -55,6 +55,10 @@ impl PsvApp {
         if ui.add_enabled(can_prelabel, Button::new(format!("Pre-label with {model}"))).on_hover_text(hint).on_disabled_hover_text("Only for an image without regions").clicked() {
             self.prelabel_current(now);
         }
+        let unsure_hint = "Also offer the regions with under 5 % of their pixels sure (a deletion costs two clicks; they are deleted more often than kept)";
+        if ui.checkbox(&mut self.settings.prelabel_unsure_regions, "Offer regions the model is not sure of").on_hover_text(unsure_hint).changed() {
+            self.save_settings();
+        }
         ui.label(format!("{machine_made} machine-made regions"));
         if ui.add_enabled(machine_made > 0, Button::new("Accept all machine regions")).on_hover_text("Make them yours in one undoable step").clicked() {
             self.accept_machine_regions(None, now);

@@ -27,6 +27,9 @@ pub struct Settings {
     pub multi_scale: bool,
     /// How the Models tab fine-tunes.
     pub finetune: FinetuneSettings,
+    /// Whether pre-labels also offer the regions the model is not sure of (off: they are
+    /// deleted more often than kept, docs/labeling-loop.md).
+    pub prelabel_unsure_regions: bool,
 }
 
 impl Default for Settings {
@@ -42,6 +45,7 @@ impl Default for Settings {
             flip_averaging: FlipAveraging::Mirror,
             multi_scale: false,
             finetune: FinetuneSettings::default(),
+            prelabel_unsure_regions: false,
         }
     }
 }
