@@ -81,12 +81,13 @@ pub fn argmax_masks(logits: Tensor<4>) -> Vec<GrayImage> {
 /// its largest class on the way (first class on a tie, as `argmax`). On the CPU, in rows in
 /// parallel: burn's interpolate and argmax over image-size logits took ~130 ms a 1000² image.
 pub fn argmax_resized(logits: Tensor<4>, width: u32, height: u32) -> GrayImage {
-    argmax_resized_with_background_bonus(logits, width, height, 0.0)
+    argmax_resized_with_margins(logits, width, height, &[0.0]).remove(0)
 }
 
-/// [`argmax_resized`] with `bonus` added to the background's logit (class 0): a pixel keeps a
-/// marking class only where that class's logit beats the background's by more than `bonus`.
-pub fn argmax_resized_with_background_bonus(logits: Tensor<4>, width: u32, height: u32, bonus: f32) -> GrayImage {
+/// [`argmax_resized`] once per margin, from one pass over the logits: in the mask of margin
+/// `m` a pixel keeps its best marking class only where that class's logit beats the
+/// background's (class 0) by more than `m` (margin 0: the plain argmax).
+pub fn argmax_resized_with_margins(logits: Tensor<4>, width: u32, height: u32, margins: &[f32]) -> Vec<GrayImage> {
     use rayon::prelude::*;
     let [batch, classes, rows, columns] = logits.dims();
     assert_eq!(batch, 1, "one image's logits");
@@ -94,26 +95,42 @@ pub fn argmax_resized_with_background_bonus(logits: Tensor<4>, width: u32, heigh
     let values = data.as_slice::<f32>().expect("converted to f32");
     let plane = rows * columns;
     let (column_taps, row_taps) = (bilinear_taps(columns, width as usize), bilinear_taps(rows, height as usize));
-    let mut mask = vec![0u8; width as usize * height as usize];
-    mask.par_chunks_mut(width as usize).zip(row_taps).for_each(|(out, (top, bottom, down))| {
+    let row_len = width as usize;
+    // The masks side by side in each output row: row y of mask k at [k * width..][..width].
+    let mut masks = vec![0u8; margins.len() * row_len * height as usize];
+    masks.par_chunks_mut(margins.len() * row_len).zip(row_taps).for_each(|(out, (top, bottom, down))| {
         let mut row = vec![0f32; columns];
-        let mut best = vec![f32::NEG_INFINITY; out.len()];
+        let mut background = vec![f32::NEG_INFINITY; row_len];
+        // The best marking class of each pixel (the first on a tie, as `argmax`) and its logit.
+        let mut best = vec![(0u8, f32::NEG_INFINITY); row_len];
         for class in 0..classes {
             let (upper, lower) = (&values[class * plane + top * columns..][..columns], &values[class * plane + bottom * columns..][..columns]);
             for ((blend, &a), &b) in row.iter_mut().zip(upper).zip(lower) {
                 *blend = a + (b - a) * down;
             }
-            let offset = if class == 0 { bonus } else { 0.0 };
-            for ((label, best), &(left, right, across)) in out.iter_mut().zip(&mut best).zip(&column_taps) {
-                let value = row[left] + (row[right] - row[left]) * across + offset;
-                if value > *best {
-                    *best = value;
-                    *label = class as u8;
+            let blended = column_taps.iter().map(|&(left, right, across)| row[left] + (row[right] - row[left]) * across);
+            if class == 0 {
+                background.iter_mut().zip(blended).for_each(|(value, blended)| *value = blended);
+                continue;
+            }
+            for (best, value) in best.iter_mut().zip(blended) {
+                if value > best.1 {
+                    *best = (class as u8, value);
                 }
             }
         }
+        for (out, &margin) in out.chunks_mut(row_len).zip(margins) {
+            for ((label, &(class, value)), &background) in out.iter_mut().zip(&best).zip(&background) {
+                *label = if value > background + margin { class } else { 0 };
+            }
+        }
     });
-    GrayImage::from_raw(width, height, mask).expect("size matches")
+    (0..margins.len())
+        .map(|k| {
+            let mask = masks.chunks(margins.len() * row_len).flat_map(|rows| &rows[k * row_len..][..row_len]).copied().collect();
+            GrayImage::from_raw(width, height, mask).expect("size matches")
+        })
+        .collect()
 }
 
 /// Bilinear resize of `[batch, channels, h, w]` to any size (half-pixel centres). Inference
@@ -433,8 +450,15 @@ impl Predictor {
         let score = uncertainty(&host_values(averaged.clone()), &view_values, self.config.num_classes);
         let logits = self.averaged_over_scales(image, averaged, &mut |_| {})?;
         let (width, height) = image.dimensions();
-        let sure = argmax_resized_with_background_bonus(logits.clone(), width, height, SURE_MARGIN);
-        Ok(Prediction { mask: self.mask_at(logits, width, height), sure, uncertainty: score })
+        let (mask, sure) = if self.resize_in_argmax {
+            let mut masks = argmax_resized_with_margins(logits, width, height, &[0.0, SURE_MARGIN]);
+            let sure = masks.pop().expect("two margins");
+            (masks.pop().expect("two margins"), sure)
+        } else {
+            let sure = argmax_resized_with_margins(logits.clone(), width, height, &[SURE_MARGIN]).remove(0);
+            (self.mask_at(logits, width, height), sure)
+        };
+        Ok(Prediction { mask, sure, uncertainty: score })
     }
 
     /// Index mask (class per pixel) of the image's own size.
@@ -456,12 +480,14 @@ mod tests {
     use crate::model::config::ModelConfig;
 
     #[test]
-    fn a_background_bonus_keeps_only_the_markings_that_beat_it() {
+    fn a_margin_keeps_only_the_markings_that_beat_the_background_by_it() {
         // Two pixels, three classes (class-major): a marking ahead of the background by 3,
         // and one ahead by 1.
         let logits = Tensor::<4>::from_data(TensorData::new(vec![0.0f32, 0.0, 3.0, 1.0, 0.0, 0.5], [1, 3, 1, 2]), &Device::flex());
         assert_eq!(argmax_resized(logits.clone(), 2, 1).into_raw(), [1, 1]);
-        assert_eq!(argmax_resized_with_background_bonus(logits, 2, 1, SURE_MARGIN).into_raw(), [1, 0]);
+        let masks = argmax_resized_with_margins(logits, 2, 1, &[0.0, SURE_MARGIN]);
+        assert_eq!(masks[0].as_raw(), &[1, 1]);
+        assert_eq!(masks[1].as_raw(), &[1, 0]);
     }
 
     #[test]
@@ -543,6 +569,11 @@ mod tests {
             let differing = mask.pixels().zip(expected.pixels()).filter(|(a, b)| a != b).count();
             // random logits have near ties; rounding may settle one or two differently
             assert!(differing <= 2, "{width}x{height}: {differing} pixels differ");
+            // Masks of several margins from one pass: each row of each mask its own.
+            let masks = argmax_resized_with_margins(logits.clone(), width as u32, height as u32, &[0.0, SURE_MARGIN]);
+            assert_eq!(masks[0], mask);
+            assert!(masks[1].pixels().zip(mask.pixels()).all(|(sure, class)| sure[0] == 0 || sure[0] == class[0]));
+            assert!(masks[1].pixels().any(|p| p[0] != 0) && masks[1].pixels().filter(|p| p[0] != 0).count() < mask.pixels().filter(|p| p[0] != 0).count());
         }
     }
 
