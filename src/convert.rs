@@ -155,11 +155,8 @@ pub fn read_source(format: SourceFormat, dir: &Path, classes: &ClassTable, traci
                             Some(image) => ego_car_of(&read_rgb(image)?),
                             None => GrayImage::new(mask.width(), mask.height()),
                         };
-                        let polygons = prelabel_polygons(&mask, &ego_car, classes, options);
-                        match sure {
-                            Some(dir) => keep_sure(polygons, &read_sure_mask(&dir.join(format!("{stem}.png")), &mask)?, options),
-                            None => polygons,
-                        }
+                        let sure = sure.as_ref().map(|dir| read_sure_mask(&dir.join(format!("{stem}.png")), &mask)).transpose()?;
+                        keep_sure(prelabel_polygons(&mask, &ego_car, classes, options), sure.as_ref(), options)
                     }
                 };
                 for polygon in polygons {

@@ -330,10 +330,7 @@ impl PsvApp {
         let options = PrelabelOptions::default();
         let polygons = prelabel_polygons(&mask, &ego_car, &classes, &options);
         let traced = polygons.len();
-        let polygons = match sure {
-            Some(sure) if !self.settings.prelabel_unsure_regions => keep_sure(polygons, &sure, &options),
-            _ => polygons,
-        };
+        let polygons = keep_sure(polygons, sure.as_ref().filter(|_| !self.settings.prelabel_unsure_regions), &options);
         let left_out = match traced - polygons.len() {
             0 => String::new(),
             n => format!(" ({n} left out: the model was not sure of them; \"Offer regions the model is not sure of\" shows them)"),

@@ -111,9 +111,12 @@ pub fn prelabel_polygons(mask: &GrayImage, ego_car: &GrayImage, classes: &ClassT
 
 /// The `polygons` that `sure` (an index mask of the pixels the model is sure of, see
 /// `model::infer::Prediction`) backs: at least `options.min_sure_share` of each region's
-/// pixels sure of its class. On 40 daylight scenes (`synth --count 40 --seed 5`) a share of
-/// 5 % left out 47 of the default model's 212 regions, one of which a labeler would have kept.
-pub fn keep_sure(polygons: Vec<MaskPolygon>, sure: &GrayImage, options: &PrelabelOptions) -> Vec<MaskPolygon> {
+/// pixels sure of its class; all of them without `sure` (a prediction made before the sure
+/// pixels were kept, or a labeler who asked for every region). On 40 daylight scenes (`synth
+/// --count 40 --seed 5`) a share of 5 % left out 47 of the default model's 212 regions, one
+/// of which a labeler would have kept.
+pub fn keep_sure(polygons: Vec<MaskPolygon>, sure: Option<&GrayImage>, options: &PrelabelOptions) -> Vec<MaskPolygon> {
+    let Some(sure) = sure else { return polygons };
     let mut rasterizer = Rasterizer::new(sure.width(), sure.height());
     polygons
         .into_iter()
@@ -332,11 +335,7 @@ pub fn click_savings(reference: &LabelFile, machine: &[Region]) -> ClickCount {
 /// they do not back are left out ([`keep_sure`]).
 pub fn prelabel_clicks(labels: &LabelFile, prediction: &GrayImage, sure: Option<&GrayImage>, image: &image::RgbImage, classes: &ClassTable) -> ClickCount {
     let options = PrelabelOptions::default();
-    let polygons = prelabel_polygons(prediction, &ego_car_of(image), classes, &options);
-    let polygons = match sure {
-        Some(sure) => keep_sure(polygons, sure, &options),
-        None => polygons,
-    };
+    let polygons = keep_sure(prelabel_polygons(prediction, &ego_car_of(image), classes, &options), sure, &options);
     let mut machine = LabelFile::new(&labels.image, labels.width, labels.height);
     add_prelabels(&mut machine, &polygons, classes, "model:measure");
     click_savings(labels, &machine.regions)
@@ -420,7 +419,7 @@ mod tests {
         let polygons = prelabel_polygons(&mask, &GrayImage::new(200, 200), &classes, &options);
         assert_eq!(polygons.len(), 4);
         // Each kept stroke named by the 10 px column it covers (its fitted edges may move by a pixel).
-        let mut kept: Vec<u32> = keep_sure(polygons, &sure, &options).iter().map(|p| p.points.iter().map(|q| q[0]).sum::<f64>() / p.points.len() as f64).map(|x| (x / 30.0) as u32 * 30 + 10).collect();
+        let mut kept: Vec<u32> = keep_sure(polygons, Some(&sure), &options).iter().map(|p| p.points.iter().map(|q| q[0]).sum::<f64>() / p.points.len() as f64).map(|x| (x / 30.0) as u32 * 30 + 10).collect();
         kept.sort();
         assert_eq!(kept, [10, 100], "the 3 % region and the one sure of another class go");
     }
