@@ -145,25 +145,38 @@ fn run_the_default_model_overlay_error_view_table_review_and_export() {
     assert_eq!(json["summary"]["images"], 1);
 }
 
+/// The labels of synth_000001 (it has dashed lanes), removed from disk so it can be pre-labeled.
+fn unlabel_synth_000001(root: &std::path::Path) -> psvmark::formats::label_file::LabelFile {
+    let reference = saved(root, "synth_000001");
+    std::fs::remove_file(label_path(root, "synth_000001")).unwrap();
+    reference
+}
+
+/// Opens synth_000001 (image 1) and pre-labels it from the Review tab; the labels it saved.
+fn prelabel_synth_000001(h: &mut egui_kittest::Harness<'_, psvmark::app::PsvApp>, root: &std::path::Path) -> psvmark::formats::label_file::LabelFile {
+    h.state_mut().go_to_image(1);
+    h.run();
+    click_label(h, "Review");
+    click_label(h, "Pre-label with default");
+    settle(h);
+    saved(root, "synth_000001")
+}
+
+fn dashed_regions(labels: &psvmark::formats::label_file::LabelFile) -> usize {
+    labels.regions.iter().filter(|r| r.class.contains("dashed")).count()
+}
+
 #[test]
 fn prelabel_an_image_then_accept_one_region_and_all_with_undo() {
     let dir = sample_dataset();
     let root = dir.path();
-    // synth_000001 has dashed lanes; it loses its labels so it can be pre-labeled.
-    let reference = saved(root, "synth_000001");
-    std::fs::remove_file(label_path(root, "synth_000001")).unwrap();
+    let reference = unlabel_synth_000001(root);
     fake_prediction(root, "synth_000001");
     let mut h = review_harness(root);
-    h.state_mut().go_to_image(1);
-    h.run();
-    click_label(&mut h, "Review");
-    click_label(&mut h, "Pre-label with default");
-    settle(&mut h);
-    let labels = saved(root, "synth_000001");
+    let labels = prelabel_synth_000001(&mut h, root);
     assert!(!labels.regions.is_empty());
     assert!(labels.regions.iter().all(|r| r.source.as_deref() == Some("model:default")));
-    let dashed = |l: &psvmark::formats::label_file::LabelFile| l.regions.iter().filter(|r| r.class.contains("dashed")).count();
-    assert_eq!(dashed(&labels), dashed(&reference), "each dashed lane is one region, not one per dash");
+    assert_eq!(dashed_regions(&labels), dashed_regions(&reference), "each dashed lane is one region, not one per dash");
     let mask = labels.to_mask(&ClassTable::default());
     let truth = read_mask(&root.join("masks/synth_000001.png")).unwrap();
     let marked = truth.pixels().filter(|p| p[0] != 0).count();
@@ -195,21 +208,14 @@ fn prelabel_an_image_then_accept_one_region_and_all_with_undo() {
 fn prelabels_leave_out_the_regions_the_model_is_not_sure_of() {
     let dir = sample_dataset();
     let root = dir.path();
-    let reference = saved(root, "synth_000001");
-    std::fs::remove_file(label_path(root, "synth_000001")).unwrap();
+    let reference = unlabel_synth_000001(root);
     // Sure only of the dashed lanes (white 3, yellow 5).
     fake_prediction_sure_of(root, "synth_000001", Some(&[3, 5]));
     let settings = root.join("settings.json");
     let mut h = review_harness_with_settings(root, Some(settings.clone()));
-    h.state_mut().go_to_image(1);
-    h.run();
-    click_label(&mut h, "Review");
-    click_label(&mut h, "Pre-label with default");
-    settle(&mut h);
-    let labels = saved(root, "synth_000001");
-    let dashed = |l: &psvmark::formats::label_file::LabelFile| l.regions.iter().filter(|r| r.class.contains("dashed")).count();
-    assert!(dashed(&reference) > 0 && reference.regions.len() > dashed(&reference), "the sample has dashed lanes and more");
-    assert_eq!(labels.regions.len(), dashed(&reference), "only the lanes it is sure of: {:?}", labels.regions.iter().map(|r| &r.class).collect::<Vec<_>>());
+    let labels = prelabel_synth_000001(&mut h, root);
+    assert!(dashed_regions(&reference) > 0 && reference.regions.len() > dashed_regions(&reference), "the sample has dashed lanes and more");
+    assert_eq!(labels.regions.len(), dashed_regions(&reference), "only the lanes it is sure of: {:?}", labels.regions.iter().map(|r| &r.class).collect::<Vec<_>>());
     let message = h.state().message.clone().unwrap_or_default();
     assert!(message.contains("left out: the model was not sure of them"), "the labeler is told: {message}");
 
@@ -222,7 +228,7 @@ fn prelabels_leave_out_the_regions_the_model_is_not_sure_of() {
     settle(&mut h);
     let all = saved(root, "synth_000001");
     assert!(all.regions.len() > labels.regions.len(), "{} regions with the unsure ones, {} without", all.regions.len(), labels.regions.len());
-    assert_eq!(dashed(&all), dashed(&reference));
+    assert_eq!(dashed_regions(&all), dashed_regions(&reference));
 }
 
 #[test]
