@@ -538,3 +538,56 @@ fn pseudo_labels_of_unlabelled_images_train_a_model_and_leave_the_validation_set
     let eval = psvmark().args(["eval", "--model", arg(&run.join("last.safetensors")), "--data", arg(&pseudo), "--split", "train", "--out", arg(&dir.path().join("r.json"))]).output().unwrap();
     assert!(!eval.status.success());
 }
+
+/// Marks every label of `data` accepted, as a reviewer would after checking them.
+fn accept_all(data: &Path) {
+    for entry in std::fs::read_dir(data.join("labels")).unwrap() {
+        let path = entry.unwrap().path();
+        let mut labels: Value = serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+        labels["review"]["status"] = "accepted".into();
+        std::fs::write(&path, labels.to_string()).unwrap();
+    }
+}
+
+#[test]
+fn finetune_blends_the_last_epoch_into_the_start_model_or_keeps_the_best_epoch() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, config) = setup(dir.path());
+    let run = dir.path().join("run");
+    let start = psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run), "--epochs", "1"]).args(TINY_STEPS).output().unwrap();
+    assert!(start.status.success(), "{}", String::from_utf8_lossy(&start.stderr));
+    let base = run.join("last.safetensors");
+    let finetune = |out: &Path, extra: &[&str]| {
+        psvmark()
+            .args(["finetune", "--data", arg(&data), "--model", arg(&base), "--out", arg(out)])
+            .args(["--epochs", "2", "--batch", "2", "--lr", "0.01", "--crop", "64"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let metrics = |model: &Path| -> Value { serde_json::from_str(&psvmark::model::weights::read_checkpoint_info(model).unwrap().metrics_json).unwrap() };
+    let message = String::from_utf8_lossy(&finetune(&dir.path().join("none.safetensors"), &[]).stderr).into_owned();
+    assert!(message.contains("no finished labels"), "{message}");
+
+    accept_all(&data);
+    let blended = dir.path().join("blended.safetensors");
+    let out = finetune(&blended, &[]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("2 epochs, the last epoch blended into the start model at 0.67 of it: val mIoU"), "{stdout}");
+    let recorded = metrics(&blended);
+    assert_eq!(recorded["finetune"]["kept"], "the last epoch blended into the start model");
+    assert!(recorded["blended"]["tuned"].as_str().unwrap().ends_with("last.safetensors"));
+    assert!(recorded["finetune"]["validation_miou"].is_number(), "{recorded}");
+
+    let best = dir.path().join("best.safetensors");
+    let out = finetune(&best, &["--start-share", "0"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("2 epochs, the best epoch ("), "{}", String::from_utf8_lossy(&out.stdout));
+    let recorded = metrics(&best);
+    assert_eq!(recorded["finetune"]["kept"], "the best epoch");
+    assert!(recorded.get("blended").is_none());
+
+    let message = String::from_utf8_lossy(&finetune(&dir.path().join("bad.safetensors"), &["--start-share", "1"]).stderr).into_owned();
+    assert!(message.contains("start model's share must be in 0..1"), "{message}");
+}

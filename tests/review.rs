@@ -416,6 +416,8 @@ fn fine_tune_on_the_finished_labels_see_progress_and_pre_label_with_the_new_mode
     click_label(&mut h, "Models");
     click_label(&mut h, "Fine-tune on this dataset");
     h.get_by_label_contains("3 images done or accepted");
+    // The settings the fine-tune runs with are shown, the blend with the start model among them.
+    h.get_by_label("start model's share");
     click_label(&mut h, "Fine-tune default on this dataset");
     assert!(h.state().reviewer.finetune.as_ref().unwrap().is_running());
     // Its progress shows while it trains; Cancel is there.

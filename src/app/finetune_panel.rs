@@ -9,7 +9,6 @@ use crate::model::backend::Backend;
 use crate::model::cache::model_name;
 use crate::model::finetune::{FinetuneRequest, interrupted_runs, next_model_path};
 use super::models::checkpoint_info;
-use crate::report::percent;
 use egui::{RichText, Ui};
 use egui_plot::{Line, Plot, PlotPoints, Points};
 use std::path::PathBuf;
@@ -48,8 +47,11 @@ impl PsvApp {
                 let label = ui.label("validation share").on_hover_text("Share of the finished images held back to validate, when the dataset has no val split");
                 ui.add(egui::DragValue::new(&mut settings.val_share).range(0.0..=0.5).speed(0.01)).labelled_by(label.id);
                 ui.end_row();
+                let label = ui.label("start model's share").on_hover_text("The last epoch is blended into the start model's weights at this share of the start, so that it does not forget what it knew; 0 keeps the epoch with the best validation mIoU instead");
+                ui.add(egui::DragValue::new(&mut settings.start_share).range(0.0..=0.95).speed(0.01)).labelled_by(label.id);
+                ui.end_row();
             });
-            ui.checkbox(&mut settings.calibrate, "calibrate on the validation images").on_hover_text("Sweep the logit offsets afterwards, as psvmark calibrate does");
+            ui.checkbox(&mut settings.calibrate, "calibrate on the validation images").on_hover_text("Sweep the logit offsets afterwards, as psvmark calibrate does; worth it with tens of validation images, not a handful");
         });
         if settings != self.settings.finetune {
             self.settings.finetune = settings;
@@ -109,14 +111,7 @@ impl PsvApp {
         let (message, model) = match result {
             Ok(outcome) => match &outcome.model {
                 Some(model) => (
-                    format!(
-                        "fine-tuned {} on {} images in {:.0} s: best val mIoU {} % at epoch {}",
-                        model_name(model),
-                        outcome.set.train.len(),
-                        outcome.seconds,
-                        percent(outcome.training.best_miou),
-                        outcome.training.best_epoch.map_or("–".into(), |e| e.to_string())
-                    ),
+                    format!("fine-tuned {} on {} images in {:.0} s: {}", model_name(model), outcome.set.train.len(), outcome.seconds, outcome.summary()),
                     Some(model.clone()),
                 ),
                 None => (format!("fine-tune cancelled after {} epochs; Resume goes on from there", outcome.training.epochs_completed), None),

@@ -45,9 +45,14 @@ pub struct SettingsArgs {
     /// Share of the finished images held back to validate when there is no val split
     #[arg(long, default_value_t = FinetuneSettings::default().val_share)]
     val_share: f64,
-    /// Skip the calibration of the logit offsets on the validation images
+    /// Share of the start model in the weights written (the last epoch is blended into it);
+    /// 0 keeps the epoch with the best validation mIoU instead
+    #[arg(long, default_value_t = FinetuneSettings::default().start_share)]
+    start_share: f64,
+    /// Sweep the logit offsets on the validation images afterwards (off by default: on a
+    /// handful of images the sweep fits them, not the domain)
     #[arg(long)]
-    no_calibrate: bool,
+    calibrate: bool,
     #[arg(long, default_value_t = FinetuneSettings::default().seed)]
     seed: u64,
 }
@@ -60,7 +65,8 @@ impl SettingsArgs {
             learning_rate: self.lr,
             crop: self.crop,
             val_share: self.val_share,
-            calibrate: !self.no_calibrate,
+            start_share: self.start_share,
+            calibrate: self.calibrate,
             seed: self.seed,
         }
     }
@@ -106,14 +112,7 @@ pub fn run(args: FinetuneArgs) -> anyhow::Result<ExitCode> {
     if let Some((before, after)) = outcome.calibration {
         println!("calibrated on the validation images: mIoU {} % -> {} %", percent(before), percent(after));
     }
-    let model = outcome.model.expect("a fine-tune without a cancel flag finishes");
-    println!(
-        "wrote {} ({} epochs, best val mIoU {} % at epoch {}, {:.0} s)",
-        model.display(),
-        outcome.training.epochs_completed,
-        percent(outcome.training.best_miou),
-        outcome.training.best_epoch.map_or("–".into(), |e| e.to_string()),
-        outcome.seconds
-    );
+    let model = outcome.model.as_ref().expect("a fine-tune without a cancel flag finishes");
+    println!("wrote {} ({}; {:.0} s)", model.display(), outcome.summary(), outcome.seconds);
     Ok(ExitCode::SUCCESS)
 }

@@ -61,7 +61,7 @@ enum Command {
     Layout(layout::LayoutArgs),
     /// Fit one logit offset per class that corrects the class-weighted cost's bias (by mIoU on a labelled split) into a checkpoint
     Calibrate(calibrate::CalibrateArgs),
-    /// Fine-tune a model on a dataset's accepted and done labels, calibrate it, and write it (the labeling loop, headless)
+    /// Fine-tune a model on a dataset's accepted and done labels, blend it into the model it started from, and write it (the labeling loop, headless)
     Finetune(finetune::FinetuneArgs),
     /// Double a checkpoint's channels without changing its outputs, to train a bigger model from a smaller one (use with train --init)
     Widen(widen::WidenArgs),

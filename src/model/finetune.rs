@@ -2,18 +2,20 @@
 //! pre-labeling better with every labeling day. The images whose labels are done or
 //! accepted train (never a `test` split image, never a rejected one); the dataset's `val`
 //! split among them validates, else a held-back share of them. Training starts from the
-//! model's weights with the settings below (small-set defaults), keeps the best epoch's
-//! weights, calibrates them on the validation images, and writes one checkpoint whose
-//! metrics say what it saw (`finetune` record). The run folder next to it
+//! model's weights with the settings below (small-set defaults), blends the last epoch's
+//! weights back into the start model's (or keeps the best epoch's), calibrates them on the
+//! validation images when asked, and writes one checkpoint whose metrics say what it saw
+//! (`finetune` record). The run folder next to it
 //! (`<model>.run/`) keeps the resume state, so an interrupted fine-tune loses at most the
 //! epoch it was in.
 
+use super::average::blend_with_start;
 use super::backend::Backend;
 use super::calibrate::{calibrate, default_offsets};
 use super::data::DatasetSamples;
-use super::infer::FlipAveraging;
+use super::infer::{FlipAveraging, Predictor};
 use super::loss::{Cost, LossKind};
-use super::train::{LrSchedule, SampleSource, TrainEvent, TrainOptions, TrainSummary, resumed_config, train};
+use super::train::{LrSchedule, SampleSource, TrainEvent, TrainOptions, TrainSummary, evaluate, resumed_config, train};
 use super::weights::{load_checkpoint, read_checkpoint_info, save_checkpoint};
 use crate::classes::ClassTable;
 use crate::dataset::Dataset;
@@ -43,17 +45,24 @@ pub struct FinetuneSettings {
     pub crop: u32,
     /// Share of the finished images held back to validate when there is no `val` split.
     pub val_share: f64,
+    /// Share of the start model in the weights written: the last epoch is blended into the
+    /// start model at `start_share · start + (1 − start_share) · last`. 0 keeps the epoch
+    /// with the best validation mIoU instead.
+    pub start_share: f64,
     /// Sweep the logit offsets on the validation images afterwards (`psvmark calibrate`).
     pub calibrate: bool,
     pub seed: u64,
 }
 
 impl Default for FinetuneSettings {
-    /// For tens of images on a CPU: a few epochs of small crops at half the rate the
-    /// default model was trained with, so the model moves towards the new images without
-    /// forgetting; the cost is the default model's (class-weight power 0.1, pre-outputs 0.2).
+    /// For tens of images on a CPU: small crops at half the rate the default model was
+    /// trained with, the cost the default model's (class-weight power 0.1, pre-outputs 0.2).
+    /// Trained alone, tens of images make the model forget what it knew after an epoch or
+    /// two; blended a third into the start model, 20 epochs keep it and add to it. The
+    /// calibration is off: swept on a handful of held-back images it costs the blend 1 to
+    /// 3 points on unseen ones (both measured in docs/labeling-loop.md).
     fn default() -> Self {
-        Self { epochs: 6, batch_size: 4, learning_rate: 5e-5, crop: 384, val_share: 0.2, calibrate: true, seed: 7 }
+        Self { epochs: 20, batch_size: 4, learning_rate: 5e-5, crop: 384, val_share: 0.2, start_share: 2.0 / 3.0, calibrate: false, seed: 7 }
     }
 }
 
@@ -64,6 +73,7 @@ impl FinetuneSettings {
         ensure!(self.learning_rate.is_finite() && self.learning_rate > 0.0, "the learning rate must be a positive number, not {}", self.learning_rate);
         ensure!(self.crop >= 64, "the crop must be at least 64 pixels, not {}", self.crop);
         ensure!((0.0..1.0).contains(&self.val_share), "the validation share must be in 0..1, not {}", self.val_share);
+        ensure!((0.0..1.0).contains(&self.start_share), "the start model's share must be in 0..1, not {}", self.start_share);
         Ok(())
     }
 
@@ -192,8 +202,25 @@ pub struct FinetuneOutcome {
     pub training: TrainSummary,
     /// Validation mIoU before and after the calibration, when it ran.
     pub calibration: Option<(Option<f64>, Option<f64>)>,
+    /// The start model's share in the weights written ([`FinetuneSettings::start_share`]);
+    /// `None`: they are the best epoch's.
+    pub start_share: Option<f64>,
+    /// Validation mIoU of the weights written (after any calibration); `None` without
+    /// validation images.
+    pub written_miou: Option<f64>,
     /// Wall-clock seconds of the whole fine-tune.
     pub seconds: f64,
+}
+
+impl FinetuneOutcome {
+    /// What the written weights are and how they score, for the CLI's and the app's last line.
+    pub fn summary(&self) -> String {
+        let kept = match self.start_share {
+            Some(share) => format!("the last epoch blended into the start model at {share:.2} of it"),
+            None => format!("the best epoch ({})", self.training.best_epoch.map_or("–".into(), |e| e.to_string())),
+        };
+        format!("{} epochs, {kept}: val mIoU {} %", self.training.epochs_completed, crate::report::percent(self.written_miou))
+    }
 }
 
 /// Runs the fine-tune `request` describes; `on_event` sees its progress.
@@ -239,13 +266,21 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
     on_event(FinetuneEvent::Started { set: set.clone(), steps_per_epoch: set.train.len().div_ceil(settings.batch_size) });
     let training = train(&config, &options, &train_set, &val_set, &mut |event| on_event(FinetuneEvent::Train(event)))
         .with_context(|| format!("fine-tuning {} on {}", request.base_model.display(), request.root.display()))?;
-    let mut outcome = FinetuneOutcome { model: None, set, training, calibration: None, seconds: 0.0 };
+    let mut outcome = FinetuneOutcome { model: None, set, training, calibration: None, start_share: None, written_miou: None, seconds: 0.0 };
     if outcome.training.cancelled {
         outcome.seconds = started.elapsed().as_secs_f64();
         return Ok(outcome);
     }
 
-    let chosen = outcome.training.best_checkpoint.clone().or(outcome.training.last_checkpoint.clone()).context("the training wrote no checkpoint")?;
+    let last = outcome.training.last_checkpoint.clone().context("the training wrote no checkpoint")?;
+    let chosen = if settings.start_share > 0.0 {
+        let blend = run.join("blended.safetensors");
+        blend_with_start(&request.base_model, &last, settings.start_share as f32, &blend)?;
+        outcome.start_share = Some(settings.start_share);
+        blend
+    } else {
+        outcome.training.best_checkpoint.clone().unwrap_or(last)
+    };
     let device = request.backend.device();
     let (mut model, mut info) = load_checkpoint(&chosen, &device)?;
     if settings.calibrate && !val_set.is_empty() {
@@ -257,6 +292,10 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
             on_event(FinetuneEvent::Calibrating { done, total });
         })?;
         outcome.calibration = Some((calibrated.uncalibrated().matrix.miou(), calibrated.chosen().matrix.miou()));
+        outcome.written_miou = calibrated.chosen().matrix.miou();
+    } else if !val_set.is_empty() {
+        let predictor = Predictor::new(model.clone(), info.config.clone(), device.clone());
+        outcome.written_miou = evaluate(&predictor, &val_set)?.miou();
     }
     outcome.seconds = started.elapsed().as_secs_f64();
     let mut metrics: serde_json::Value = serde_json::from_str(&info.metrics_json).unwrap_or_else(|_| json!({}));
@@ -267,6 +306,9 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
         "validation_images": outcome.set.val.len(),
         "validation": if outcome.set.val_from_split { "val split" } else { "held back" },
         "best_epoch": outcome.training.best_epoch,
+        "validation_miou": outcome.written_miou,
+        "kept": if outcome.start_share.is_some() { "the last epoch blended into the start model" } else { "the best epoch" },
+        "start_share": outcome.start_share,
         "epochs": outcome.training.epochs_completed,
         "seconds": outcome.seconds.round(),
         "trained_on": outcome.set.train,
@@ -383,7 +425,7 @@ mod tests {
         save_checkpoint(&base, &SegmentationNet::new(&config, &device), &info).unwrap();
 
         let out = next_model_path(&root);
-        let settings = FinetuneSettings { epochs: 2, batch_size: 2, crop: 64, learning_rate: 1e-2, ..Default::default() };
+        let settings = FinetuneSettings { epochs: 2, batch_size: 2, crop: 64, learning_rate: 1e-2, calibrate: true, ..Default::default() };
         let request = FinetuneRequest { root: root.clone(), base_model: base, out: out.clone(), settings, backend: Backend::Flex, resume: false, cancel: None };
         let mut events = Vec::new();
         let outcome = finetune(&request, &mut |event| events.push(event)).unwrap();
@@ -397,6 +439,8 @@ mod tests {
         assert_eq!(metrics["finetune"]["labels_seen"], 3);
         assert_eq!(metrics["finetune"]["base_model"], "base");
         assert_eq!(metrics["finetune"]["trained_on"].as_array().unwrap().len(), 3);
+        assert_eq!(metrics["finetune"]["kept"], "the last epoch blended into the start model");
+        assert!(metrics["blended"]["tuned"].as_str().unwrap().ends_with("last.safetensors"));
         assert!(metrics["calibration"].is_object());
         // The run folder keeps the resume state; with the model gone it could go on.
         assert!(resumed_config(&run_dir(&out)).is_some());
