@@ -273,9 +273,11 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
     }
 
     let last = outcome.training.last_checkpoint.clone().context("the training wrote no checkpoint")?;
+    // A resumed run blends into the model its first part started from, whatever is chosen now.
+    let start = outcome.training.init.clone().unwrap_or_else(|| request.base_model.clone());
     let chosen = if settings.start_share > 0.0 {
         let blend = run.join("blended.safetensors");
-        blend_with_start(&request.base_model, &last, settings.start_share as f32, &blend)?;
+        blend_with_start(&start, &last, settings.start_share as f32, &blend)?;
         outcome.start_share = Some(settings.start_share);
         blend
     } else {
@@ -301,7 +303,7 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
     let mut metrics: serde_json::Value = serde_json::from_str(&info.metrics_json).unwrap_or_else(|_| json!({}));
     metrics["finetune"] = json!({
         "dataset": request.root.canonicalize().unwrap_or_else(|_| request.root.clone()).display().to_string(),
-        "base_model": super::cache::model_name(&request.base_model),
+        "base_model": super::cache::model_name(&start),
         "labels_seen": outcome.set.train.len(),
         "validation_images": outcome.set.val.len(),
         "validation": if outcome.set.val_from_split { "val split" } else { "held back" },
@@ -448,5 +450,13 @@ mod tests {
         std::fs::remove_file(&out).unwrap();
         assert!(can_resume(&out));
         assert_eq!(interrupted_runs(&root), std::slice::from_ref(&out));
+        // Resumed with another model chosen, the run still blends into the one it started from.
+        let other = dir.path().join("other.safetensors");
+        save_checkpoint(&other, &SegmentationNet::new(&config, &device), &info).unwrap();
+        let resumed = FinetuneRequest { base_model: other, resume: true, ..request };
+        finetune(&resumed, &mut |_| {}).unwrap();
+        let metrics: serde_json::Value = serde_json::from_str(&read_checkpoint_info(&out).unwrap().metrics_json).unwrap();
+        assert_eq!(metrics["finetune"]["base_model"], "base");
+        assert!(metrics["blended"]["start"].as_str().unwrap().ends_with("base.safetensors"), "{}", metrics["blended"]);
     }
 }

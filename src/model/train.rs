@@ -162,6 +162,9 @@ pub struct TrainSummary {
     pub last_checkpoint: Option<PathBuf>,
     /// Written only when there is a validation set.
     pub best_checkpoint: Option<PathBuf>,
+    /// The checkpoint the run started from (`TrainOptions::init`; a resumed run's is the
+    /// one its first part started from, as recorded in its resume state).
+    pub init: Option<PathBuf>,
     pub cancelled: bool,
 }
 
@@ -172,6 +175,9 @@ struct ResumeState {
     epochs_completed: usize,
     best_epoch: Option<usize>,
     best_miou: Option<f64>,
+    /// Absolute, so that a run resumed from another folder finds it.
+    #[serde(default)]
+    init: Option<PathBuf>,
 }
 
 /// Whether `train` can train a model of `config`: a valid config predicting the PSV classes.
@@ -244,6 +250,7 @@ pub fn train(
         best_miou: None,
         last_checkpoint: None,
         best_checkpoint: None,
+        init: options.init.as_ref().map(|path| path.canonicalize().unwrap_or_else(|_| path.clone())),
         cancelled: false,
     };
     if options.resume {
@@ -252,6 +259,12 @@ pub fn train(
         summary.epochs_completed = state.epochs_completed;
         summary.best_epoch = state.best_epoch;
         summary.best_miou = state.best_miou;
+        summary.init = state.init;
+        // Written before the state each epoch, so they hold the epochs it names; a run cut
+        // off after its last epoch has no epoch left to write them again.
+        let existing = |name: &str| Some(options.out_dir.join(name)).filter(|path| path.is_file());
+        summary.last_checkpoint = existing("last.safetensors");
+        summary.best_checkpoint = existing("best.safetensors").filter(|_| state.best_epoch.is_some());
     }
 
     let steps_in_data = train.len().div_ceil(options.batch_size);
@@ -354,6 +367,7 @@ pub fn train(
             epochs_completed: epoch,
             best_epoch: summary.best_epoch,
             best_miou: summary.best_miou,
+            init: summary.init.clone(),
         };
         save_resume_state(&options.out_dir, &model, &optimizer, &state)?;
     }
