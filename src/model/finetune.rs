@@ -215,11 +215,16 @@ pub struct FinetuneOutcome {
 impl FinetuneOutcome {
     /// What the written weights are and how they score, for the CLI's and the app's last line.
     pub fn summary(&self) -> String {
-        let kept = match self.start_share {
-            Some(share) => format!("the last epoch blended into the start model at {share:.2} of it"),
-            None => format!("the best epoch ({})", self.training.best_epoch.map_or("–".into(), |e| e.to_string())),
+        let detail = match self.start_share {
+            Some(share) => format!(" at {share:.2} of it"),
+            None => format!(" ({})", self.training.best_epoch.map_or("–".into(), |e| e.to_string())),
         };
-        format!("{} epochs, {kept}: val mIoU {} %", self.training.epochs_completed, crate::report::percent(self.written_miou))
+        format!("{} epochs, {}{detail}: val mIoU {} %", self.training.epochs_completed, self.kept(), crate::report::percent(self.written_miou))
+    }
+
+    /// What the written weights are, as the `finetune` record names it.
+    pub fn kept(&self) -> &'static str {
+        if self.start_share.is_some() { "the last epoch blended into the start model" } else { "the best epoch" }
     }
 }
 
@@ -309,7 +314,7 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
         "validation": if outcome.set.val_from_split { "val split" } else { "held back" },
         "best_epoch": outcome.training.best_epoch,
         "validation_miou": outcome.written_miou,
-        "kept": if outcome.start_share.is_some() { "the last epoch blended into the start model" } else { "the best epoch" },
+        "kept": outcome.kept(),
         "start_share": outcome.start_share,
         "epochs": outcome.training.epochs_completed,
         "seconds": outcome.seconds.round(),
