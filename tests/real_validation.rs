@@ -96,3 +96,32 @@ fn the_real_training_set_keeps_away_from_the_validation_frames() {
         assert_eq!(image::image_dimensions(&image).unwrap(), (label.width, label.height));
     }
 }
+
+/// The real slot truth (`validation/*/slots/`, ps2.0 JSON): the slots of the labels' own
+/// layout, each checked by eye on its overlay. The labels' layout finds every one of them
+/// again, so a relabel that moves or loses a slot shows here; the default model's slots are
+/// scored against them and printed (`docs/formats.md` gives the figures).
+#[test]
+fn the_real_slot_truth_is_the_labels_layout_and_scores_the_model() {
+    let Some(_) = shared_data() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let layout = |source: &str, score: &Path| {
+        let mut command = Command::cargo_bin("psvmark").unwrap();
+        command.args(["layout", source]).arg(set("validation/real-ps2"));
+        command.args(["--split", "val", "--no-mirror", "--truth"]).arg(set("validation/real-ps2"));
+        command.arg("--out").arg(dir.path().join(source.trim_start_matches('-'))).arg("--score-out").arg(score);
+        let out = command.output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        println!("{}", String::from_utf8_lossy(&out.stdout));
+        serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(score).unwrap()).unwrap()
+    };
+    let labels = layout("--masks", &dir.path().join("labels.json"));
+    assert_eq!(labels["images"], 10);
+    assert_eq!(labels["slots_labelled"], 11);
+    for count in ["slots_found", "slots_matched", "slots_matched_by_points"] {
+        assert_eq!(labels[count], 11, "{count}");
+    }
+    let model = layout("--images", &dir.path().join("model.json"));
+    assert_eq!(model["slots_labelled"], 11);
+    assert!(model["slots_found"].as_u64().unwrap() >= model["slots_matched"].as_u64().unwrap());
+}
