@@ -241,6 +241,52 @@ pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Poin
         .collect()
 }
 
+/// The L-shaped marking points where an entrance line ends with no separator found there:
+/// a line holding a found mark whose separator (`min_separator` long or more) meets it at
+/// `min_angle_deg` or more runs on from that mark, a slot's width across the separators
+/// (`width`), to a free end: no mark, no other line within `max_gap`, no paint of any class
+/// (`is_paint`) on the line's run up to twice `max_gap` past the end (a line that goes on
+/// in another class, or after a break), `merge` or more in from the image border (a line
+/// the view cuts ends nearer it). On real lots the last separator of a row is the one a
+/// seam or wear hides most often; the entrance line still shows where the slot ends. The
+/// new point runs along its neighbour's separator. Sizes as for [`find_open_ends`]; the
+/// image is `size` pixels.
+pub fn find_entrance_ends(segments: &[Segment], found: &[MarkingPoint], size: (u32, u32), is_paint: impl Fn(Point) -> bool, options: &OpenEndOptions) -> Vec<MarkingPoint> {
+    let margin = options.merge;
+    let in_from_border = |p: Point| p[0] >= margin && p[1] >= margin && p[0] <= size.0 as f64 - margin && p[1] <= size.1 as f64 - margin;
+    // A short arm at a corner may be an L's foot taken for its separator, and its stem for
+    // the entrance line.
+    let separator_length = |p: &MarkingPoint| {
+        segments.iter().filter(|s| s.distance_to(p.position) <= options.max_gap && line_angle_deg(s.direction(), p.direction) < options.parallel_deg).map(Segment::length).fold(0.0, f64::max)
+    };
+    let mut ends = Vec::new();
+    for (i, entrance) in segments.iter().enumerate() {
+        let d = entrance.direction();
+        // The marks on this line, by their position along it.
+        let on_line: Vec<(f64, &MarkingPoint)> = found
+            .iter()
+            .filter(|p| entrance.distance_to(p.position) <= options.max_gap && line_angle_deg(p.direction, d) >= options.min_angle_deg)
+            .filter(|p| separator_length(p) >= options.min_separator)
+            .map(|p| (dot(sub(p.position, entrance.a), d), p))
+            .collect();
+        for (end, along, outwards) in [(entrance.a, 0.0, [-d[0], -d[1]]), (entrance.b, entrance.length(), d)] {
+            let runs_on = (1..=4).any(|k| is_paint(add_scaled(end, outwards, k as f64 * options.max_gap / 2.0)));
+            let free = in_from_border(end)
+                && !runs_on
+                && found.iter().all(|p| norm(sub(p.position, end)) >= options.merge)
+                && segments.iter().enumerate().all(|(j, other)| j == i || other.distance_to(end) > options.max_gap);
+            let nearest = on_line.iter().min_by(|a, b| (a.0 - along).abs().total_cmp(&(b.0 - along).abs()));
+            if let (true, Some((_, mark))) = (free, nearest) {
+                let across = cross(mark.direction, sub(end, mark.position)).abs();
+                if (options.width.0..=options.width.1).contains(&across) {
+                    ends.push(MarkingPoint { position: end, direction: mark.direction, shape: PointShape::L });
+                }
+            }
+        }
+    }
+    ends
+}
+
 /// The marking point where `separator` ends on `entrance`'s line, if it does, and for an
 /// L the direction of its entrance arm.
 fn junction(entrance: &Segment, separator: &Segment, options: &PointOptions) -> Option<(MarkingPoint, Option<Point>)> {
@@ -530,6 +576,43 @@ mod tests {
         let junction = MarkingPoint { position: [100.0, 300.0], direction: [0.0, 1.0], shape: PointShape::T };
         let with_junction = find_open_ends(&segments, &[junction], [500.0, 100.0], (1000, 1000), &OPEN_ENDS);
         assert_eq!(with_junction.len(), 3, "{with_junction:?}");
+    }
+
+    #[test]
+    fn an_entrance_line_ending_a_slot_width_past_a_mark_ends_the_row_there() {
+        // An entrance line from x 100 to 700 on y 300 with one separator down from x 400: its
+        // two ends, 300 px from the T, are the row's L corners whose separators were not seen.
+        let mut segments = vec![segment([100.0, 300.0], [700.0, 300.0]), segment([400.0, 300.0], [400.0, 800.0])];
+        let no_paint = |_: Point| false;
+        let found = find_marking_points(&segments, [500.0, 100.0], &POINTS);
+        assert_eq!(found.len(), 1, "{found:?}");
+        let ends = find_entrance_ends(&segments, &found, (1000, 1000), no_paint, &OPEN_ENDS);
+        assert_eq!(ends.len(), 2, "{ends:?}");
+        assert!(ends.iter().all(|p| p.shape == PointShape::L && p.direction == [0.0, 1.0] && p.position[1] == 300.0), "{ends:?}");
+        let mut points = found.clone();
+        points.extend(ends);
+        assert_eq!(pair_marking_points(&points, &segments, &PAIRS).len(), 2);
+
+        // A T's own bar ends too near its mark; an end at the border is where the view cuts
+        // the line (20 px in, under the 30 a point merges within); an end another line touches
+        // (its separator, too short to make a mark) is not free.
+        let bar = t_row(&[400.0]);
+        assert!(find_entrance_ends(&bar, &find_marking_points(&bar, [500.0, 100.0], &POINTS), (1000, 1000), no_paint, &OPEN_ENDS).is_empty());
+        let cut = vec![segment([400.0, 300.0], [980.0, 300.0]), segment([400.0, 300.0], [400.0, 800.0])];
+        let cut_points = find_marking_points(&cut, [500.0, 100.0], &POINTS);
+        assert!(find_entrance_ends(&cut, &cut_points, (1000, 1000), no_paint, &OPEN_ENDS).is_empty());
+        // A line that goes on past its end in another class (paint from x 720 on), or after a
+        // break, does not end there.
+        let paint_on_the_right = |p: Point| p[0] >= 720.0 && (p[1] - 300.0).abs() < 5.0;
+        assert_eq!(find_entrance_ends(&segments, &found, (1000, 1000), paint_on_the_right, &OPEN_ENDS).len(), 1);
+        segments.push(segment([700.0, 305.0], [700.0, 320.0]));
+        assert_eq!(find_entrance_ends(&segments, &found, (1000, 1000), no_paint, &OPEN_ENDS).len(), 1);
+
+        // An L whose foot (40 px, under a separator's 60) was taken for its separator: its
+        // stem is no entrance line, and its free end no corner.
+        let l_mark = vec![segment([600.0, 200.0], [600.0, 450.0]), segment([600.0, 200.0], [640.0, 200.0])];
+        let foot_first = [MarkingPoint { position: [600.0, 200.0], direction: [1.0, 0.0], shape: PointShape::L }];
+        assert!(find_entrance_ends(&l_mark, &foot_first, (1000, 1000), no_paint, &OPEN_ENDS).is_empty());
     }
 
     #[test]

@@ -24,7 +24,7 @@ use crate::geometry::vector;
 use image::GrayImage;
 use imageproc::region_labelling::{Connectivity, connected_components};
 use lanes::{LaneOptions, chain_lanes};
-use marking_points::{MarkingPoint, OpenEndOptions, PairOptions, PointOptions, PointShape, SlotKind, find_marking_points, find_open_ends, pair_marking_points};
+use marking_points::{MarkingPoint, OpenEndOptions, PairOptions, PointOptions, PointShape, SlotKind, find_entrance_ends, find_marking_points, find_open_ends, pair_marking_points};
 use segments::{Segment, SegmentOptions, find_segments};
 use serde::{Deserialize, Serialize};
 use slots::{SlotOptions, arrange_slots};
@@ -172,7 +172,13 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
                 border: px(BORDER_CM),
             };
             let open_ends = find_open_ends(&segments, &layout.marking_points, centre, mask.dimensions(), &open_end_options);
+            // Only a narrow slot's width: an entrance line running on a parallel slot's length
+            // past its last mark is, on real frames, the row's entrance line cut by the view.
+            let entrance_end_options = OpenEndOptions { width: (px(options.perpendicular_entrance_cm.0), px(options.perpendicular_entrance_cm.1)), ..open_end_options };
+            let is_paint = |p: Point| p[0] >= 0.0 && p[1] >= 0.0 && mask.get_pixel_checked(p[0] as u32, p[1] as u32).is_some_and(|v| v[0] != 0);
+            let entrance_ends = find_entrance_ends(&segments, &layout.marking_points, mask.dimensions(), is_paint, &entrance_end_options);
             layout.marking_points.extend(open_ends);
+            layout.marking_points.extend(entrance_ends);
             let range = |(low, high): (f64, f64)| (px(low), px(high));
             let pair_options = PairOptions {
                 perpendicular_width: range(options.perpendicular_entrance_cm),
