@@ -23,6 +23,11 @@ pub struct InferenceArgs {
     /// held-out synthetic scenes, three times the time
     #[arg(long)]
     pub multi_scale: bool,
+    /// Where a first pass finds the slot lines 10° or more off the image's axes, also run the
+    /// image turned to put them on the axes and average the two (row alignment; twice the
+    /// time on those images)
+    #[arg(long)]
+    pub align_rows: bool,
 }
 
 impl InferenceArgs {
@@ -37,6 +42,6 @@ impl InferenceArgs {
     pub fn load(&self, model: &Path) -> anyhow::Result<(Predictor, CheckpointInfo)> {
         // Its errors name the checkpoint already.
         let (predictor, info) = Predictor::from_checkpoint(model, self.backend.device())?;
-        Ok((predictor.with_flip_averaging(self.flip_averaging()).with_multi_scale(self.multi_scale), info))
+        Ok((predictor.with_flip_averaging(self.flip_averaging()).with_multi_scale(self.multi_scale).with_row_alignment(self.align_rows), info))
     }
 }

@@ -18,6 +18,7 @@ use super::{
     kernels::{host_values, upsample::bilinear_taps},
     levels,
     network::{Outputs, SegmentationNet, StageDone},
+    row_alignment,
     uncertainty::uncertainty,
     weights::{CheckpointInfo, load_checkpoint},
 };
@@ -299,6 +300,7 @@ pub struct Predictor {
     device: Device,
     flip_averaging: FlipAveraging,
     multi_scale: bool,
+    row_alignment: bool,
     outputs: Outputs,
     resize_in_argmax: bool,
 }
@@ -327,6 +329,7 @@ impl Predictor {
             device,
             flip_averaging: FlipAveraging::Off,
             multi_scale: false,
+            row_alignment: false,
             outputs: if optimisations.fuse_at_low_resolution { Outputs::FinalOnly } else { Outputs::All },
             resize_in_argmax: optimisations.resize_in_argmax,
         }
@@ -368,6 +371,15 @@ impl Predictor {
         self
     }
 
+    /// Row alignment ([`row_alignment`]): where the slot lines of the first prediction run 10°
+    /// or more off the image's axes, the image turned to put them on the axes is run too,
+    /// and its logits, turned back, are averaged with the first ones (twice the time on
+    /// those images, none more on the others).
+    pub fn with_row_alignment(mut self, row_alignment: bool) -> Self {
+        self.row_alignment = row_alignment;
+        self
+    }
+
     /// The network's final logits for a prepared input (`[batch, 3, h, w]`, see
     /// [`images_to_tensor`]), at its size, without flip averaging.
     pub fn network_logits(&self, input: Tensor<4>, stage_done: StageDone) -> Tensor<4> {
@@ -389,10 +401,35 @@ impl Predictor {
         Ok(logits)
     }
 
-    /// Flip-averaged (and scale-averaged) logits at the network input size.
+    /// Flip-averaged (and scale-averaged, and row-aligned) logits at the network input size.
     fn network_size_logits(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
+        let logits = self.flip_and_scale_logits(image, stage_done)?;
+        self.aligned_with_rows(image, logits, stage_done)
+    }
+
+    /// Flip-averaged (and scale-averaged) logits at the network input size.
+    fn flip_and_scale_logits(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
         let flip_mean = average(self.view_logits(image, &self.config, stage_done)?);
         self.averaged_over_scales(image, flip_mean, stage_done)
+    }
+
+    /// `logits` (of `image`, at the network size) averaged with those of the image turned to
+    /// put its slot lines on the axes, turned back, where that view sees the pixel; `logits`
+    /// as they are when row alignment is off or the slot lines run along the axes already.
+    fn aligned_with_rows(&self, image: &RgbImage, logits: Tensor<4>, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
+        let slot_class = crate::classes::ClassTable::default().index_of(crate::layout::PARKING_SLOT_CLASS);
+        let (true, Some(slot_class)) = (self.row_alignment, slot_class) else { return Ok(logits) };
+        let mask = argmax_masks(logits.clone()).remove(0);
+        let Some(offset) = row_alignment::rows_offset_deg(&mask, slot_class) else { return Ok(logits) };
+        let aligned = self.flip_and_scale_logits(&row_alignment::align_image(image, offset), stage_done)?;
+        let [_, classes, height, width] = logits.dims();
+        ensure!(aligned.dims() == logits.dims(), "the turned image ran at another size");
+        let (turned_back, seen) = row_alignment::planes_turned_back(&host_values(aligned), classes, width as u32, height as u32, offset);
+        let first = host_values(logits);
+        let plane = width * height;
+        let mean = first.iter().zip(&turned_back).enumerate().map(|(i, (&a, &b))| if seen[i % plane] { (a + b) / 2.0 } else { a }).collect();
+        stage_done("row alignment");
+        Ok(Tensor::from_data(TensorData::new(mean, [1, classes, height, width]), &self.device))
     }
 
     /// `logits` (flip-averaged at the input scale) averaged with those at the other scales,
@@ -449,6 +486,7 @@ impl Predictor {
         let view_values: Vec<Vec<f32>> = views.into_iter().map(host_values).collect();
         let score = uncertainty(&host_values(averaged.clone()), &view_values, self.config.num_classes);
         let logits = self.averaged_over_scales(image, averaged, &mut |_| {})?;
+        let logits = self.aligned_with_rows(image, logits, &mut |_| {})?;
         let (width, height) = image.dimensions();
         let (mask, sure) = if self.resize_in_argmax {
             let mut masks = argmax_resized_with_margins(logits, width, height, &[0.0, SURE_MARGIN]);
@@ -524,6 +562,26 @@ mod tests {
         assert!((logits.clone() - expected).abs().max().into_scalar::<f32>() < 1e-5);
         assert!((logits - single).abs().max().into_scalar::<f32>() > 1e-4, "the other scales change the logits");
         assert_eq!(multi.predict(&image).unwrap().dimensions(), (90, 70));
+    }
+
+    /// Row alignment runs a second, turned view only where the slot lines run off the axes:
+    /// on a bundled sample whose rows lie along them the prediction is the plain one; on a
+    /// sample whose rows run 20° off them (its labels' slot lines) the first pass tells about
+    /// that angle, and the turned view changes the prediction.
+    #[test]
+    fn row_alignment_turns_only_images_whose_slot_lines_run_off_the_axes() {
+        let load = || Predictor::from_checkpoint(&crate::assets::default_model_path(), Device::flex()).unwrap().0;
+        let (plain, aligned) = (load(), load().with_row_alignment(true));
+        let sample = |stem: &str| image::open(crate::assets::samples_dir().join(format!("images/{stem}.jpg"))).unwrap().to_rgb8();
+        let along_the_axes = sample("synth_000002");
+        assert_eq!(plain.predict(&along_the_axes).unwrap(), aligned.predict(&along_the_axes).unwrap());
+        let slanted = sample("synth_000000");
+        let first_pass = argmax_masks(plain.network_size_logits(&slanted, &mut |_| {}).unwrap()).remove(0);
+        let offset = row_alignment::rows_offset_deg(&first_pass, 1).expect("the slot lines run off the axes");
+        assert!((offset - 19.9).abs() < 5.0, "{offset}");
+        let (without, with) = (plain.predict(&slanted).unwrap(), aligned.predict(&slanted).unwrap());
+        assert_eq!(with.dimensions(), slanted.dimensions());
+        assert_ne!(without, with);
     }
 
     /// How far the logits of `image` flipped by `flip` are from the logits of the flipped image.

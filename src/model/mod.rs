@@ -17,6 +17,7 @@ pub mod loss;
 pub mod network;
 pub mod precision;
 pub mod predict_folder;
+pub mod row_alignment;
 pub mod pseudo_label;
 pub mod tensor_file;
 pub mod train;
