@@ -329,30 +329,42 @@ fn switching_the_test_time_flips_hides_predictions_made_the_other_way_and_is_rem
     assert_eq!(reopened.reviewer.flips, FlipAveraging::Off);
 }
 
-#[test]
-fn multi_scale_averaging_is_a_checkbox_whose_predictions_are_kept_apart_and_remembered() {
+/// A test-time view of the Models tab (multi-scale, row alignment): a checkbox, off by
+/// default as in `psvmark infer`; switched on it hides the predictions made without it,
+/// caches those made with it under their own stamp (`turned_on`) and is remembered.
+fn a_test_time_view_is_a_checkbox_whose_predictions_are_kept_apart_and_remembered(label: &str, is_on: fn(&psvmark::app::reviewer::Reviewer) -> bool, saved: fn(&psvmark::app::settings::Settings) -> bool, turned_on: fn(RunSettings) -> RunSettings) {
     let dir = sample_dataset();
     let root = dir.path();
     let settings = root.join("settings.json");
     let mut h = review_harness_with_settings(root, Some(settings.clone()));
     click_label(&mut h, "Models");
-    assert!(!h.state().reviewer.multi_scale, "off by default, as `psvmark infer`");
+    assert!(!is_on(&h.state().reviewer), "{label}: off by default, as `psvmark infer`");
     click_label(&mut h, "Run on this image");
     wait_for_job(&mut h);
     assert!(h.state_mut().prediction("default").is_some());
 
-    click_label(&mut h, "multi-scale");
+    click_label(&mut h, label);
     wait_for_job(&mut h);
-    assert!(h.state().reviewer.multi_scale);
-    assert!(h.state_mut().prediction("default").is_none(), "made at one scale: not shown");
-    assert!(psvmark::app::settings::Settings::load(&settings).multi_scale);
+    assert!(is_on(&h.state().reviewer));
+    assert!(h.state_mut().prediction("default").is_none(), "{label}: made the other way, not shown");
+    assert!(saved(&psvmark::app::settings::Settings::load(&settings)));
     click_label(&mut h, "Run on this image");
     wait_for_job(&mut h);
-    let multi_scale = RunSettings { multi_scale: true, ..RunSettings::psv(FlipAveraging::Mirror) };
-    assert!(PredictionCache::open(root, "default", &default_model_path(), multi_scale).unwrap().is_fresh("synth_000000"));
+    let run = turned_on(RunSettings::psv(FlipAveraging::Mirror));
+    assert!(PredictionCache::open(root, "default", &default_model_path(), run).unwrap().is_fresh("synth_000000"));
     assert!(h.state_mut().prediction("default").is_some());
     let folder = root.to_path_buf();
-    assert!(psvmark::app::PsvApp::new(Some(&folder), Some(settings)).reviewer.multi_scale);
+    assert!(is_on(&psvmark::app::PsvApp::new(Some(&folder), Some(settings)).reviewer));
+}
+
+#[test]
+fn multi_scale_averaging_is_a_checkbox_whose_predictions_are_kept_apart_and_remembered() {
+    a_test_time_view_is_a_checkbox_whose_predictions_are_kept_apart_and_remembered("multi-scale", |r| r.multi_scale, |s| s.multi_scale, |run| RunSettings { multi_scale: true, ..run });
+}
+
+#[test]
+fn row_alignment_is_a_checkbox_whose_predictions_are_kept_apart_and_remembered() {
+    a_test_time_view_is_a_checkbox_whose_predictions_are_kept_apart_and_remembered("align rows", |r| r.align_rows, |s| s.align_rows, |run| RunSettings { row_alignment: true, ..run });
 }
 
 #[test]
@@ -379,7 +391,7 @@ fn the_ground_scale_is_shown_set_in_dataset_json_and_runs_the_model_at_it() {
     click_label(&mut h, "Run on this image");
     wait_for_job(&mut h);
     assert!(h.state().message.as_deref().unwrap().contains("1 predicted, 0 reused"), "{:?}", h.state().message);
-    let at = |cm_per_px| PredictionCache::open(root, "default", &default_model_path(), RunSettings { flips: FlipAveraging::Mirror, cm_per_px, multi_scale: false }).unwrap();
+    let at = |cm_per_px| PredictionCache::open(root, "default", &default_model_path(), RunSettings { cm_per_px, ..RunSettings::psv(FlipAveraging::Mirror) }).unwrap();
     assert!(at(2.0).is_fresh("synth_000000") && !at(1.0).is_fresh("synth_000000"));
     assert!(h.state_mut().prediction("default").is_some());
 

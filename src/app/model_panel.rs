@@ -86,6 +86,10 @@ impl PsvApp {
         ui.add_enabled(!busy, egui::Checkbox::new(&mut multi_scale, "multi-scale"))
             .on_hover_text("Also run at 0.8x and 1.2x the input scale and average (as `psvmark infer --multi-scale`): the default model gains about 1.4 mIoU points on real images, at three times the time");
         self.set_multi_scale(multi_scale);
+        let mut align_rows = self.reviewer.align_rows;
+        ui.add_enabled(!busy, egui::Checkbox::new(&mut align_rows, "align rows"))
+            .on_hover_text("Where the slot lines run 10° or more off the image's axes, also run the image turned onto them and average (as `psvmark infer --align-rows`): +2.6 mIoU points on unseen synthetic scenes, +0.2 on real images, twice the time on the images it turns");
+        self.set_align_rows(align_rows);
         ui.horizontal(|ui| {
             if ui.add_enabled(usable && !busy, egui::Button::new("Run on this image")).on_hover_text("Predict the current image (cached)").clicked() {
                 self.run_model(false);

@@ -62,7 +62,7 @@ impl PsvApp {
     /// How every model runs here: the chosen flips, at the dataset's ground scale.
     pub fn run_settings(&self) -> RunSettings {
         let cm_per_px = self.session.as_ref().map_or(crate::ground_scale::PSV_CM_PER_PX, |s| s.ground_scale().cm_per_px);
-        RunSettings { flips: self.reviewer.flips, cm_per_px, multi_scale: self.reviewer.multi_scale }
+        RunSettings { flips: self.reviewer.flips, cm_per_px, multi_scale: self.reviewer.multi_scale, row_alignment: self.reviewer.align_rows }
     }
 
     /// Sets (or, with `None`, clears) the dataset's ground scale in its dataset.json: the
@@ -93,6 +93,11 @@ impl PsvApp {
     /// the flips.
     pub fn set_multi_scale(&mut self, multi_scale: bool) {
         self.change_how_models_run(|reviewer| std::mem::replace(&mut reviewer.multi_scale, multi_scale) != multi_scale);
+    }
+
+    /// Switches row alignment of every model, as [`Self::set_flip_averaging`] does the flips.
+    pub fn set_align_rows(&mut self, align_rows: bool) {
+        self.change_how_models_run(|reviewer| std::mem::replace(&mut reviewer.align_rows, align_rows) != align_rows);
     }
 
     /// Applies `change` (which says whether it changed anything) unless a job runs; a

@@ -170,6 +170,8 @@ pub struct Reviewer {
     pub flips: FlipAveraging,
     /// Whether every model also runs at 0.8x and 1.2x the input scale (`--multi-scale`).
     pub multi_scale: bool,
+    /// Whether every model also runs images turned onto their slot lines (`--align-rows`).
+    pub align_rows: bool,
     /// The ground scale being typed in the Models tab, applied with its button.
     pub scale_draft: Option<f64>,
     pub job: Option<Job>,
@@ -204,11 +206,12 @@ pub struct Reviewer {
 }
 
 impl Reviewer {
-    pub fn new(models: ModelList, flips: FlipAveraging, multi_scale: bool) -> Self {
+    pub fn new(models: ModelList, flips: FlipAveraging, multi_scale: bool, align_rows: bool) -> Self {
         Self {
             models,
             flips,
             multi_scale,
+            align_rows,
             scale_draft: None,
             job: None,
             finetune: None,

@@ -25,6 +25,8 @@ pub struct Settings {
     pub flip_averaging: FlipAveraging,
     /// Whether they also average over input scales (off: three times the time).
     pub multi_scale: bool,
+    /// Whether they also run images turned onto their slot lines (off: twice the time on those).
+    pub align_rows: bool,
     /// How the Models tab fine-tunes.
     pub finetune: FinetuneSettings,
     /// Whether pre-labels also offer the regions the model is not sure of (off: they are
@@ -44,6 +46,7 @@ impl Default for Settings {
             // What `psvmark infer` and `eval` run by default.
             flip_averaging: FlipAveraging::Mirror,
             multi_scale: false,
+            align_rows: false,
             finetune: FinetuneSettings::default(),
             prelabel_unsure_regions: false,
         }

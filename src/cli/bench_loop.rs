@@ -36,7 +36,7 @@ pub fn run(args: BenchLoopArgs) -> anyhow::Result<ExitCode> {
     let options = LoopOptions {
         every: args.every,
         settings: args.settings.settings(),
-        run: RunSettings { flips: FlipAveraging::Mirror, cm_per_px, multi_scale: false },
+        run: RunSettings { cm_per_px, ..RunSettings::psv(FlipAveraging::Mirror) },
         backend: Backend::Flex,
     };
     let mut results = Vec::new();

@@ -241,10 +241,11 @@ mod tests {
         assert!(reopen(FlipAveraging::Mirror).is_fresh("a"));
         assert!(!reopen(FlipAveraging::Off).is_fresh("a"));
         assert!(!reopen(FlipAveraging::AllFlips).is_fresh("a"));
-        let at_scale = |cm_per_px| PredictionCache::open(dir.path(), "m", &model, RunSettings { flips: FlipAveraging::Mirror, cm_per_px, multi_scale: false }).unwrap();
+        let at_scale = |cm_per_px| PredictionCache::open(dir.path(), "m", &model, RunSettings { cm_per_px, ..RunSettings::psv(FlipAveraging::Mirror) }).unwrap();
         assert!(!at_scale(1.6667).is_fresh("a"), "another ground scale: stale");
-        assert_eq!(RunSettings { flips: FlipAveraging::Mirror, cm_per_px: 1000.0 / 600.0, multi_scale: false }.cache_key(), "mirror 1.6667cm levelled");
+        assert_eq!(RunSettings { cm_per_px: 1000.0 / 600.0, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror 1.6667cm levelled");
         assert_eq!(RunSettings { multi_scale: true, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror multi-scale levelled");
+        assert_eq!(RunSettings { multi_scale: true, row_alignment: true, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror multi-scale rows-aligned levelled");
         // The stamp names the flips by their fixed key, not by the text the app shows, so
         // existing caches survive a reworded menu; the keys are pinned here for that reason.
         let keys = FlipAveraging::ALL.map(FlipAveraging::cache_key);

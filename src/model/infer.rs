@@ -201,6 +201,8 @@ pub struct RunSettings {
     pub cm_per_px: f64,
     /// Multi-scale averaging ([`Predictor::with_multi_scale`]).
     pub multi_scale: bool,
+    /// Row alignment ([`Predictor::with_row_alignment`]).
+    pub row_alignment: bool,
 }
 
 /// Marks predictions made since under-exposed images are levelled, so that those cached
@@ -210,13 +212,18 @@ const LEVELLED: &str = "levelled";
 impl RunSettings {
     /// PSV images (1 cm per pixel) with these flips.
     pub fn psv(flips: FlipAveraging) -> Self {
-        Self { flips, cm_per_px: crate::ground_scale::PSV_CM_PER_PX, multi_scale: false }
+        Self { flips, cm_per_px: crate::ground_scale::PSV_CM_PER_PX, multi_scale: false, row_alignment: false }
     }
 
-    /// Its key in prediction-cache stamps: the flips' key (with multi-scale averaging when
-    /// on), the scale unless it is the PSV one, and that the input is levelled.
+    /// Its key in prediction-cache stamps: the flips' key (with multi-scale averaging and row
+    /// alignment when on), the scale unless it is the PSV one, and that the input is levelled.
     pub fn cache_key(&self) -> String {
-        let flips = if self.multi_scale { format!("{} multi-scale", self.flips.cache_key()) } else { self.flips.cache_key().to_string() };
+        let mut flips = self.flips.cache_key().to_string();
+        for (on, name) in [(self.multi_scale, "multi-scale"), (self.row_alignment, "rows-aligned")] {
+            if on {
+                flips = format!("{flips} {name}");
+            }
+        }
         if self.cm_per_px == crate::ground_scale::PSV_CM_PER_PX { format!("{flips} {LEVELLED}") } else { format!("{flips} {:.4}cm {LEVELLED}", self.cm_per_px) }
     }
 
@@ -225,7 +232,7 @@ impl RunSettings {
     pub fn apply(&self, predictor: Predictor) -> anyhow::Result<Predictor> {
         let scale = crate::ground_scale::GroundScale { cm_per_px: self.cm_per_px, source: crate::ground_scale::ScaleSource::Given };
         let input_scale = scale.input_scale(predictor.config());
-        predictor.with_flip_averaging(self.flips).with_multi_scale(self.multi_scale).with_input_scale(input_scale)
+        predictor.with_flip_averaging(self.flips).with_multi_scale(self.multi_scale).with_row_alignment(self.row_alignment).with_input_scale(input_scale)
     }
 }
 
