@@ -25,6 +25,9 @@ pub struct BenchLoopArgs {
     after: usize,
     #[command(flatten)]
     settings: super::finetune::SettingsArgs,
+    /// Pre-label with row alignment (as `infer --align-rows`)
+    #[arg(long)]
+    align_rows: bool,
     /// Markdown table to write as well
     #[arg(long)]
     md: Option<PathBuf>,
@@ -36,7 +39,7 @@ pub fn run(args: BenchLoopArgs) -> anyhow::Result<ExitCode> {
     let options = LoopOptions {
         every: args.every,
         settings: args.settings.settings(),
-        run: RunSettings { cm_per_px, ..RunSettings::psv(FlipAveraging::Mirror) },
+        run: RunSettings { cm_per_px, row_alignment: args.align_rows, ..RunSettings::psv(FlipAveraging::Mirror) },
         backend: Backend::Flex,
     };
     let mut results = Vec::new();
