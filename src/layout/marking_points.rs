@@ -206,7 +206,6 @@ pub struct OpenEndOptions {
 /// `found` are the junction points already known; an end near one of them is not free.
 /// The image is `size` pixels.
 pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Point, size: (u32, u32), options: &OpenEndOptions) -> Vec<MarkingPoint> {
-    let in_from_border = |p: Point| p[0] >= options.border && p[1] >= options.border && p[0] <= size.0 as f64 - options.border && p[1] <= size.1 as f64 - options.border;
     let near_found = |q: Point| found.iter().any(|p| norm(sub(p.position, q)) < options.merge);
     // Each separator's end nearer the car, with the direction from it along the separator.
     let ends: Vec<(usize, Point, Point)> = segments
@@ -220,10 +219,7 @@ pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Poin
             // its near end is a back end, not an entrance.
             (!near_found(far)).then_some((i, end, direction))
         })
-        .filter(|&(i, end, _)| {
-            let touches_another = segments.iter().enumerate().any(|(j, other)| j != i && other.distance_to(end) <= options.max_gap);
-            in_from_border(end) && !touches_another && !near_found(end)
-        })
+        .filter(|&(i, end, _)| is_free_end(segments, i, end, found, size, options.border, options))
         .collect();
     let cos_parallel = options.parallel_deg.to_radians().cos();
     ends.iter()
@@ -242,39 +238,35 @@ pub fn find_open_ends(segments: &[Segment], found: &[MarkingPoint], centre: Poin
 }
 
 /// The L-shaped marking points where an entrance line ends with no separator found there:
-/// a line holding a found mark whose separator (`min_separator` long or more) meets it at
-/// `min_angle_deg` or more runs on from that mark, a slot's width across the separators
-/// (`width`), to a free end: no mark, no other line within `max_gap`, no paint of any class
-/// (`is_paint`) on the line's run up to twice `max_gap` past the end (a line that goes on
-/// in another class, or after a break), `merge` or more in from the image border (a line
-/// the view cuts ends nearer it). On real lots the last separator of a row is the one a
-/// seam or wear hides most often; the entrance line still shows where the slot ends. The
-/// new point runs along its neighbour's separator. Sizes as for [`find_open_ends`]; the
+/// a line holding a found mark whose separator (`min_separator` long or more: the longest
+/// line through the mark along its direction) meets it at `min_angle_deg` or more runs on
+/// from that mark, a narrow slot's width across the separators (`width`), to a free end: no
+/// other line within `max_gap`, no mark within `merge`, no paint of any class (`is_paint`)
+/// on the line's run up to twice `max_gap` past the end (a line that goes on in another
+/// class, or after a break), `merge` or more in from the image border (a line the view cuts
+/// ends nearer it; `border` is not used). On real lots the last separator of a row is the
+/// one a seam or wear hides most often; the entrance line still shows where the slot ends.
+/// The new point runs along its neighbour's separator. Sizes as for [`find_open_ends`]; the
 /// image is `size` pixels.
 pub fn find_entrance_ends(segments: &[Segment], found: &[MarkingPoint], size: (u32, u32), is_paint: impl Fn(Point) -> bool, options: &OpenEndOptions) -> Vec<MarkingPoint> {
-    let margin = options.merge;
-    let in_from_border = |p: Point| p[0] >= margin && p[1] >= margin && p[0] <= size.0 as f64 - margin && p[1] <= size.1 as f64 - margin;
     // A short arm at a corner may be an L's foot taken for its separator, and its stem for
     // the entrance line.
     let separator_length = |p: &MarkingPoint| {
         segments.iter().filter(|s| s.distance_to(p.position) <= options.max_gap && line_angle_deg(s.direction(), p.direction) < options.parallel_deg).map(Segment::length).fold(0.0, f64::max)
     };
-    let mut ends = Vec::new();
+    let marks: Vec<&MarkingPoint> = found.iter().filter(|p| separator_length(p) >= options.min_separator).collect();
+    let mut ends: Vec<MarkingPoint> = Vec::new();
     for (i, entrance) in segments.iter().enumerate() {
         let d = entrance.direction();
         // The marks on this line, by their position along it.
-        let on_line: Vec<(f64, &MarkingPoint)> = found
+        let on_line: Vec<(f64, &MarkingPoint)> = marks
             .iter()
             .filter(|p| entrance.distance_to(p.position) <= options.max_gap && line_angle_deg(p.direction, d) >= options.min_angle_deg)
-            .filter(|p| separator_length(p) >= options.min_separator)
-            .map(|p| (dot(sub(p.position, entrance.a), d), p))
+            .map(|&p| (dot(sub(p.position, entrance.a), d), p))
             .collect();
         for (end, along, outwards) in [(entrance.a, 0.0, [-d[0], -d[1]]), (entrance.b, entrance.length(), d)] {
             let runs_on = (1..=4).any(|k| is_paint(add_scaled(end, outwards, k as f64 * options.max_gap / 2.0)));
-            let free = in_from_border(end)
-                && !runs_on
-                && found.iter().all(|p| norm(sub(p.position, end)) >= options.merge)
-                && segments.iter().enumerate().all(|(j, other)| j == i || other.distance_to(end) > options.max_gap);
+            let free = !runs_on && is_free_end(segments, i, end, found, size, options.merge, options) && ends.iter().all(|p| norm(sub(p.position, end)) >= options.merge);
             let nearest = on_line.iter().min_by(|a, b| (a.0 - along).abs().total_cmp(&(b.0 - along).abs()));
             if let (true, Some((_, mark))) = (free, nearest) {
                 let across = cross(mark.direction, sub(end, mark.position)).abs();
@@ -285,6 +277,13 @@ pub fn find_entrance_ends(segments: &[Segment], found: &[MarkingPoint], size: (u
         }
     }
     ends
+}
+
+/// Whether `end`, an end of `segments[line]`, is free: `margin` or more in from the border of
+/// a `size` image, no other line within `max_gap` of it and no point of `found` within `merge`.
+fn is_free_end(segments: &[Segment], line: usize, end: Point, found: &[MarkingPoint], size: (u32, u32), margin: f64, options: &OpenEndOptions) -> bool {
+    let in_from_border = end[0] >= margin && end[1] >= margin && end[0] <= size.0 as f64 - margin && end[1] <= size.1 as f64 - margin;
+    in_from_border && segments.iter().enumerate().all(|(j, other)| j == line || other.distance_to(end) > options.max_gap) && found.iter().all(|p| norm(sub(p.position, end)) >= options.merge)
 }
 
 /// The marking point where `separator` ends on `entrance`'s line, if it does, and for an

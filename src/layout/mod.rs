@@ -171,14 +171,15 @@ pub fn extract_layout(mask: &GrayImage, classes: &ClassTable, cm_per_px: f64, op
                 merge: px(POINT_MERGE_CM),
                 border: px(BORDER_CM),
             };
-            let open_ends = find_open_ends(&segments, &layout.marking_points, centre, mask.dimensions(), &open_end_options);
             // Only a narrow slot's width: an entrance line running on a parallel slot's length
             // past its last mark is, on real frames, the row's entrance line cut by the view.
             let entrance_end_options = OpenEndOptions { width: (px(options.perpendicular_entrance_cm.0), px(options.perpendicular_entrance_cm.1)), ..open_end_options };
             let is_paint = |p: Point| p[0] >= 0.0 && p[1] >= 0.0 && mask.get_pixel_checked(p[0] as u32, p[1] as u32).is_some_and(|v| v[0] != 0);
             let entrance_ends = find_entrance_ends(&segments, &layout.marking_points, mask.dimensions(), is_paint, &entrance_end_options);
-            layout.marking_points.extend(open_ends);
             layout.marking_points.extend(entrance_ends);
+            // After the entrance ends: an end they hold is not an open end as well.
+            let open_ends = find_open_ends(&segments, &layout.marking_points, centre, mask.dimensions(), &open_end_options);
+            layout.marking_points.extend(open_ends);
             let range = |(low, high): (f64, f64)| (px(low), px(high));
             let pair_options = PairOptions {
                 perpendicular_width: range(options.perpendicular_entrance_cm),

@@ -245,6 +245,7 @@ mod tests {
         assert!(!at_scale(1.6667).is_fresh("a"), "another ground scale: stale");
         assert_eq!(RunSettings { cm_per_px: 1000.0 / 600.0, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror 1.6667cm levelled");
         assert_eq!(RunSettings { multi_scale: true, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror multi-scale levelled");
+        assert_eq!(RunSettings { row_alignment: true, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror rows-aligned levelled");
         assert_eq!(RunSettings { multi_scale: true, row_alignment: true, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror multi-scale rows-aligned levelled");
         // The stamp names the flips by their fixed key, not by the text the app shows, so
         // existing caches survive a reworded menu; the keys are pinned here for that reason.

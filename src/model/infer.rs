@@ -424,8 +424,10 @@ impl Predictor {
     /// put its slot lines on the axes, turned back, where that view sees the pixel; `logits`
     /// as they are when row alignment is off or the slot lines run along the axes already.
     fn aligned_with_rows(&self, image: &RgbImage, logits: Tensor<4>, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
-        let slot_class = crate::classes::ClassTable::default().index_of(crate::layout::PARKING_SLOT_CLASS);
-        let (true, Some(slot_class)) = (self.row_alignment, slot_class) else { return Ok(logits) };
+        if !self.row_alignment {
+            return Ok(logits);
+        }
+        let Some(slot_class) = crate::classes::ClassTable::default().index_of(crate::layout::PARKING_SLOT_CLASS) else { return Ok(logits) };
         let mask = argmax_masks(logits.clone()).remove(0);
         let Some(offset) = row_alignment::rows_offset_deg(&mask, slot_class) else { return Ok(logits) };
         let aligned = self.flip_and_scale_logits(&row_alignment::align_image(image, offset), stage_done)?;

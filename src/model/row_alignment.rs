@@ -21,8 +21,9 @@ const EDGE_SIGMA: f32 = 2.0;
 /// The angle by which the `slot_class` lines of `mask` run off the image's axes, in degrees
 /// from -45 to 45 (positive: clockwise on screen, y pointing down), when it is
 /// [`MIN_ROW_OFFSET_DEG`] or more and enough slot lines agree on it; `None` otherwise. The
-/// direction is the edges' mean on the 90° circle (a structure-tensor estimate), so the
-/// entrance lines and the separators at a right angle to them count alike.
+/// direction is the mean of the smoothed mask's gradient directions on the 90° circle (four
+/// times their angles, weighted by the gradients' strength), so the entrance lines and the
+/// separators at a right angle to them count alike.
 pub fn rows_offset_deg(mask: &GrayImage, slot_class: u8) -> Option<f64> {
     let indicator = GrayImage::from_fn(mask.width(), mask.height(), |x, y| Luma([if mask.get_pixel(x, y)[0] == slot_class { 255 } else { 0 }]));
     if indicator.pixels().filter(|p| p[0] != 0).count() < MIN_SLOT_PIXELS {
