@@ -88,7 +88,7 @@ impl PsvApp {
         self.set_multi_scale(multi_scale);
         let mut align_rows = self.reviewer.align_rows;
         ui.add_enabled(!busy, egui::Checkbox::new(&mut align_rows, "align rows"))
-            .on_hover_text("Where the slot lines run 10° or more off the image's axes, also run the image turned onto them and average (as `psvmark infer --align-rows`): +2.6 mIoU points on unseen synthetic scenes, +0.2 on real images, twice the time on the images it turns");
+            .on_hover_text("Where the slot lines run 10° or more off the image's axes, also run the image turned onto them and average (as `psvmark infer --align-rows`): +0.3 mIoU points on the synthetic test split, +0.2 on real images, more where lots lie at an angle; twice the time on the images it turns");
         self.set_align_rows(align_rows);
         ui.horizontal(|ui| {
             if ui.add_enabled(usable && !busy, egui::Button::new("Run on this image")).on_hover_text("Predict the current image (cached)").clicked() {
