@@ -265,14 +265,15 @@ pub fn find_entrance_ends(segments: &[Segment], found: &[MarkingPoint], size: (u
             .map(|&p| (dot(sub(p.position, entrance.a), d), p))
             .collect();
         for (end, along, outwards) in [(entrance.a, 0.0, [-d[0], -d[1]]), (entrance.b, entrance.length(), d)] {
-            let runs_on = (1..=4).any(|k| is_paint(add_scaled(end, outwards, k as f64 * options.max_gap / 2.0)));
-            let free = !runs_on && is_free_end(segments, i, end, found, size, options.merge, options) && ends.iter().all(|p| norm(sub(p.position, end)) >= options.merge);
-            let nearest = on_line.iter().min_by(|a, b| (a.0 - along).abs().total_cmp(&(b.0 - along).abs()));
-            if let (true, Some((_, mark))) = (free, nearest) {
-                let across = cross(mark.direction, sub(end, mark.position)).abs();
-                if (options.width.0..=options.width.1).contains(&across) {
-                    ends.push(MarkingPoint { position: end, direction: mark.direction, shape: PointShape::L });
-                }
+            let Some((_, mark)) = on_line.iter().min_by(|a, b| (a.0 - along).abs().total_cmp(&(b.0 - along).abs())) else { break };
+            let across = cross(mark.direction, sub(end, mark.position)).abs();
+            let runs_on = || (1..=4).any(|k| is_paint(add_scaled(end, outwards, k as f64 * options.max_gap / 2.0)));
+            if (options.width.0..=options.width.1).contains(&across)
+                && !runs_on()
+                && is_free_end(segments, i, end, found, size, options.merge, options)
+                && ends.iter().all(|p| norm(sub(p.position, end)) >= options.merge)
+            {
+                ends.push(MarkingPoint { position: end, direction: mark.direction, shape: PointShape::L });
             }
         }
     }
