@@ -2,6 +2,7 @@ use super::progress;
 use anyhow::Context;
 use clap::Args;
 use psvmark::ClassTable;
+use psvmark::model::augment::AugmentOptions;
 use psvmark::model::backend::Backend;
 use psvmark::model::config::ModelConfig;
 use psvmark::model::data::DatasetSamples;
@@ -74,6 +75,10 @@ pub struct TrainArgs {
     /// Cap on steps per epoch (quick experiments)
     #[arg(long, value_parser = at_least_one())]
     max_steps: Option<usize>,
+    /// Turn half of the crops by an angle uniform in ±DEG (0 = never, the default): rows of
+    /// slots at an angle to the view, as real lots show them where the car stands askew
+    #[arg(long, value_name = "DEG", default_value_t = 0.0)]
+    rotate: f64,
 }
 
 fn parse_repeat(text: &str) -> Result<(PathBuf, usize), String> {
@@ -132,6 +137,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         "--pre-output-weight must be a number >= 0, not {}",
         args.pre_output_weight
     );
+    anyhow::ensure!((0.0..=45.0).contains(&args.rotate), "--rotate must be an angle from 0 to 45 degrees, not {}", args.rotate);
     let loss = Cost { kind, class_weight_power: args.class_weight_power, pre_output_weight: args.pre_output_weight };
     let options = TrainOptions {
         epochs: args.epochs,
@@ -148,6 +154,7 @@ pub fn run(args: TrainArgs) -> anyhow::Result<ExitCode> {
         init: args.init.clone(),
         class_table_json: serde_json::to_string(&classes)?,
         max_steps_per_epoch: args.max_steps,
+        augment: AugmentOptions { rotation_probability: if args.rotate > 0.0 { 0.5 } else { 0.0 }, max_rotation_deg: args.rotate, ..AugmentOptions::default() },
         ..TrainOptions::default()
     };
     println!(

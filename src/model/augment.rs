@@ -3,7 +3,8 @@
 //!
 //! PSV images are top-down views, so horizontal and vertical flips keep every marking's class
 //! (lanes stay lanes, slots stay slots); 90° rotations are left out because "lane markings
-//! appear as vertical lines" is a prior the VH-stage exploits. Colour jitter is kept mild
+//! appear as vertical lines" is a prior the VH-stage exploits, but small turns are offered
+//! (off by default): real lots' rows lie at an angle to the view where the car does. Colour jitter is kept mild
 //! because white and yellow markings are different classes. Brightness steps, blur and noise
 //! imitate camera seams, warp smear and sensor noise.
 
@@ -46,6 +47,13 @@ pub struct AugmentOptions {
     pub jpeg_probability: f64,
     #[serde(default = "default_jpeg_quality")]
     pub jpeg_quality: (u8, u8),
+    /// Chance that a crop is turned by an angle uniform in ±`max_rotation_deg` (the window
+    /// is cut from the image turned about the window's centre, so no corner is blank where
+    /// the image goes on).
+    #[serde(default)]
+    pub rotation_probability: f64,
+    #[serde(default)]
+    pub max_rotation_deg: f64,
 }
 
 fn default_jpeg_quality() -> (u8, u8) {
@@ -67,6 +75,8 @@ impl Default for AugmentOptions {
             noise_sigma: 6.0,
             jpeg_probability: 0.3,
             jpeg_quality: default_jpeg_quality(),
+            rotation_probability: 0.0,
+            max_rotation_deg: 0.0,
         }
     }
 }
@@ -86,6 +96,8 @@ impl AugmentOptions {
             noise_sigma: 0.0,
             jpeg_probability: 0.0,
             jpeg_quality: default_jpeg_quality(),
+            rotation_probability: 0.0,
+            max_rotation_deg: 0.0,
         }
     }
 }
@@ -104,7 +116,13 @@ pub fn augment(
             let (low, high) = options.scale;
             let window = ((size as f64 * rng.range(low, high)).round() as u32).max(1);
             let focus = rng.chance(options.focus_on_markings);
-            let (image, label) = random_crop(image, label, window, focus, rng);
+            // Drawn only when on, so that the runs before it keep their random streams.
+            let turn = (options.rotation_probability > 0.0 && rng.chance(options.rotation_probability))
+                .then(|| rng.range(-options.max_rotation_deg, options.max_rotation_deg).to_radians());
+            let (image, label) = match turn {
+                Some(theta) => turned_crop(image, label, window, theta, focus, rng),
+                None => random_crop(image, label, window, focus, rng),
+            };
             if window == size {
                 (image, label)
             } else {
@@ -179,6 +197,21 @@ fn random_crop(
         }
     }
     (image_crop, label_crop)
+}
+
+/// A `size` window turned by `theta` radians: a square crop large enough to hold the turned
+/// window, turned about its centre (image bilinear, label nearest), its middle cut out.
+fn turned_crop(image: &RgbImage, label: &GrayImage, size: u32, theta: f64, focus_on_marking: bool, rng: &mut Rng) -> (RgbImage, GrayImage) {
+    use imageproc::geometric_transformations::{Border, Interpolation, rotate_about_center};
+    let outer = ((size as f64 * (theta.cos().abs() + theta.sin().abs())).ceil() as u32).max(size);
+    let (image, label) = random_crop(image, label, outer, focus_on_marking, rng);
+    let image = rotate_about_center(&image, theta as f32, Interpolation::Bilinear, Border::Constant(Rgb([0, 0, 0])));
+    let label = rotate_about_center(&label, theta as f32, Interpolation::Nearest, Border::Constant(Luma([0])));
+    let margin = (outer - size) / 2;
+    (
+        image::imageops::crop_imm(&image, margin, margin, size, size).to_image(),
+        image::imageops::crop_imm(&label, margin, margin, size, size).to_image(),
+    )
 }
 
 /// A uniformly drawn labelled pixel, found by rejection sampling (a few hundred draws
@@ -316,6 +349,37 @@ mod tests {
         assert_eq!(out_image.dimensions(), image.dimensions());
         let changed = out_image.as_raw().iter().zip(image.as_raw()).filter(|(a, b)| a.abs_diff(**b) > 8).count();
         assert!(changed > 1000, "quality 20 leaves visible artefacts: {changed} values changed");
+    }
+
+    #[test]
+    fn turned_crops_turn_the_image_and_the_label_together_and_keep_their_corners() {
+        // A vertical stripe of class 3 in a bright column, on a large image: turned by up to
+        // 30°, the stripe leans, the label still marks exactly the bright pixels (to the
+        // interpolated rim) and no corner of the crop is blank.
+        let image = RgbImage::from_fn(200, 200, |x, _| if (95..105).contains(&x) { Rgb([250, 250, 250]) } else { Rgb([60, 60, 60]) });
+        let label = GrayImage::from_fn(200, 200, |x, _| Luma([if (95..105).contains(&x) { 3 } else { 0 }]));
+        let options = AugmentOptions { rotation_probability: 1.0, max_rotation_deg: 30.0, focus_on_markings: 1.0, ..AugmentOptions::none() };
+        let mut leaning = 0;
+        for seed in 0..6 {
+            let (out_image, out_label) = augment(&image, &label, Some(64), &options, &mut Rng::new(seed));
+            assert_eq!((out_image.dimensions(), out_label.dimensions()), ((64, 64), (64, 64)));
+            for corner in [(0, 0), (63, 0), (0, 63), (63, 63)] {
+                assert_ne!(out_image.get_pixel(corner.0, corner.1), &Rgb([0, 0, 0]), "seed {seed}: corner {corner:?} blank");
+            }
+            for (pixel, class) in out_image.pixels().zip(out_label.pixels()) {
+                match class[0] {
+                    3 => assert!(pixel[0] > 150, "seed {seed}: a stripe label on a dark pixel"),
+                    0 => assert!(pixel[0] < 160, "seed {seed}: a bright pixel left unlabelled"),
+                    other => panic!("seed {seed}: class {other} from nowhere"),
+                }
+            }
+            // The stripe's columns in the top and bottom rows differ once it leans.
+            let first_column = |y: u32| (0..64).find(|&x| out_label.get_pixel(x, y)[0] == 3);
+            if let (Some(top), Some(bottom)) = (first_column(0), first_column(63)) {
+                leaning += usize::from(top.abs_diff(bottom) > 4);
+            }
+        }
+        assert!(leaning >= 3, "turns of up to 30° lean the stripe in most crops, {leaning} of 6 did");
     }
 
     /// Every augmentation drawn from six item streams, then a shuffle, hashed.
