@@ -98,6 +98,11 @@ fn train_infer_eval_resume_end_to_end() {
     let read = |stem: &str| psvmark::formats::mask_png::read_mask(&pair_pred.join(format!("{stem}.png"))).unwrap();
     assert_eq!(image::imageops::flip_horizontal(&read("a")), read("b"));
     psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--no-mirror"]).assert().success();
+    // --entrance-lines gives lane paint on found entrance lines the slot class; layout refuses it
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--entrance-lines"]).assert().success();
+    assert_eq!(read("a").dimensions(), image.dimensions());
+    let err = stderr_of(psvmark().args(["layout", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&dir.path().join("lay")), "--entrance-lines"]));
+    assert!(err.contains("--entrance-lines: layout finds slots on the network's own classes"), "{err}");
     // --all-flips averages over the four flips, so an upside-down copy's mask is the mask upside down
     image::imageops::flip_vertical(&image).save(pair.join("b.png")).unwrap();
     psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips"]).assert().success();

@@ -28,6 +28,12 @@ pub struct InferenceArgs {
     /// time on those images)
     #[arg(long)]
     pub align_rows: bool,
+    /// Give lane-class paint on the entrance lines of the slots found in a prediction the
+    /// slot class, as the labeling rule has it (the network calls broken entrance lines
+    /// dashed lanes): +0.26 mIoU points on the synthetic test split, +0.1 on the real
+    /// validation set
+    #[arg(long)]
+    pub entrance_lines: bool,
 }
 
 impl InferenceArgs {
@@ -42,6 +48,6 @@ impl InferenceArgs {
     pub fn load(&self, model: &Path) -> anyhow::Result<(Predictor, CheckpointInfo)> {
         // Its errors name the checkpoint already.
         let (predictor, info) = Predictor::from_checkpoint(model, self.backend.device())?;
-        Ok((predictor.with_flip_averaging(self.flip_averaging()).with_multi_scale(self.multi_scale).with_row_alignment(self.align_rows), info))
+        Ok((predictor.with_flip_averaging(self.flip_averaging()).with_multi_scale(self.multi_scale).with_row_alignment(self.align_rows).with_entrance_lines(self.entrance_lines), info))
     }
 }

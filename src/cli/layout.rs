@@ -217,6 +217,10 @@ enum MaskSource {
 }
 
 fn model_source(args: &LayoutArgs, images: &Path) -> anyhow::Result<(MaskSource, Items)> {
+    // Pieces of an entrance line given the slot class end where the network's classes changed,
+    // and those ends look like a row's last corner: on the real validation lots one slot fewer
+    // is right and one false slot more is found.
+    anyhow::ensure!(!args.inference.entrance_lines, "--entrance-lines: layout finds slots on the network's own classes (it keeps lanes off entrance lines itself); use it with infer or eval");
     let model = args.model.clone().unwrap_or_else(default_model_path);
     let loaded = args.inference.load(&model)?;
     let dataset = Dataset::open(images)?;

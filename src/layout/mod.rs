@@ -9,6 +9,7 @@
 //! Positions are given in image pixels and in centimetres in the car frame: origin at
 //! the image centre, x to the right, y forward (up in the image).
 
+pub mod entrance_lines;
 pub mod lanes;
 pub mod marking_points;
 pub mod score;

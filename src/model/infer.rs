@@ -308,6 +308,10 @@ pub struct Predictor {
     flip_averaging: FlipAveraging,
     multi_scale: bool,
     row_alignment: bool,
+    entrance_lines: bool,
+    /// The config's input scale as loaded: with the ground scale it learnt, it tells the
+    /// ground scale of the images at the input scale it runs at now.
+    learnt_input_scale: f64,
     outputs: Outputs,
     resize_in_argmax: bool,
 }
@@ -332,11 +336,13 @@ impl Predictor {
         }
         Self {
             model,
+            learnt_input_scale: config.input_scale,
             config,
             device,
             flip_averaging: FlipAveraging::Off,
             multi_scale: false,
             row_alignment: false,
+            entrance_lines: false,
             outputs: if optimisations.fuse_at_low_resolution { Outputs::FinalOnly } else { Outputs::All },
             resize_in_argmax: optimisations.resize_in_argmax,
         }
@@ -385,6 +391,31 @@ impl Predictor {
     pub fn with_row_alignment(mut self, row_alignment: bool) -> Self {
         self.row_alignment = row_alignment;
         self
+    }
+
+    /// Whether lane-class paint on the entrance lines of the slots the mask's layout finds is
+    /// given the slot class ([`crate::layout::entrance_lines`]; off by default): the labeling
+    /// rule's class for an entrance line, which the network calls a dashed lane where the
+    /// paint is broken. A quarter to a third of an mIoU point on synthetic scenes, but slots
+    /// found on such a mask come out worse (docs/model.md), so it is not the default.
+    pub fn with_entrance_lines(mut self, entrance_lines: bool) -> Self {
+        self.entrance_lines = entrance_lines;
+        self
+    }
+
+    /// The ground scale (cm per pixel) of the images at the input scale it runs at.
+    fn image_cm_per_px(&self) -> f64 {
+        self.config.ground_cm_per_px() * self.config.input_scale / self.learnt_input_scale
+    }
+
+    /// `masks` (of one image) with its entrance lines' lane paint given the slot class, from
+    /// the layout of the first, when that is on.
+    fn with_slot_entrance_lines<const N: usize>(&self, masks: [GrayImage; N]) -> [GrayImage; N] {
+        let classes = crate::classes::ClassTable::default();
+        match (self.entrance_lines, classes.index_of(crate::layout::PARKING_SLOT_CLASS)) {
+            (true, Some(slot_class)) => crate::layout::entrance_lines::relabel_on_layout(masks, &classes, slot_class, self.image_cm_per_px()),
+            _ => masks,
+        }
     }
 
     /// The network's final logits for a prepared input (`[batch, 3, h, w]`, see
@@ -505,6 +536,7 @@ impl Predictor {
             let sure = argmax_resized_with_margins(logits.clone(), width, height, &[SURE_MARGIN]).remove(0);
             (self.mask_at(logits, width, height), sure)
         };
+        let [mask, sure] = self.with_slot_entrance_lines([mask, sure]);
         Ok(Prediction { mask, sure, uncertainty: score })
     }
 
@@ -517,6 +549,11 @@ impl Predictor {
     pub fn predict_in_stages(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<GrayImage> {
         let mask = self.mask_at(self.network_size_logits(image, stage_done)?, image.width(), image.height());
         stage_done("argmax");
+        if !self.entrance_lines {
+            return Ok(mask);
+        }
+        let [mask] = self.with_slot_entrance_lines([mask]);
+        stage_done("entrance lines");
         Ok(mask)
     }
 }
@@ -591,6 +628,41 @@ mod tests {
         let (without, with) = (plain.predict(&slanted).unwrap(), aligned.predict(&slanted).unwrap());
         assert_eq!(with.dimensions(), slanted.dimensions());
         assert_ne!(without, with);
+    }
+
+    /// The ground scale the predictor derives for the entrance-line rule is the one it was set
+    /// to run at. On a bundled sample where the mirrored default calls a piece of a slot's
+    /// entrance line white_solid, the rule gives that piece the slot class: it changes only
+    /// lane-class pixels, only into the slot class, and the labels call the changed pixels
+    /// they mark parking_slot; on a sample without such a piece it changes nothing.
+    #[test]
+    fn entrance_lines_take_the_slot_class_at_the_images_ground_scale() {
+        let load = || Predictor::from_checkpoint(&crate::assets::default_model_path(), Device::flex()).unwrap().0.with_flip_averaging(FlipAveraging::Mirror);
+        for cm_per_px in [1.0, 1.6667, 2.0] {
+            let predictor = RunSettings { cm_per_px, ..RunSettings::psv(FlipAveraging::Mirror) }.apply(load()).unwrap();
+            assert!((predictor.image_cm_per_px() - cm_per_px).abs() < 1e-9, "{cm_per_px}");
+        }
+        let samples = crate::assets::samples_dir();
+        let (raw, relabelled) = (load(), load().with_entrance_lines(true));
+        let changes = |stem: &str| {
+            let image = image::open(samples.join(format!("images/{stem}.jpg"))).unwrap().to_rgb8();
+            let labels = crate::formats::mask_png::read_mask(&samples.join(format!("masks/{stem}.png"))).unwrap();
+            let (before, after) = (raw.predict(&image).unwrap(), relabelled.predict(&image).unwrap());
+            let mut labelled_slot = 0;
+            let mut changed = 0;
+            for ((b, a), truth) in before.pixels().zip(after.pixels()).zip(labels.pixels()) {
+                if b != a {
+                    assert!(b[0] > 1 && a[0] == 1, "{stem}: class {} became {}", b[0], a[0]);
+                    assert!(truth[0] <= 1, "{stem}: a pixel labelled {} took the slot class", truth[0]);
+                    changed += 1;
+                    labelled_slot += usize::from(truth[0] == 1);
+                }
+            }
+            (changed, labelled_slot)
+        };
+        let (changed, labelled_slot) = changes("synth_000000");
+        assert!(changed > 100 && labelled_slot > 100, "{changed} pixels changed, {labelled_slot} of them labelled parking_slot");
+        assert_eq!(changes("synth_000002"), (0, 0));
     }
 
     /// How far the logits of `image` flipped by `flip` are from the logits of the flipped image.
