@@ -180,6 +180,8 @@ fn train_infer_eval_resume_end_to_end() {
     psvmark().args(["eval", "--model", arg(&calibrated), "--data", arg(&data), "--out", arg(&report)]).assert().success();
     let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&dir.path().join("nowhere")), "--out", arg(&calibrated)]));
     assert!(err.contains("nowhere"), "{err}");
+    let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(&calibrated), "--multi-scale"]));
+    assert!(err.contains("--multi-scale: calibrate fits the logit offsets"), "{err}");
     let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(dir.path())]));
     assert!(err.contains("is a folder"), "{err}");
 }
