@@ -114,6 +114,16 @@ pub fn covered_pixels(width: u32, height: u32, points: &[[f64; 2]]) -> u64 {
     total
 }
 
+/// Test masks: `class` over the pixels with x in `x` and y in `y`.
+#[cfg(test)]
+pub(crate) fn fill_box(mask: &mut GrayImage, x: std::ops::Range<u32>, y: std::ops::Range<u32>, class: u8) {
+    for yy in y {
+        for xx in x.clone() {
+            mask.put_pixel(xx, yy, image::Luma([class]));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -110,6 +110,7 @@ fn lies_on(entrance: &Segment, points: impl Iterator<Item = Point> + Clone, opti
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::geometry::raster::fill_box;
     use crate::layout::marking_points::SlotKind;
     use crate::layout::slots::Slot;
 
@@ -126,14 +127,6 @@ mod tests {
         EntranceLineOptions { max_offset: 8.0, past_ends: 100.0, max_angle_deg: 15.0 }
     }
 
-    fn paint(mask: &mut GrayImage, x: std::ops::Range<u32>, y: std::ops::Range<u32>, class: u8) {
-        for yy in y {
-            for xx in x.clone() {
-                mask.put_pixel(xx, yy, Luma([class]));
-            }
-        }
-    }
-
     #[test]
     fn lane_pieces_on_an_entrance_line_become_the_slot_class_and_others_stay() {
         // An entrance line down x = 50 from y = 20 to y = 200: its broken middle and a piece
@@ -141,12 +134,12 @@ mod tests {
         // line across it stay lanes, and so does a piece on its line mostly more than 100 px
         // past the end of a shorter entrance.
         let mut mask = GrayImage::new(200, 300);
-        paint(&mut mask, 47..53, 20..60, SLOT);
-        paint(&mut mask, 47..53, 70..120, DASHED);
-        paint(&mut mask, 47..53, 160..200, SLOT);
-        paint(&mut mask, 47..53, 250..270, DASHED);
-        paint(&mut mask, 77..83, 70..120, DASHED);
-        paint(&mut mask, 20..45, 130..136, SOLID);
+        fill_box(&mut mask, 47..53, 20..60, SLOT);
+        fill_box(&mut mask, 47..53, 70..120, DASHED);
+        fill_box(&mut mask, 47..53, 160..200, SLOT);
+        fill_box(&mut mask, 47..53, 250..270, DASHED);
+        fill_box(&mut mask, 77..83, 70..120, DASHED);
+        fill_box(&mut mask, 20..45, 130..136, SOLID);
         let layout = layout_with_entrance([50.0, 20.0], [50.0, 200.0]);
         let relabelled = relabel_entrance_lines(&mask, &layout, SLOT, &options());
         assert_eq!(relabelled.get_pixel(50, 90)[0], SLOT, "the broken middle");
@@ -154,8 +147,8 @@ mod tests {
         assert_eq!(relabelled.get_pixel(80, 90)[0], DASHED, "a lane beside the entrance");
         assert_eq!(relabelled.get_pixel(30, 133)[0], SOLID, "a line across the entrance");
         let mut far = GrayImage::new(200, 300);
-        paint(&mut far, 47..53, 20..200, SLOT);
-        paint(&mut far, 47..53, 200..298, DASHED);
+        fill_box(&mut far, 47..53, 20..200, SLOT);
+        fill_box(&mut far, 47..53, 200..298, DASHED);
         let short = layout_with_entrance([50.0, 20.0], [50.0, 100.0]);
         assert_eq!(relabel_entrance_lines(&far, &short, SLOT, &options()).get_pixel(50, 250)[0], DASHED, "mostly past the end");
     }
@@ -163,7 +156,7 @@ mod tests {
     #[test]
     fn a_fleck_on_the_line_follows_it_and_no_slot_changes_nothing() {
         let mut mask = GrayImage::new(200, 300);
-        paint(&mut mask, 46..54, 100..106, DASHED);
+        fill_box(&mut mask, 46..54, 100..106, DASHED);
         let layout = layout_with_entrance([50.0, 20.0], [50.0, 200.0]);
         assert_eq!(relabel_entrance_lines(&mask, &layout, SLOT, &options()).get_pixel(50, 102)[0], SLOT);
         let empty = SceneLayout { slots: Vec::new(), ..layout };

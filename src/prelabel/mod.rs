@@ -362,15 +362,7 @@ fn iou(a: &[u32], b: &[u32]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use image::Luma;
-
-    fn rect(mask: &mut GrayImage, x: std::ops::Range<u32>, y: std::ops::Range<u32>, class: u8) {
-        for yy in y {
-            for xx in x.clone() {
-                mask.put_pixel(xx, yy, Luma([class]));
-            }
-        }
-    }
+    use crate::geometry::raster::fill_box;
 
     #[test]
     fn the_dashes_of_a_lane_become_one_band_and_other_markings_stay_apart() {
@@ -378,15 +370,15 @@ mod tests {
         let mut mask = GrayImage::new(200, 300);
         // A white dashed lane: four 12 x 40 dashes with 30 px gaps, and a solid lane beside it.
         for k in 0..4 {
-            rect(&mut mask, 50..62, 10 + 70 * k..50 + 70 * k, 3);
+            fill_box(&mut mask, 50..62, 10 + 70 * k..50 + 70 * k, 3);
         }
-        rect(&mut mask, 150..160, 10..290, 2);
+        fill_box(&mut mask, 150..160, 10..290, 2);
         // A second dashed lane far to the side is not joined to the first.
-        rect(&mut mask, 100..112, 10..50, 3);
-        rect(&mut mask, 100..112, 80..120, 3);
+        fill_box(&mut mask, 100..112, 10..50, 3);
+        fill_box(&mut mask, 100..112, 80..120, 3);
         // A third lane with the ego car (black) between its two dashes stays two regions.
-        rect(&mut mask, 180..190, 10..50, 5);
-        rect(&mut mask, 180..190, 150..190, 5);
+        fill_box(&mut mask, 180..190, 10..50, 5);
+        fill_box(&mut mask, 180..190, 150..190, 5);
         let ego_car = ego_car_mask(200, 300, (0..200 * 300).map(|i| if (60..140).contains(&(i / 200)) && i % 200 >= 170 { [3, 3, 3] } else { [90, 90, 90] }));
         let keep_all = PrelabelOptions { min_region_px: 0, ..PrelabelOptions::default() };
         let polygons = prelabel_polygons(&mask, &ego_car, &classes, &keep_all);
@@ -406,15 +398,15 @@ mod tests {
     fn regions_the_sure_pixels_do_not_back_are_left_out() {
         let classes = ClassTable::default();
         let mut mask = GrayImage::new(200, 200);
-        rect(&mut mask, 10..20, 10..110, 1); // 1000 px, 100 of them sure: 10 %
-        rect(&mut mask, 40..50, 10..110, 1); // 1000 px, 30 sure: 3 %
-        rect(&mut mask, 70..80, 10..110, 2); // 1000 px, sure only of another class
-        rect(&mut mask, 100..110, 10..110, 2); // 1000 px, all sure
+        fill_box(&mut mask, 10..20, 10..110, 1); // 1000 px, 100 of them sure: 10 %
+        fill_box(&mut mask, 40..50, 10..110, 1); // 1000 px, 30 sure: 3 %
+        fill_box(&mut mask, 70..80, 10..110, 2); // 1000 px, sure only of another class
+        fill_box(&mut mask, 100..110, 10..110, 2); // 1000 px, all sure
         let mut sure = GrayImage::new(200, 200);
-        rect(&mut sure, 10..20, 10..20, 1);
-        rect(&mut sure, 40..50, 10..13, 1);
-        rect(&mut sure, 70..80, 10..110, 3);
-        rect(&mut sure, 100..110, 10..110, 2);
+        fill_box(&mut sure, 10..20, 10..20, 1);
+        fill_box(&mut sure, 40..50, 10..13, 1);
+        fill_box(&mut sure, 70..80, 10..110, 3);
+        fill_box(&mut sure, 100..110, 10..110, 2);
         let options = PrelabelOptions::default();
         let polygons = prelabel_polygons(&mask, &GrayImage::new(200, 200), &classes, &options);
         assert_eq!(polygons.len(), 4);
@@ -430,11 +422,11 @@ mod tests {
         let mut mask = GrayImage::new(200, 300);
         // Three 10 x 20 dashes in a row: 200 px each, 600 together.
         for k in 0..3 {
-            rect(&mut mask, 20..30, 40 + 40 * k..60 + 40 * k, 3);
+            fill_box(&mut mask, 20..30, 40 + 40 * k..60 + 40 * k, 3);
         }
-        rect(&mut mask, 100..110, 100..120, 1); // a 200 px fragment inside the image
-        rect(&mut mask, 190..200, 200..220, 1); // the same size, cut off by the right border
-        rect(&mut mask, 60..70, 150..250, 2); // a 1000 px lane piece
+        fill_box(&mut mask, 100..110, 100..120, 1); // a 200 px fragment inside the image
+        fill_box(&mut mask, 190..200, 200..220, 1); // the same size, cut off by the right border
+        fill_box(&mut mask, 60..70, 150..250, 2); // a 1000 px lane piece
         let ego_car = GrayImage::new(200, 300);
         let options = PrelabelOptions { min_region_px: 500, ..PrelabelOptions::default() };
         let mut kept: Vec<(u8, u64)> = prelabel_polygons(&mask, &ego_car, &classes, &options).iter().map(|p| (p.class_index, p.area)).collect();

@@ -252,16 +252,11 @@ mod tests {
     use crate::classes::ClassTable;
     use crate::geometry::raster::rasterize;
     use crate::prelabel::prelabel_polygons;
-    use image::Luma;
 
     const SLOT: u8 = 1;
 
     fn paint(mask: &mut GrayImage, x: std::ops::Range<u32>, y: std::ops::Range<u32>) {
-        for yy in y {
-            for xx in x.clone() {
-                mask.put_pixel(xx, yy, Luma([SLOT]));
-            }
-        }
+        crate::geometry::raster::fill_box(mask, x, y, SLOT);
     }
 
     fn regions(mask: &GrayImage) -> Vec<MaskPolygon> {
