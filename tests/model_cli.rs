@@ -102,13 +102,13 @@ fn train_infer_eval_resume_end_to_end() {
     psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--entrance-lines"]).assert().success();
     assert_eq!(read("a").dimensions(), image.dimensions());
     let err = stderr_of(psvmark().args(["layout", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&dir.path().join("lay")), "--entrance-lines"]));
-    assert!(err.contains("--entrance-lines: layout finds slots on the network's own classes"), "{err}");
+    assert!(err.contains("--entrance-lines: layout finds slots and lanes on the network's classes at the input scale"), "{err}");
     // --all-flips averages over the four flips, so an upside-down copy's mask is the mask upside down
     image::imageops::flip_vertical(&image).save(pair.join("b.png")).unwrap();
     psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips"]).assert().success();
     assert_eq!(image::imageops::flip_vertical(&read("a")), read("b"));
-    // multi-scale averaging keeps that symmetry and the image size
-    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips", "--multi-scale"]).assert().success();
+    // three-scale averaging keeps that symmetry and the image size
+    psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips", "--scales", "three"]).assert().success();
     assert_eq!(image::imageops::flip_vertical(&read("a")), read("b"));
     assert_eq!(read("a").dimensions(), image.dimensions());
     let err = stderr_of(psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips", "--no-mirror"]));
@@ -180,8 +180,8 @@ fn train_infer_eval_resume_end_to_end() {
     psvmark().args(["eval", "--model", arg(&calibrated), "--data", arg(&data), "--out", arg(&report)]).assert().success();
     let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&dir.path().join("nowhere")), "--out", arg(&calibrated)]));
     assert!(err.contains("nowhere"), "{err}");
-    let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(&calibrated), "--multi-scale"]));
-    assert!(err.contains("--multi-scale: calibrate fits the logit offsets"), "{err}");
+    let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(&calibrated), "--scales", "coarser"]));
+    assert!(err.contains("--scales: calibrate fits the logit offsets"), "{err}");
     let err = stderr_of(psvmark().args(["calibrate", "--model", arg(&model), "--data", arg(&data), "--out", arg(dir.path())]));
     assert!(err.contains("is a folder"), "{err}");
 }

@@ -12,7 +12,7 @@ use psvmark::formats::label_file::ReviewStatus;
 use psvmark::formats::mask_png::read_mask;
 use psvmark::layout::{LayoutFile, LayoutOptions, extract_layout};
 use psvmark::model::cache::PredictionCache;
-use psvmark::model::infer::{FlipAveraging, RunSettings};
+use psvmark::model::infer::{FlipAveraging, RunSettings, ScaleAveraging};
 use psvmark::assets::default_model_path;
 use psvmark::review::is_machine_made;
 
@@ -329,7 +329,7 @@ fn switching_the_test_time_flips_hides_predictions_made_the_other_way_and_is_rem
     assert_eq!(reopened.reviewer.flips, FlipAveraging::Off);
 }
 
-/// A test-time view of the Models tab (multi-scale, row alignment): a checkbox, off by
+/// A test-time view of the Models tab (row alignment): a checkbox, off by
 /// default as in `psvmark infer`; switched on it hides the predictions made without it,
 /// caches those made with it under their own stamp (`turned_on`) and is remembered.
 fn a_test_time_view_is_a_checkbox_whose_predictions_are_kept_apart_and_remembered(label: &str, is_on: fn(&psvmark::app::reviewer::Reviewer) -> bool, saved: fn(&psvmark::app::settings::Settings) -> bool, turned_on: fn(RunSettings) -> RunSettings) {
@@ -358,8 +358,37 @@ fn a_test_time_view_is_a_checkbox_whose_predictions_are_kept_apart_and_remembere
 }
 
 #[test]
-fn multi_scale_averaging_is_a_checkbox_whose_predictions_are_kept_apart_and_remembered() {
-    a_test_time_view_is_a_checkbox_whose_predictions_are_kept_apart_and_remembered("multi-scale", |r| r.multi_scale, |s| s.multi_scale, |run| RunSettings { multi_scale: true, ..run });
+fn the_test_time_scales_are_a_menu_whose_predictions_are_kept_apart_and_remembered() {
+    let dir = sample_dataset();
+    let root = dir.path();
+    let settings = root.join("settings.json");
+    let mut h = review_harness_with_settings(root, Some(settings.clone()));
+    click_label(&mut h, "Models");
+    assert_eq!(h.state().reviewer.scales, ScaleAveraging::Coarser, "the default, as `psvmark infer`");
+    click_label(&mut h, "Run on this image");
+    wait_for_job(&mut h);
+    assert!(h.state_mut().prediction("default").is_some());
+    // Slots and lanes are found on the input scale's classes, which the cache keeps beside
+    // the coarser view's mask.
+    assert!(root.join("predictions/default/layout/synth_000000.png").is_file());
+    let layout_mask = default_cache(root, FlipAveraging::Mirror).load_layout_mask("synth_000000").unwrap().unwrap();
+    let found = h.state_mut().prediction_layout("default").unwrap();
+    assert_eq!(*found, extract_layout(&layout_mask, &ClassTable::default(), 1.0, &LayoutOptions::default()));
+
+    click_label(&mut h, "test-time scales");
+    click_label(&mut h, "input scale only");
+    wait_for_job(&mut h);
+    assert_eq!(h.state().reviewer.scales, ScaleAveraging::Input);
+    assert!(h.state_mut().prediction("default").is_none(), "made the other way, not shown");
+    assert_eq!(psvmark::app::settings::Settings::load(&settings).scales, ScaleAveraging::Input);
+    click_label(&mut h, "Run on this image");
+    wait_for_job(&mut h);
+    let input_scale = RunSettings { scales: ScaleAveraging::Input, ..RunSettings::psv(FlipAveraging::Mirror) };
+    assert!(PredictionCache::open(root, "default", &default_model_path(), input_scale).unwrap().is_fresh("synth_000000"));
+    assert!(!root.join("predictions/default/layout/synth_000000.png").exists(), "the input scale alone: the mask is the layout mask");
+    assert!(h.state_mut().prediction_layout("default").is_some());
+    let folder = root.to_path_buf();
+    assert_eq!(psvmark::app::PsvApp::new(Some(&folder), Some(settings)).reviewer.scales, ScaleAveraging::Input);
 }
 
 #[test]

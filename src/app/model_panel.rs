@@ -6,7 +6,7 @@ use super::psv_app::PsvApp;
 use super::region_painter::class_color;
 use super::reviewer::{CompareMode, NumbersTab, Source};
 use crate::ground_scale::{CM_PER_PX_RANGE, ScaleSource};
-use crate::model::infer::FlipAveraging;
+use crate::model::infer::{FlipAveraging, ScaleAveraging};
 use egui::{RichText, Ui};
 
 impl PsvApp {
@@ -69,23 +69,12 @@ impl PsvApp {
         let busy = self.reviewer.is_busy();
         let usable = self.reviewer.models.selected().is_some_and(|m| m.info.is_ok()) && self.session.is_some();
         self.ground_scale_ui(ui, busy);
-        let mut flips = self.reviewer.flips;
-        ui.add_enabled_ui(!busy, |ui| {
-            egui::ComboBox::new("flip_averaging", "test-time flips")
-                .selected_text(flips.name())
-                .show_ui(ui, |ui| {
-                    for choice in FlipAveraging::ALL {
-                        ui.selectable_value(&mut flips, choice, choice.name());
-                    }
-                })
-                .response
-                .on_hover_text("Average each prediction over flipped copies of the image: the mirror (default, as `psvmark infer`) costs 2 passes, all four flips 4 and about 0.3-0.5 mIoU points more");
-        });
+        let flips = choice_ui(ui, !busy, "test-time flips", self.reviewer.flips, &FlipAveraging::ALL, FlipAveraging::name,
+            "Average each prediction over flipped copies of the image: the mirror (default, as `psvmark infer`) costs 2 passes, all four flips 4 and about 0.3-0.5 mIoU points more");
         self.set_flip_averaging(flips);
-        let mut multi_scale = self.reviewer.multi_scale;
-        ui.add_enabled(!busy, egui::Checkbox::new(&mut multi_scale, "multi-scale"))
-            .on_hover_text("Also run at 0.8x and 1.2x the input scale and average (as `psvmark infer --multi-scale`): the default model gains about 1.4 mIoU points on real images, at three times the time");
-        self.set_multi_scale(multi_scale);
+        let scales = choice_ui(ui, !busy, "test-time scales", self.reviewer.scales, &ScaleAveraging::ALL, ScaleAveraging::name,
+            "Average each prediction over the image run at other input scales (as `psvmark infer --scales`): a coarser view (0.8x, default) gains the default model about 1.2 mIoU points on real images at 1.6 times the time, three scales (0.8x and 1.2x) 1.4 at three times. Slots and lanes are found on the input scale's classes");
+        self.set_scales(scales);
         let mut align_rows = self.reviewer.align_rows;
         ui.add_enabled(!busy, egui::Checkbox::new(&mut align_rows, "align rows"))
             .on_hover_text("Where the slot lines run 10° or more off the image's axes, also run the image turned onto them and average (as `psvmark infer --align-rows`): +0.3 mIoU points on the synthetic test split, +0.2 on real images, more where lots lie at an angle; twice the time on the images it turns");
@@ -239,4 +228,22 @@ impl PsvApp {
             self.set_ground_scale(cm_per_px);
         }
     }
+}
+
+/// A combo box `label` choosing one of `choices` (shown by `name`, explained by `hover`),
+/// starting at `current`; returns the choice.
+fn choice_ui<T: Copy + PartialEq>(ui: &mut Ui, enabled: bool, label: &str, current: T, choices: &[T], name: fn(T) -> &'static str, hover: &str) -> T {
+    let mut chosen = current;
+    ui.add_enabled_ui(enabled, |ui| {
+        egui::ComboBox::from_label(label)
+            .selected_text(name(chosen))
+            .show_ui(ui, |ui| {
+                for &choice in choices {
+                    ui.selectable_value(&mut chosen, choice, name(choice));
+                }
+            })
+            .response
+            .on_hover_text(hover);
+    });
+    chosen
 }

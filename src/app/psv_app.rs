@@ -90,7 +90,7 @@ impl PsvApp {
             },
             filter: ImageFilter::default(),
             help_open: false,
-            reviewer: Reviewer::new(models, settings.flip_averaging, settings.multi_scale, settings.align_rows),
+            reviewer: Reviewer::new(models, settings.flip_averaging, settings.scales, settings.align_rows),
             message: None,
             settings,
             settings_path,
@@ -160,7 +160,7 @@ impl PsvApp {
         self.settings.fill_opacity = self.style.fill_opacity;
         self.settings.outline_only = self.style.outline_only;
         self.settings.flip_averaging = self.reviewer.flips;
-        self.settings.multi_scale = self.reviewer.multi_scale;
+        self.settings.scales = self.reviewer.scales;
         self.settings.align_rows = self.reviewer.align_rows;
         if let Some(path) = &self.settings_path
             && let Err(error) = self.settings.save(path)

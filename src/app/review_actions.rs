@@ -10,7 +10,7 @@ use crate::dataset::MaskFolder;
 use crate::formats::label_file::ReviewStatus;
 use crate::layout::{LayoutOptions, SceneLayout, extract_layout};
 use crate::model::cache::PredictionCache;
-use crate::model::infer::{FlipAveraging, RunSettings};
+use crate::model::infer::{FlipAveraging, RunSettings, ScaleAveraging};
 use crate::model::weights::CheckpointInfo;
 use crate::prelabel::{PrelabelOptions, add_prelabels, ego_car_mask, keep_sure, prelabel_polygons};
 use crate::report::{self, ReportFiles};
@@ -62,7 +62,7 @@ impl PsvApp {
     /// How every model runs here: the chosen flips, at the dataset's ground scale.
     pub fn run_settings(&self) -> RunSettings {
         let cm_per_px = self.session.as_ref().map_or(crate::ground_scale::PSV_CM_PER_PX, |s| s.ground_scale().cm_per_px);
-        RunSettings { flips: self.reviewer.flips, cm_per_px, multi_scale: self.reviewer.multi_scale, row_alignment: self.reviewer.align_rows }
+        RunSettings { flips: self.reviewer.flips, cm_per_px, scales: self.reviewer.scales, row_alignment: self.reviewer.align_rows }
     }
 
     /// Sets (or, with `None`, clears) the dataset's ground scale in its dataset.json: the
@@ -89,10 +89,10 @@ impl PsvApp {
         self.change_how_models_run(|reviewer| std::mem::replace(&mut reviewer.flips, flips) != flips);
     }
 
-    /// Switches multi-scale averaging of every model, as [`Self::set_flip_averaging`] does
+    /// Switches the scale averaging of every model, as [`Self::set_flip_averaging`] does
     /// the flips.
-    pub fn set_multi_scale(&mut self, multi_scale: bool) {
-        self.change_how_models_run(|reviewer| std::mem::replace(&mut reviewer.multi_scale, multi_scale) != multi_scale);
+    pub fn set_scales(&mut self, scales: ScaleAveraging) {
+        self.change_how_models_run(|reviewer| std::mem::replace(&mut reviewer.scales, scales) != scales);
     }
 
     /// Switches row alignment of every model, as [`Self::set_flip_averaging`] does the flips.
@@ -238,15 +238,23 @@ impl PsvApp {
     /// The parking slots and lanes in `model`'s prediction of the current image, found
     /// once per prediction (about 25 ms for a 1000 x 1000 mask).
     pub fn prediction_layout(&mut self, model: &str) -> Option<Arc<SceneLayout>> {
-        let mask = self.prediction(model)?;
+        let stem = self.session.as_ref()?.entry().stem.clone();
+        let key = (model.to_string(), stem.clone());
+        if let Some(layout) = self.reviewer.layouts.get(&key) {
+            return Some(layout.clone());
+        }
+        // Found on the input scale's classes, which the cache keeps beside a coarser view's mask.
+        let mask = match self.cache(model)?.load_layout_mask(&stem)? {
+            Ok(mask) => mask,
+            Err(error) => {
+                self.message = Some(error.to_string());
+                return None;
+            }
+        };
         let session = self.session.as_ref()?;
-        let key = (model.to_string(), session.entry().stem.clone());
-        let classes = &session.classes;
-        let cm_per_px = session.ground_scale().cm_per_px;
-        let layout = self.reviewer.layouts.entry(key).or_insert_with(|| {
-            Arc::new(extract_layout(&mask, classes, cm_per_px, &LayoutOptions::default()))
-        });
-        Some(layout.clone())
+        let layout = Arc::new(extract_layout(&mask, &session.classes, session.ground_scale().cm_per_px, &LayoutOptions::default()));
+        self.reviewer.layouts.insert(key, layout.clone());
+        Some(layout)
     }
 
     /// The current labels as an index mask, rasterised again only after a change.

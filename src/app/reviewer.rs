@@ -10,7 +10,7 @@ use crate::dataset::MaskFolder;
 use crate::formats::label_file::Region;
 use crate::layout::SceneLayout;
 use crate::model::cache::PredictionCache;
-use crate::model::infer::FlipAveraging;
+use crate::model::infer::{FlipAveraging, ScaleAveraging};
 use crate::report::{ImageRow, Report};
 use egui::TextureHandle;
 use image::GrayImage;
@@ -168,8 +168,8 @@ pub struct Reviewer {
     pub models: ModelList,
     /// The test-time flips every model runs with here (see [`FlipAveraging`]).
     pub flips: FlipAveraging,
-    /// Whether every model also runs at 0.8x and 1.2x the input scale (`--multi-scale`).
-    pub multi_scale: bool,
+    /// The other input scales every model runs at (`--scales`).
+    pub scales: ScaleAveraging,
     /// Whether every model also runs images turned onto their slot lines (`--align-rows`).
     pub align_rows: bool,
     /// The ground scale being typed in the Models tab, applied with its button.
@@ -206,11 +206,11 @@ pub struct Reviewer {
 }
 
 impl Reviewer {
-    pub fn new(models: ModelList, flips: FlipAveraging, multi_scale: bool, align_rows: bool) -> Self {
+    pub fn new(models: ModelList, flips: FlipAveraging, scales: ScaleAveraging, align_rows: bool) -> Self {
         Self {
             models,
             flips,
-            multi_scale,
+            scales,
             align_rows,
             scale_draft: None,
             job: None,

@@ -4,7 +4,7 @@
 use crate::atomic::{create_dir, write_atomic};
 use crate::classes::NUM_CLASSES;
 use crate::model::finetune::FinetuneSettings;
-use crate::model::infer::FlipAveraging;
+use crate::model::infer::{FlipAveraging, ScaleAveraging};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
@@ -23,8 +23,8 @@ pub struct Settings {
     pub models: Vec<PathBuf>,
     /// The test-time flips the app's predictions use.
     pub flip_averaging: FlipAveraging,
-    /// Whether they also average over input scales (off: three times the time).
-    pub multi_scale: bool,
+    /// The other input scales they average over (`ScaleAveraging`'s default, as `infer`).
+    pub scales: ScaleAveraging,
     /// Whether they also run images turned onto their slot lines (off: twice the time on those).
     pub align_rows: bool,
     /// How the Models tab fine-tunes.
@@ -45,7 +45,7 @@ impl Default for Settings {
             models: Vec::new(),
             // What `psvmark infer` and `eval` run by default.
             flip_averaging: FlipAveraging::Mirror,
-            multi_scale: false,
+            scales: ScaleAveraging::default(),
             align_rows: false,
             finetune: FinetuneSettings::default(),
             prelabel_unsure_regions: false,

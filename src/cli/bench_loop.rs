@@ -1,7 +1,7 @@
 use clap::Args;
 use psvmark::assets::default_model_path;
 use psvmark::model::backend::Backend;
-use psvmark::model::infer::{FlipAveraging, RunSettings};
+use psvmark::model::infer::{FlipAveraging, RunSettings, ScaleAveraging};
 use psvmark::model::labeling_loop::{LoopOptions, Strategy, markdown, simulate};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -28,6 +28,9 @@ pub struct BenchLoopArgs {
     /// Pre-label with row alignment (as `infer --align-rows`)
     #[arg(long)]
     align_rows: bool,
+    /// Scale averaging of the pre-labels (as `infer --scales`; the app's default)
+    #[arg(long, value_name = "input|coarser|three", default_value = "coarser")]
+    scales: ScaleAveraging,
     /// Markdown table to write as well
     #[arg(long)]
     md: Option<PathBuf>,
@@ -39,7 +42,7 @@ pub fn run(args: BenchLoopArgs) -> anyhow::Result<ExitCode> {
     let options = LoopOptions {
         every: args.every,
         settings: args.settings.settings(),
-        run: RunSettings { cm_per_px, row_alignment: args.align_rows, ..RunSettings::psv(FlipAveraging::Mirror) },
+        run: RunSettings { cm_per_px, row_alignment: args.align_rows, scales: args.scales, ..RunSettings::psv(FlipAveraging::Mirror) },
         backend: Backend::Flex,
     };
     let mut results = Vec::new();

@@ -33,10 +33,9 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<ExitCode> {
     // Found now rather than when the checkpoint is written, after the whole sweep.
     anyhow::ensure!(!args.out.is_dir(), "{}: is a folder; --out names the checkpoint file to write", args.out.display());
     // The sweep scores logit offsets on the flip-averaged logits at the input scale alone.
-    let inference = &args.inference;
-    for (on, flag) in [(inference.multi_scale, "--multi-scale"), (inference.align_rows, "--align-rows"), (inference.entrance_lines, "--entrance-lines")] {
-        anyhow::ensure!(!on, "{flag}: calibrate fits the logit offsets of the flip-averaged logits at the input scale; it runs without {flag}");
-    }
+    let why = "fits the logit offsets of the flip-averaged logits at the input scale";
+    anyhow::ensure!(!args.inference.align_rows, "--align-rows: calibrate {why}; it runs without --align-rows");
+    args.inference.refuse_pixel_mask_options("calibrate", why)?;
     let model_path = args.model.clone().unwrap_or_else(default_model_path);
     let device = args.inference.backend.device();
     let (model, info) = load_checkpoint(&model_path, &device)?;

@@ -2,7 +2,7 @@
 
 use clap::Args;
 use psvmark::model::backend::Backend;
-use psvmark::model::infer::{FlipAveraging, Predictor};
+use psvmark::model::infer::{FlipAveraging, Predictor, ScaleAveraging};
 use psvmark::model::weights::CheckpointInfo;
 use std::path::Path;
 
@@ -18,11 +18,13 @@ pub struct InferenceArgs {
     /// half an mIoU point more than the mirror alone (default model: +0.28), twice its time
     #[arg(long)]
     pub all_flips: bool,
-    /// Also run each image at 0.8x and 1.2x its input scale and average the logits
-    /// (multi-scale): default model +1.4 mIoU points on the real validation set, +0.5 on
-    /// held-out synthetic scenes, three times the time
-    #[arg(long)]
-    pub multi_scale: bool,
+    /// Scale averaging of the pixel masks: `coarser` (default) also runs each image at 0.8x
+    /// its input scale and averages the logits (default model: +1.2 mIoU points on the real
+    /// validation set, +1.6 on unseen synthetic scenes, 1.6 times the time); `three` at 0.8x
+    /// and 1.2x (+1.4 on the real set, three times the time); `input` the input scale alone.
+    /// Slots and lanes are always found on the input scale's classes
+    #[arg(long, value_name = "input|coarser|three")]
+    pub scales: Option<ScaleAveraging>,
     /// Where a first pass finds the slot lines 10° or more off the image's axes, also run the
     /// image turned to put them on the axes and average the two (row alignment; twice the
     /// time on those images)
@@ -31,7 +33,7 @@ pub struct InferenceArgs {
     /// Give lane-class paint on the entrance lines of the slots found in a prediction the
     /// slot class, as the labeling rule has it (the network calls broken entrance lines
     /// dashed lanes): +0.26 mIoU points on the synthetic test split, +0.1 on the real
-    /// validation set
+    /// validation set (input scale alone)
     #[arg(long)]
     pub entrance_lines: bool,
 }
@@ -45,9 +47,23 @@ impl InferenceArgs {
         }
     }
 
+    pub fn scales(&self) -> ScaleAveraging {
+        self.scales.unwrap_or_default()
+    }
+
+    /// Refuses `--scales` (other than `input`) and `--entrance-lines` for `command`, which
+    /// uses only the input scale's classes.
+    pub fn refuse_pixel_mask_options(&self, command: &str, why: &str) -> anyhow::Result<()> {
+        let scales = self.scales.filter(|&scales| scales != ScaleAveraging::Input).map(|_| "--scales");
+        match [scales, self.entrance_lines.then_some("--entrance-lines")].into_iter().flatten().next() {
+            Some(flag) => anyhow::bail!("{flag}: {command} {why}; it runs without {flag}"),
+            None => Ok(()),
+        }
+    }
+
     pub fn load(&self, model: &Path) -> anyhow::Result<(Predictor, CheckpointInfo)> {
         // Its errors name the checkpoint already.
         let (predictor, info) = Predictor::from_checkpoint(model, self.backend.device())?;
-        Ok((predictor.with_flip_averaging(self.flip_averaging()).with_multi_scale(self.multi_scale).with_row_alignment(self.align_rows).with_entrance_lines(self.entrance_lines), info))
+        Ok((predictor.with_flip_averaging(self.flip_averaging()).with_scales(self.scales()).with_row_alignment(self.align_rows).with_entrance_lines(self.entrance_lines), info))
     }
 }

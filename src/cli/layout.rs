@@ -14,7 +14,7 @@ use psvmark::layout::score::LayoutScore;
 use psvmark::dataset_file::DatasetFile;
 use psvmark::ground_scale::GroundScale;
 use psvmark::layout::{LayoutOptions, PARKING_SLOT_CLASS, SceneLayout, SlotSources, extract_layout};
-use psvmark::model::predict_folder::{BatchOutcome, predict_image};
+use psvmark::model::predict_folder::BatchOutcome;
 use psvmark::output_guard::{dataset_root, input_folders, refuse_input_folder};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -217,10 +217,7 @@ enum MaskSource {
 }
 
 fn model_source(args: &LayoutArgs, images: &Path) -> anyhow::Result<(MaskSource, Items)> {
-    // Pieces of an entrance line given the slot class end where the network's classes changed,
-    // and those ends look like a row's last corner: on the real validation lots one slot fewer
-    // is right and one false slot more is found.
-    anyhow::ensure!(!args.inference.entrance_lines, "--entrance-lines: layout finds slots on the network's own classes (it keeps lanes off entrance lines itself); use it with infer or eval");
+    args.inference.refuse_pixel_mask_options("layout", "finds slots and lanes on the network's classes at the input scale (Predictor::predict_layout_mask); the option changes only the pixel masks of infer and eval")?;
     let model = args.model.clone().unwrap_or_else(default_model_path);
     let loaded = args.inference.load(&model)?;
     let dataset = Dataset::open(images)?;
@@ -254,7 +251,8 @@ impl MaskSource {
             MaskSource::Model(predictor) => {
                 let path = image.expect("every image the model runs on has a path");
                 let Some(image) = outcome.read_image(path) else { return Ok(None) };
-                Ok(Some((predict_image(predictor, path, &image)?, Some(image))))
+                let mask = predictor.predict_layout_mask(&image).with_context(|| format!("{}: inference failed", path.display()))?;
+                Ok(Some((mask, Some(image))))
             }
             MaskSource::Folder(folder) => {
                 let mask = match folder.load(stem, classes) {

@@ -37,17 +37,26 @@ const ON_LINE_CM: f64 = super::ENTRANCE_LINE_CM;
 /// On 100 unseen synthetic scenes 100 cm gave 0.3 mIoU points more than 8.
 const PAST_ENDS_CM: f64 = 100.0;
 
-/// `masks` (index masks of one image, `cm_per_px` centimetres a pixel: a prediction and the
-/// pixels it is sure of) with the lane paint on the entrance lines of the first one's
-/// slots given `slot_class`.
-pub fn relabel_on_layout<const N: usize>(masks: [GrayImage; N], classes: &ClassTable, slot_class: u8, cm_per_px: f64) -> [GrayImage; N] {
-    let Some(first) = masks.first() else { return masks };
-    let layout = extract_layout(first, classes, cm_per_px, &LayoutOptions::default());
-    if layout.slots.is_empty() {
-        return masks;
+/// The entrance lines of the slots found on one image's mask, to relabel that image's masks by.
+pub struct EntranceLines {
+    layout: SceneLayout,
+    slot_class: u8,
+    options: EntranceLineOptions,
+}
+
+impl EntranceLines {
+    /// The slots' entrance lines in `layout_mask` (an index mask, `cm_per_px` centimetres a
+    /// pixel); `None` when it has no slot.
+    pub fn found_on(layout_mask: &GrayImage, classes: &ClassTable, slot_class: u8, cm_per_px: f64) -> Option<Self> {
+        let layout = extract_layout(layout_mask, classes, cm_per_px, &LayoutOptions::default());
+        let options = EntranceLineOptions { max_offset: ON_LINE_CM / cm_per_px, past_ends: PAST_ENDS_CM / cm_per_px, max_angle_deg: super::SAME_SLOT_DEG };
+        (!layout.slots.is_empty()).then_some(Self { layout, slot_class, options })
     }
-    let options = EntranceLineOptions { max_offset: ON_LINE_CM / cm_per_px, past_ends: PAST_ENDS_CM / cm_per_px, max_angle_deg: super::SAME_SLOT_DEG };
-    masks.map(|mask| relabel_entrance_lines(&mask, &layout, slot_class, &options))
+
+    /// `mask` (of the same image) with the lane paint on these entrance lines given the slot class.
+    pub fn relabel(&self, mask: &GrayImage) -> GrayImage {
+        relabel_entrance_lines(mask, &self.layout, self.slot_class, &self.options)
+    }
 }
 
 /// `mask` with the lane-class areas on the entrance lines of `layout`'s slots given

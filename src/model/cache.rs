@@ -10,7 +10,9 @@
 //! they are overwritten when the model runs on that image again. The stamp file also keeps
 //! each prediction's uncertainty score (see `uncertainty.rs`), fresh with its mask, and
 //! `sure/<stem>.png` the pixels the model was sure of (`infer::Prediction::sure`), which
-//! pre-labeling uses to leave out regions the model barely believes in.
+//! pre-labeling uses to leave out regions the model barely believes in, and `layout/<stem>.png`
+//! the mask slots and lanes are found on when it is not the prediction itself
+//! (`infer::Prediction::layout_mask`).
 
 use super::infer::{Predictor, RunSettings};
 use super::predict_folder::BatchOutcome;
@@ -32,6 +34,8 @@ pub const PREDICTIONS_DIR: &str = "predictions";
 const STAMP_FILE: &str = ".psvmark-cache.json";
 /// The sub-folder of the sure pixels, out of the masks' folder that `report --pred` reads.
 const SURE_DIR: &str = "sure";
+/// The sub-folder of the layout masks, out of the masks' folder too.
+const LAYOUT_DIR: &str = "layout";
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 struct Stamps {
@@ -127,6 +131,17 @@ impl PredictionCache {
         self.dir.join(SURE_DIR).join(format!("{stem}.png"))
     }
 
+    /// The mask to find the slots and lanes of `stem`'s fresh prediction on: its layout mask
+    /// when one was recorded, else the prediction itself.
+    pub fn load_layout_mask(&self, stem: &str) -> Option<Result<GrayImage>> {
+        let path = self.layout_path(stem);
+        if self.is_fresh(stem) && path.is_file() { Some(read_mask(&path)) } else { self.load(stem) }
+    }
+
+    fn layout_path(&self, stem: &str) -> PathBuf {
+        self.dir.join(LAYOUT_DIR).join(format!("{stem}.png"))
+    }
+
     /// The uncertainty score of `stem`'s fresh prediction, when it was recorded.
     pub fn uncertainty(&self, stem: &str) -> Option<f64> {
         self.is_fresh(stem).then(|| self.stamps.uncertainty.get(stem).copied()).flatten()
@@ -142,7 +157,7 @@ impl PredictionCache {
     /// that psvmark did not write is refused.
     pub fn store(&mut self, stem: &str, mask: &GrayImage, sure: Option<&GrayImage>, uncertainty: Option<f64>) -> Result<()> {
         self.claim([stem])?;
-        self.write_prediction(stem, mask, sure, uncertainty)
+        self.write_prediction(stem, mask, [sure, None], uncertainty)
     }
 
     /// Claims the mask files of `stems` in the cache folder (creating it). A mask the
@@ -154,17 +169,18 @@ impl PredictionCache {
         if unknown.is_empty() { Ok(()) } else { crate::output_guard::claim_outputs(&self.dir, unknown) }
     }
 
-    /// [`Self::store`] of a stem already claimed, with its sure pixels when there are any;
-    /// an older prediction's sure pixels never outlive it.
-    fn write_prediction(&mut self, stem: &str, mask: &GrayImage, sure: Option<&GrayImage>, uncertainty: Option<f64>) -> Result<()> {
-        let sure_path = self.sure_path(stem);
-        match sure {
-            Some(sure) => {
-                create_dir(&self.dir.join(SURE_DIR))?;
-                write_mask(&sure_path, sure)?;
+    /// [`Self::store`] of a stem already claimed, with its sure pixels and layout mask
+    /// (`[sure, layout]`) when there are any; an older prediction's never outlive it.
+    fn write_prediction(&mut self, stem: &str, mask: &GrayImage, beside: [Option<&GrayImage>; 2], uncertainty: Option<f64>) -> Result<()> {
+        for (path, folder, beside) in [(self.sure_path(stem), SURE_DIR, beside[0]), (self.layout_path(stem), LAYOUT_DIR, beside[1])] {
+            match beside {
+                Some(beside) => {
+                    create_dir(&self.dir.join(folder))?;
+                    write_mask(&path, beside)?;
+                }
+                None if path.is_file() => std::fs::remove_file(&path).map_err(|e| Error::io(&path, e))?,
+                None => {}
             }
-            None if sure_path.is_file() => std::fs::remove_file(&sure_path).map_err(|e| Error::io(&sure_path, e))?,
-            None => {}
         }
         write_mask(&self.mask_path(stem), mask)?;
         self.stamps.masks.insert(stem.to_string(), self.stamp.clone());
@@ -201,7 +217,7 @@ impl PredictionCache {
                 && let Some(image) = outcome.read_image(path)
             {
                 let prediction = predictor.predict_for_labeling(&image).with_context(|| format!("{}: inference failed", path.display()))?;
-                self.write_prediction(stem, &prediction.mask, Some(&prediction.sure), Some(prediction.uncertainty))?;
+                self.write_prediction(stem, &prediction.mask, [Some(&prediction.sure), prediction.layout_mask.as_ref()], Some(prediction.uncertainty))?;
                 outcome.written += 1;
             }
             if !on_image(stem, reused) {
@@ -215,7 +231,7 @@ impl PredictionCache {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::model::infer::FlipAveraging;
+    use crate::model::infer::{FlipAveraging, ScaleAveraging};
 
     #[test]
     fn a_prediction_is_fresh_only_for_the_model_file_flips_and_scale_that_made_it() {
@@ -243,17 +259,21 @@ mod tests {
         assert!(!reopen(FlipAveraging::AllFlips).is_fresh("a"));
         let at_scale = |cm_per_px| PredictionCache::open(dir.path(), "m", &model, RunSettings { cm_per_px, ..RunSettings::psv(FlipAveraging::Mirror) }).unwrap();
         assert!(!at_scale(1.6667).is_fresh("a"), "another ground scale: stale");
-        assert_eq!(RunSettings { cm_per_px: 1000.0 / 600.0, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror 1.6667cm levelled");
-        assert_eq!(RunSettings { multi_scale: true, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror multi-scale levelled");
-        assert_eq!(RunSettings { row_alignment: true, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror rows-aligned levelled");
-        assert_eq!(RunSettings { multi_scale: true, row_alignment: true, ..RunSettings::psv(FlipAveraging::Mirror) }.cache_key(), "mirror multi-scale rows-aligned levelled");
+        let input_scale = RunSettings { scales: ScaleAveraging::Input, ..RunSettings::psv(FlipAveraging::Mirror) };
+        assert!(!PredictionCache::open(dir.path(), "m", &model, input_scale).unwrap().is_fresh("a"), "another scale averaging: stale");
+        assert_eq!(RunSettings { cm_per_px: 1000.0 / 600.0, ..input_scale }.cache_key(), "mirror 1.6667cm levelled");
+        assert_eq!(input_scale.cache_key(), "mirror levelled");
+        assert_eq!(RunSettings { scales: ScaleAveraging::ThreeScales, ..input_scale }.cache_key(), "mirror multi-scale levelled");
+        assert_eq!(RunSettings::psv(FlipAveraging::Mirror).cache_key(), "mirror coarser levelled", "the default: a coarser view");
+        assert_eq!(RunSettings { row_alignment: true, ..input_scale }.cache_key(), "mirror rows-aligned levelled");
+        assert_eq!(RunSettings { scales: ScaleAveraging::ThreeScales, row_alignment: true, ..input_scale }.cache_key(), "mirror multi-scale rows-aligned levelled");
         // The stamp names the flips by their fixed key, not by the text the app shows, so
         // existing caches survive a reworded menu; the keys are pinned here for that reason.
         let keys = FlipAveraging::ALL.map(FlipAveraging::cache_key);
         assert_eq!(keys, ["off", "mirror", "all-flips"]);
         assert_eq!(keys.map(|key| format!("\"{key}\"")), FlipAveraging::ALL.map(|flips| serde_json::to_string(&flips).unwrap()), "one name per choice, as in the settings");
         let stamps: Stamps = serde_json::from_str(&std::fs::read_to_string(cache.dir.join(STAMP_FILE)).unwrap()).unwrap();
-        assert!(stamps.masks["a"].ends_with(" mirror levelled"), "{:?}", stamps.masks["a"]);
+        assert!(stamps.masks["a"].ends_with(" mirror coarser levelled"), "{:?}", stamps.masks["a"]);
         std::fs::write(&model, b"weights v2").unwrap();
         let changed = reopen(FlipAveraging::Mirror);
         assert!(!changed.is_fresh("a"));

@@ -11,6 +11,7 @@ use burn::{
     },
 };
 use image::{GrayImage, RgbImage, imageops::FilterType};
+use crate::layout::entrance_lines::EntranceLines;
 use serde::{Deserialize, Serialize};
 
 use super::{
@@ -193,14 +194,63 @@ impl FlipAveraging {
     }
 }
 
+/// Test-time scale averaging: the (flip-averaged) logits at the input scale averaged with
+/// those of the image run at other input scales. A coarser view sees thin or worn paint as
+/// the network learnt lines of that width, and a slot row's wider context.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ScaleAveraging {
+    /// The input scale alone.
+    #[value(name = "input")]
+    Input,
+    /// The input scale and 0.8 times it: about 1.6 times the time (the CLI's and app's default).
+    #[default]
+    Coarser,
+    /// 0.8, 1 and 1.2 times the input scale: three times the time.
+    #[value(name = "three")]
+    ThreeScales,
+}
+
+impl ScaleAveraging {
+    pub const ALL: [ScaleAveraging; 3] = [ScaleAveraging::Input, ScaleAveraging::Coarser, ScaleAveraging::ThreeScales];
+
+    /// What the app shows.
+    pub fn name(self) -> &'static str {
+        match self {
+            ScaleAveraging::Input => "input scale only",
+            ScaleAveraging::Coarser => "and a coarser view",
+            ScaleAveraging::ThreeScales => "three scales",
+        }
+    }
+
+    /// Its word in prediction-cache stamps, none for the input scale alone (fixed, as
+    /// [`FlipAveraging::cache_key`]; three scales keep the key of the old multi-scale box).
+    fn cache_key(self) -> Option<&'static str> {
+        match self {
+            ScaleAveraging::Input => None,
+            ScaleAveraging::Coarser => Some("coarser"),
+            ScaleAveraging::ThreeScales => Some("multi-scale"),
+        }
+    }
+
+    /// The factors of the input scale run besides it.
+    pub fn other_factors(self) -> &'static [f64] {
+        match self {
+            ScaleAveraging::Input => &[],
+            ScaleAveraging::Coarser => &COARSER_SCALE,
+            ScaleAveraging::ThreeScales => &OTHER_SCALES,
+        }
+    }
+}
+
 /// How a model runs on a dataset besides its weights: the test-time flips and the ground
 /// scale of the images. Part of what makes a cached prediction fresh.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RunSettings {
     pub flips: FlipAveraging,
     pub cm_per_px: f64,
-    /// Multi-scale averaging ([`Predictor::with_multi_scale`]).
-    pub multi_scale: bool,
+    /// Scale averaging ([`Predictor::with_scales`]).
+    pub scales: ScaleAveraging,
     /// Row alignment ([`Predictor::with_row_alignment`]).
     pub row_alignment: bool,
 }
@@ -210,19 +260,17 @@ pub struct RunSettings {
 const LEVELLED: &str = "levelled";
 
 impl RunSettings {
-    /// PSV images (1 cm per pixel) with these flips.
+    /// PSV images (1 cm per pixel) with these flips and the default scale averaging.
     pub fn psv(flips: FlipAveraging) -> Self {
-        Self { flips, cm_per_px: crate::ground_scale::PSV_CM_PER_PX, multi_scale: false, row_alignment: false }
+        Self { flips, cm_per_px: crate::ground_scale::PSV_CM_PER_PX, scales: ScaleAveraging::default(), row_alignment: false }
     }
 
-    /// Its key in prediction-cache stamps: the flips' key (with multi-scale averaging and row
+    /// Its key in prediction-cache stamps: the flips' key (with the scale averaging and row
     /// alignment when on), the scale unless it is the PSV one, and that the input is levelled.
     pub fn cache_key(&self) -> String {
         let mut flips = self.flips.cache_key().to_string();
-        for (on, name) in [(self.multi_scale, "multi-scale"), (self.row_alignment, "rows-aligned")] {
-            if on {
-                flips = format!("{flips} {name}");
-            }
+        for name in [self.scales.cache_key(), self.row_alignment.then_some("rows-aligned")].into_iter().flatten() {
+            flips = format!("{flips} {name}");
         }
         if self.cm_per_px == crate::ground_scale::PSV_CM_PER_PX { format!("{flips} {LEVELLED}") } else { format!("{flips} {:.4}cm {LEVELLED}", self.cm_per_px) }
     }
@@ -232,7 +280,7 @@ impl RunSettings {
     pub fn apply(&self, predictor: Predictor) -> anyhow::Result<Predictor> {
         let scale = crate::ground_scale::GroundScale { cm_per_px: self.cm_per_px, source: crate::ground_scale::ScaleSource::Given };
         let input_scale = scale.input_scale(predictor.config());
-        predictor.with_flip_averaging(self.flips).with_multi_scale(self.multi_scale).with_row_alignment(self.row_alignment).with_input_scale(input_scale)
+        predictor.with_flip_averaging(self.flips).with_scales(self.scales).with_row_alignment(self.row_alignment).with_input_scale(input_scale)
     }
 }
 
@@ -280,9 +328,12 @@ impl Optimisations {
     ];
 }
 
-/// Input-scale factors that multi-scale averaging runs besides the image's own scale
-/// (0.8x and 1.2x: the finer and coarser views of a line a few per cent of scale off).
+/// Input-scale factors that three-scale averaging runs besides the image's own scale
+/// (0.8x and 1.2x: the coarser and finer views of a line a few per cent of scale off).
 pub const OTHER_SCALES: [f64; 2] = [0.8, 1.2];
+/// The coarser view alone: on the real validation set most of what the three scales gain
+/// (docs/model.md, "One coarser view") at about half their time.
+pub const COARSER_SCALE: [f64; 1] = [0.8];
 
 /// How much more likely than the background a marking class must be for a pixel to be
 /// *sure* (a logit lead of 2: about 7 to 1). On 40 daylight scenes (`synth --count 40 --seed
@@ -298,6 +349,9 @@ pub struct Prediction {
     pub sure: GrayImage,
     /// How unsure the model is of the image ([`uncertainty`]).
     pub uncertainty: f64,
+    /// What slots and lanes are found on ([`Predictor::predict_layout_mask`]), when it is not
+    /// `mask`.
+    pub layout_mask: Option<GrayImage>,
 }
 
 /// Runs a model on images of any size.
@@ -306,7 +360,7 @@ pub struct Predictor {
     config: ModelConfig,
     device: Device,
     flip_averaging: FlipAveraging,
-    multi_scale: bool,
+    scales: ScaleAveraging,
     row_alignment: bool,
     entrance_lines: bool,
     /// The config's input scale as loaded: with the ground scale it learnt, it tells the
@@ -340,7 +394,7 @@ impl Predictor {
             config,
             device,
             flip_averaging: FlipAveraging::Off,
-            multi_scale: false,
+            scales: ScaleAveraging::Input,
             row_alignment: false,
             entrance_lines: false,
             outputs: if optimisations.fuse_at_low_resolution { Outputs::FinalOnly } else { Outputs::All },
@@ -377,10 +431,10 @@ impl Predictor {
         self
     }
 
-    /// Multi-scale test-time augmentation: the (flip-averaged) logits at the input scale
-    /// and at [`OTHER_SCALES`] times it, averaged; about three times the time.
-    pub fn with_multi_scale(mut self, multi_scale: bool) -> Self {
-        self.multi_scale = multi_scale;
+    /// Scale averaging (see [`ScaleAveraging`]) of the pixel mask; slots and lanes are still
+    /// found on the input scale's classes ([`Self::predict_layout_mask`]).
+    pub fn with_scales(mut self, scales: ScaleAveraging) -> Self {
+        self.scales = scales;
         self
     }
 
@@ -393,11 +447,10 @@ impl Predictor {
         self
     }
 
-    /// Whether lane-class paint on the entrance lines of the slots the mask's layout finds is
-    /// given the slot class ([`crate::layout::entrance_lines`]; off by default): the labeling
-    /// rule's class for an entrance line, which the network calls a dashed lane where the
-    /// paint is broken. A quarter to a third of an mIoU point on synthetic scenes, but slots
-    /// found on such a mask come out worse (docs/model.md), so it is not the default.
+    /// Whether lane-class paint on the entrance lines of the slots found on the layout mask
+    /// ([`Self::predict_layout_mask`]) is given the slot class in the pixel mask
+    /// ([`crate::layout::entrance_lines`]; off by default): the labeling rule's class for an
+    /// entrance line, which the network calls a dashed lane where the paint is broken.
     pub fn with_entrance_lines(mut self, entrance_lines: bool) -> Self {
         self.entrance_lines = entrance_lines;
         self
@@ -408,23 +461,13 @@ impl Predictor {
         self.config.ground_cm_per_px() * self.config.input_scale / self.learnt_input_scale
     }
 
-    /// `masks` (of one image) with its entrance lines' lane paint given the slot class, from
-    /// the layout of the first, when that is on.
-    fn with_slot_entrance_lines<const N: usize>(&self, masks: [GrayImage; N]) -> [GrayImage; N] {
-        let classes = crate::classes::ClassTable::default();
-        match (self.entrance_lines, classes.index_of(crate::layout::PARKING_SLOT_CLASS)) {
-            (true, Some(slot_class)) => crate::layout::entrance_lines::relabel_on_layout(masks, &classes, slot_class, self.image_cm_per_px()),
-            _ => masks,
-        }
-    }
-
     /// The network's final logits for a prepared input (`[batch, 3, h, w]`, see
     /// [`images_to_tensor`]), at its size, without flip averaging.
     pub fn network_logits(&self, input: Tensor<4>, stage_done: StageDone) -> Tensor<4> {
         self.model.run(input, self.outputs, stage_done).logits
     }
 
-    /// Logits `[1, classes, H, W]` at the image's own size.
+    /// The pixel mask's logits `[1, classes, H, W]` at the image's own size.
     pub fn predict_logits(&self, image: &RgbImage) -> anyhow::Result<Tensor<4>> {
         self.predict_logits_in_stages(image, &mut |_| {})
     }
@@ -432,61 +475,60 @@ impl Predictor {
     /// [`Self::predict_logits`], calling `stage_done` after each stage (`resize input`,
     /// `to tensor`, the network's stages, `resize logits`).
     pub fn predict_logits_in_stages(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
-        let logits = self.network_size_logits(image, stage_done)?;
+        let logits = average(self.aligned_scale_logits(image, self.scales, stage_done)?.scales);
         let (width, height) = image.dimensions();
         let logits = resize_bilinear(logits, [height as usize, width as usize]);
         stage_done("resize logits");
         Ok(logits)
     }
 
-    /// Flip-averaged (and scale-averaged, and row-aligned) logits at the network input size.
-    fn network_size_logits(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
-        let logits = self.flip_and_scale_logits(image, stage_done)?;
-        self.aligned_with_rows(image, logits, stage_done)
+    /// The flip-averaged logits at each of `scales` (row-aligned when that is on).
+    fn aligned_scale_logits(&self, image: &RgbImage, scales: ScaleAveraging, stage_done: StageDone) -> anyhow::Result<ScaleLogits> {
+        let logits = self.scale_logits(image, scales, stage_done)?;
+        self.aligned_with_rows(image, logits, scales, stage_done)
     }
 
-    /// Flip-averaged (and scale-averaged) logits at the network input size.
-    fn flip_and_scale_logits(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
-        let flip_mean = average(self.view_logits(image, &self.config, stage_done)?);
-        self.averaged_over_scales(image, flip_mean, stage_done)
+    /// The flip-averaged logits of `image` at the input scale and at each of `scales`' other
+    /// factors of it, at the input scale's network size.
+    fn scale_logits(&self, image: &RgbImage, scales: ScaleAveraging, stage_done: StageDone) -> anyhow::Result<ScaleLogits> {
+        let views = self.view_logits(image, &self.config, stage_done)?;
+        let at_input = average(views.clone());
+        let [_, _, height, width] = at_input.dims();
+        let mut means = vec![at_input];
+        for factor in scales.other_factors() {
+            let config = ModelConfig { input_scale: self.config.input_scale * factor, ..self.config.clone() };
+            config.validate()?;
+            means.push(resize_bilinear(average(self.view_logits(image, &config, stage_done)?), [height, width]));
+        }
+        Ok(ScaleLogits { views, scales: means })
     }
 
-    /// `logits` (of `image`, at the network size) averaged with those of the image turned to
-    /// put its slot lines on the axes, turned back, where that view sees the pixel; `logits`
-    /// as they are when row alignment is off or the slot lines run along the axes already.
-    fn aligned_with_rows(&self, image: &RgbImage, logits: Tensor<4>, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
+    /// `logits` (of `image`) at each scale averaged with those of the image turned to put
+    /// its slot lines (at the input scale) on the axes, turned back, where that view sees the
+    /// pixel; `logits` as they are when row alignment is off or the slot lines run along the
+    /// axes already.
+    fn aligned_with_rows(&self, image: &RgbImage, mut logits: ScaleLogits, scales: ScaleAveraging, stage_done: StageDone) -> anyhow::Result<ScaleLogits> {
         if !self.row_alignment {
             return Ok(logits);
         }
         let Some(slot_class) = crate::classes::ClassTable::default().index_of(crate::layout::PARKING_SLOT_CLASS) else { return Ok(logits) };
-        let mask = argmax_masks(logits.clone()).remove(0);
+        let mask = argmax_masks(logits.scales[0].clone()).remove(0);
         let Some(offset) = row_alignment::rows_offset_deg(&mask, slot_class) else { return Ok(logits) };
-        let aligned = self.flip_and_scale_logits(&row_alignment::align_image(image, offset), stage_done)?;
-        let [_, classes, height, width] = logits.dims();
-        ensure!(aligned.dims() == logits.dims(), "the turned image ran at another size");
-        let (turned_back, seen) = row_alignment::planes_turned_back(&host_values(aligned), classes, width as u32, height as u32, offset);
-        let first = host_values(logits);
-        let plane = width * height;
-        let mean = first.iter().zip(&turned_back).enumerate().map(|(i, (&a, &b))| if seen[i % plane] { (a + b) / 2.0 } else { a }).collect();
+        let turned = self.scale_logits(&row_alignment::align_image(image, offset), scales, stage_done)?;
+        logits.scales = logits.scales.into_iter().zip(turned.scales).map(|(first, aligned)| self.mean_where_seen(first, aligned, offset)).collect::<anyhow::Result<_>>()?;
         stage_done("row alignment");
-        Ok(Tensor::from_data(TensorData::new(mean, [1, classes, height, width]), &self.device))
+        Ok(logits)
     }
 
-    /// `logits` (flip-averaged at the input scale) averaged with those at the other scales,
-    /// resized to its size, when multi-scale averaging is on.
-    fn averaged_over_scales(&self, image: &RgbImage, logits: Tensor<4>, stage_done: StageDone) -> anyhow::Result<Tensor<4>> {
-        if !self.multi_scale {
-            return Ok(logits);
-        }
-        let [_, _, height, width] = logits.dims();
-        let mut scales = vec![logits];
-        for factor in OTHER_SCALES {
-            let config = ModelConfig { input_scale: self.config.input_scale * factor, ..self.config.clone() };
-            config.validate()?;
-            let at_scale = average(self.view_logits(image, &config, stage_done)?);
-            scales.push(resize_bilinear(at_scale, [height, width]));
-        }
-        Ok(average(scales))
+    /// The mean of `first` and `aligned` (the logits of the image turned by `offset`
+    /// degrees) turned back, where the turned view sees the pixel; `first` elsewhere.
+    fn mean_where_seen(&self, first: Tensor<4>, aligned: Tensor<4>, offset: f64) -> anyhow::Result<Tensor<4>> {
+        let [_, classes, height, width] = first.dims();
+        ensure!(aligned.dims() == first.dims(), "the turned image ran at another size");
+        let (turned_back, seen) = row_alignment::planes_turned_back(&host_values(aligned), classes, width as u32, height as u32, offset);
+        let plane = width * height;
+        let mean = host_values(first).iter().zip(&turned_back).enumerate().map(|(i, (&a, &b))| if seen[i % plane] { (a + b) / 2.0 } else { a }).collect();
+        Ok(Tensor::from_data(TensorData::new(mean, [1, classes, height, width]), &self.device))
     }
 
     /// The logits of the image and of each flipped copy (flipped back), at the network
@@ -517,45 +559,83 @@ impl Predictor {
         }
     }
 
-    /// What pre-labeling needs: [`Self::predict`], the pixels it is sure of and how unsure
-    /// the model is of the image ([`uncertainty`]), from the same network passes (the
-    /// uncertainty from the flips at the input scale).
-    pub fn predict_for_labeling(&self, image: &RgbImage) -> anyhow::Result<Prediction> {
-        let views = self.view_logits(image, &self.config, &mut |_| {})?;
-        let averaged = average(views.clone());
-        let view_values: Vec<Vec<f32>> = views.into_iter().map(host_values).collect();
-        let score = uncertainty(&host_values(averaged.clone()), &view_values, self.config.num_classes);
-        let logits = self.averaged_over_scales(image, averaged, &mut |_| {})?;
-        let logits = self.aligned_with_rows(image, logits, &mut |_| {})?;
-        let (width, height) = image.dimensions();
-        let (mask, sure) = if self.resize_in_argmax {
-            let mut masks = argmax_resized_with_margins(logits, width, height, &[0.0, SURE_MARGIN]);
-            let sure = masks.pop().expect("two margins");
-            (masks.pop().expect("two margins"), sure)
-        } else {
-            let sure = argmax_resized_with_margins(logits.clone(), width, height, &[SURE_MARGIN]).remove(0);
-            (self.mask_at(logits, width, height), sure)
+    /// The pixel mask of the mean of `logits`' scales at `width` x `height` and, when `sure`
+    /// is asked for, the pixels it is sure of ([`SURE_MARGIN`]); both with their entrance
+    /// lines' lane paint given the slot class when that is on. Last, with `sure` (for
+    /// labeling) the layout mask (the input scale's classes) when it is not the pixel mask.
+    fn masks(&self, logits: Vec<Tensor<4>>, width: u32, height: u32, sure: bool) -> (GrayImage, Option<GrayImage>, Option<GrayImage>) {
+        let layout_mask = (logits.len() > 1 && (sure || self.entrance_lines)).then(|| self.mask_at(logits[0].clone(), width, height));
+        let logits = average(logits);
+        let (mask, sure) = match (sure, self.resize_in_argmax) {
+            (false, _) => (self.mask_at(logits, width, height), None),
+            (true, true) => {
+                let mut masks = argmax_resized_with_margins(logits, width, height, &[0.0, SURE_MARGIN]);
+                let sure = masks.pop().expect("two margins");
+                (masks.pop().expect("two margins"), Some(sure))
+            }
+            (true, false) => {
+                let sure = argmax_resized_with_margins(logits.clone(), width, height, &[SURE_MARGIN]).remove(0);
+                (self.mask_at(logits, width, height), Some(sure))
+            }
         };
-        let [mask, sure] = self.with_slot_entrance_lines([mask, sure]);
-        Ok(Prediction { mask, sure, uncertainty: score })
+        let classes = crate::classes::ClassTable::default();
+        let lines = match (self.entrance_lines, classes.index_of(crate::layout::PARKING_SLOT_CLASS)) {
+            (true, Some(slot_class)) => EntranceLines::found_on(layout_mask.as_ref().unwrap_or(&mask), &classes, slot_class, self.image_cm_per_px()),
+            _ => None,
+        };
+        match lines {
+            Some(lines) => {
+                let relabelled = lines.relabel(&mask);
+                (relabelled, sure.map(|sure| lines.relabel(&sure)), Some(layout_mask.unwrap_or(mask)))
+            }
+            None => (mask, sure, layout_mask),
+        }
     }
 
-    /// Index mask (class per pixel) of the image's own size.
+    /// What pre-labeling needs: [`Self::predict`], the pixels it is sure of, how unsure the
+    /// model is of the image ([`uncertainty`]) and the layout mask, from the same network
+    /// passes (the uncertainty from the flips at the input scale).
+    pub fn predict_for_labeling(&self, image: &RgbImage) -> anyhow::Result<Prediction> {
+        let logits = self.scale_logits(image, self.scales, &mut |_| {})?;
+        let view_values: Vec<Vec<f32>> = logits.views.iter().cloned().map(host_values).collect();
+        let score = uncertainty(&host_values(logits.scales[0].clone()), &view_values, self.config.num_classes);
+        let logits = self.aligned_with_rows(image, logits, self.scales, &mut |_| {})?;
+        let (width, height) = image.dimensions();
+        let (mask, sure, layout_mask) = self.masks(logits.scales, width, height, true);
+        Ok(Prediction { mask, sure: sure.expect("asked for"), uncertainty: score, layout_mask })
+    }
+
+    /// The pixel mask: index mask (class per pixel) of the image's own size.
     pub fn predict(&self, image: &RgbImage) -> anyhow::Result<GrayImage> {
         self.predict_in_stages(image, &mut |_| {})
     }
 
-    /// [`Self::predict`], calling `stage_done` after each stage (the last is `argmax`).
+    /// [`Self::predict`], calling `stage_done` after each stage (the last is `argmax`, or
+    /// `argmax, entrance lines` when that is on).
     pub fn predict_in_stages(&self, image: &RgbImage, stage_done: StageDone) -> anyhow::Result<GrayImage> {
-        let mask = self.mask_at(self.network_size_logits(image, stage_done)?, image.width(), image.height());
-        stage_done("argmax");
-        if !self.entrance_lines {
-            return Ok(mask);
-        }
-        let [mask] = self.with_slot_entrance_lines([mask]);
-        stage_done("entrance lines");
+        let logits = self.aligned_scale_logits(image, self.scales, stage_done)?;
+        let (mask, _, _) = self.masks(logits.scales, image.width(), image.height(), false);
+        stage_done(if self.entrance_lines { "argmax, entrance lines" } else { "argmax" });
         Ok(mask)
     }
+
+    /// The mask slots and lanes are found on: the network's (flip-averaged, row-aligned)
+    /// classes at the input scale, without the other scales or the entrance-line rule. The
+    /// coarser view's mask scores more pixels but blurs away a thin mark's corner that the
+    /// slot finder needs (on the real lots 6 slots right against 4, docs/model.md), and the
+    /// slot finder keeps lanes off entrance lines itself.
+    pub fn predict_layout_mask(&self, image: &RgbImage) -> anyhow::Result<GrayImage> {
+        let logits = self.aligned_scale_logits(image, ScaleAveraging::Input, &mut |_| {})?;
+        Ok(self.mask_at(average(logits.scales), image.width(), image.height()))
+    }
+}
+
+/// One image's flip-averaged logits at each scale run, at the input scale's network size.
+struct ScaleLogits {
+    /// The single views at the input scale: the image and each flip, flipped back.
+    views: Vec<Tensor<4>>,
+    /// The flip mean at the input scale, then at each other scale.
+    scales: Vec<Tensor<4>>,
 }
 
 #[cfg(test)]
@@ -591,23 +671,35 @@ mod tests {
         assert!(predictor.predict(&RgbImage::new(0, 5)).is_err());
     }
 
+    /// The pixel logits of `predictor` at the network input size.
+    fn network_size_logits(predictor: &Predictor, image: &RgbImage) -> Tensor<4> {
+        average(predictor.aligned_scale_logits(image, predictor.scales, &mut |_| {}).unwrap().scales)
+    }
+
     #[test]
-    fn multi_scale_averages_the_logits_of_three_input_scales() {
+    fn scale_averaging_averages_the_logits_of_the_input_scale_and_its_other_factors() {
         let device = Device::flex();
         let config = ModelConfig { width: None, channels: Some([2, 3, 4, 5, 6]), input_scale: 0.5, ..Default::default() };
         let model = SegmentationNet::new(&config, &device);
         let at_scale = |input_scale: f64| Predictor::new(model.clone(), ModelConfig { input_scale, ..config.clone() }, device.clone());
         let image = RgbImage::from_fn(90, 70, |x, y| image::Rgb([(x * 3) as u8, (y * 3) as u8, ((x * y) % 251) as u8]));
-        let single = at_scale(0.5).network_size_logits(&image, &mut |_| {}).unwrap();
+        let single = network_size_logits(&at_scale(0.5), &image);
         let [_, _, height, width] = single.dims();
-        let others: Vec<Tensor<4>> = [0.4, 0.6].iter().map(|&s| resize_bilinear(at_scale(s).network_size_logits(&image, &mut |_| {}).unwrap(), [height, width])).collect();
-        let expected = average([vec![single.clone()], others].concat());
-        let multi = at_scale(0.5).with_multi_scale(true);
-        let logits = multi.network_size_logits(&image, &mut |_| {}).unwrap();
-        assert_eq!(logits.dims(), single.dims());
-        assert!((logits.clone() - expected).abs().max().into_scalar::<f32>() < 1e-5);
-        assert!((logits - single).abs().max().into_scalar::<f32>() > 1e-4, "the other scales change the logits");
-        assert_eq!(multi.predict(&image).unwrap().dimensions(), (90, 70));
+        let at = |s: f64| resize_bilinear(network_size_logits(&at_scale(s), &image), [height, width]);
+        for (scales, others) in [(ScaleAveraging::Coarser, vec![0.4]), (ScaleAveraging::ThreeScales, vec![0.4, 0.6])] {
+            let expected = average([vec![single.clone()], others.into_iter().map(at).collect()].concat());
+            let averaged = at_scale(0.5).with_scales(scales);
+            let logits = network_size_logits(&averaged, &image);
+            assert_eq!(logits.dims(), single.dims());
+            assert!((logits.clone() - expected).abs().max().into_scalar::<f32>() < 1e-5, "{scales:?}");
+            assert!((logits - single.clone()).abs().max().into_scalar::<f32>() > 1e-4, "{scales:?}: the other scales change the logits");
+            // Slots are found on the input scale's classes alone.
+            assert_eq!(averaged.predict_layout_mask(&image).unwrap(), at_scale(0.5).predict(&image).unwrap());
+            let prediction = averaged.predict_for_labeling(&image).unwrap();
+            assert_eq!(prediction.mask, averaged.predict(&image).unwrap());
+            assert_eq!(prediction.layout_mask, Some(averaged.predict_layout_mask(&image).unwrap()));
+        }
+        assert_eq!(at_scale(0.5).predict_for_labeling(&image).unwrap().layout_mask, None, "the input scale alone: the layout mask is the mask");
     }
 
     /// Row alignment runs a second, turned view only where the slot lines run off the axes:
@@ -622,7 +714,7 @@ mod tests {
         let along_the_axes = sample("synth_000002");
         assert_eq!(plain.predict(&along_the_axes).unwrap(), aligned.predict(&along_the_axes).unwrap());
         let slanted = sample("synth_000000");
-        let first_pass = argmax_masks(plain.network_size_logits(&slanted, &mut |_| {}).unwrap()).remove(0);
+        let first_pass = argmax_masks(network_size_logits(&plain, &slanted)).remove(0);
         let offset = row_alignment::rows_offset_deg(&first_pass, 1).expect("the slot lines run off the axes");
         assert!((offset - 19.9).abs() < 5.0, "{offset}");
         let (without, with) = (plain.predict(&slanted).unwrap(), aligned.predict(&slanted).unwrap());

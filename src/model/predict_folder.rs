@@ -119,7 +119,7 @@ mod tests {
     use super::*;
     use crate::model::cache::PredictionCache;
     use crate::model::config::ModelConfig;
-    use crate::model::infer::{FlipAveraging, RunSettings};
+    use crate::model::infer::{FlipAveraging, RunSettings, ScaleAveraging};
     use crate::model::network::SegmentationNet;
     use burn::prelude::Device;
 
@@ -161,7 +161,8 @@ mod tests {
 
         let model = dir.path().join("m.safetensors");
         std::fs::write(&model, b"stand-in model file: only its fingerprint is used").unwrap();
-        let mut cache = PredictionCache::open(dir.path(), "m", &model, RunSettings::psv(FlipAveraging::Off)).unwrap();
+        let input_scale = RunSettings { scales: ScaleAveraging::Input, ..RunSettings::psv(FlipAveraging::Off) };
+        let mut cache = PredictionCache::open(dir.path(), "m", &model, input_scale).unwrap();
         let outcome = cache.predict_missing(&predictor, &images, &mut |_, _| true).unwrap();
         assert_eq!((outcome.written, outcome.skipped.len()), (2, 1));
         assert!(cache.is_fresh("a") && cache.is_fresh("c") && !cache.is_fresh("broken"));
@@ -174,8 +175,20 @@ mod tests {
         // Sure pixels are predicted pixels of the same class.
         assert!(prediction.sure.pixels().zip(prediction.mask.pixels()).all(|(sure, class)| sure[0] == 0 || sure[0] == class[0]));
         assert!(cache.load_sure("a").is_some_and(|sure| sure.is_ok()), "the cache keeps the sure pixels beside the mask");
+        assert!(!cache.dir.join("layout/a.png").exists(), "at the input scale alone the layout mask is the mask");
+        assert_eq!(cache.load_layout_mask("a").unwrap().unwrap(), cache.load("a").unwrap().unwrap());
+
+        // With a coarser view, the cache keeps the input scale's classes to find slots on.
+        let coarser = Predictor::new(SegmentationNet::new(&config, &device), config.clone(), device.clone()).with_scales(ScaleAveraging::Coarser);
+        let run = RunSettings { scales: ScaleAveraging::Coarser, ..input_scale };
+        let mut cache = PredictionCache::open(dir.path(), "m", &model, run).unwrap();
+        assert!(!cache.is_fresh("a"), "predictions with another scale averaging are kept apart");
+        cache.predict_missing(&coarser, &images, &mut |_, _| true).unwrap();
+        assert_eq!(cache.load_layout_mask("a").unwrap().unwrap(), coarser.predict_layout_mask(&image).unwrap());
+        assert!(cache.dir.join("layout/a.png").is_file());
         cache.store("a", &prediction.mask, None, None).unwrap();
         assert!(cache.load_sure("a").is_none(), "a mask stored without sure pixels drops the older ones");
-        assert!(!cache.dir.join("sure/a.png").exists());
+        assert!(!cache.dir.join("sure/a.png").exists() && !cache.dir.join("layout/a.png").exists());
+        assert_eq!(cache.load_layout_mask("a").unwrap().unwrap(), prediction.mask);
     }
 }
