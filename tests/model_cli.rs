@@ -103,6 +103,9 @@ fn train_infer_eval_resume_end_to_end() {
     assert_eq!(read("a").dimensions(), image.dimensions());
     let err = stderr_of(psvmark().args(["layout", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&dir.path().join("lay")), "--entrance-lines"]));
     assert!(err.contains("--entrance-lines: layout finds slots and lanes on the network's classes at the input scale"), "{err}");
+    let err = stderr_of(psvmark().args(["layout", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&dir.path().join("lay")), "--scales", "three"]));
+    assert!(err.contains("--scales: layout finds slots"), "{err}");
+    psvmark().args(["layout", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&dir.path().join("lay")), "--scales", "input"]).assert().success();
     // --all-flips averages over the four flips, so an upside-down copy's mask is the mask upside down
     image::imageops::flip_vertical(&image).save(pair.join("b.png")).unwrap();
     psvmark().args(["infer", "--model", arg(&model), "--images", arg(&pair), "--out", arg(&pair_pred), "--all-flips"]).assert().success();

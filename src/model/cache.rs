@@ -272,6 +272,10 @@ mod tests {
         let keys = FlipAveraging::ALL.map(FlipAveraging::cache_key);
         assert_eq!(keys, ["off", "mirror", "all-flips"]);
         assert_eq!(keys.map(|key| format!("\"{key}\"")), FlipAveraging::ALL.map(|flips| serde_json::to_string(&flips).unwrap()), "one name per choice, as in the settings");
+        for scales in ScaleAveraging::ALL {
+            let flag = clap::ValueEnum::to_possible_value(&scales).expect("every choice has a flag value");
+            assert_eq!(serde_json::to_string(&scales).unwrap(), format!("\"{}\"", flag.get_name()), "the settings file names it as --scales does");
+        }
         let stamps: Stamps = serde_json::from_str(&std::fs::read_to_string(cache.dir.join(STAMP_FILE)).unwrap()).unwrap();
         assert!(stamps.masks["a"].ends_with(" mirror coarser levelled"), "{:?}", stamps.masks["a"]);
         std::fs::write(&model, b"weights v2").unwrap();

@@ -208,6 +208,7 @@ pub enum ScaleAveraging {
     Coarser,
     /// 0.8, 1 and 1.2 times the input scale: three times the time.
     #[value(name = "three")]
+    #[serde(rename = "three")]
     ThreeScales,
 }
 
