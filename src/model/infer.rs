@@ -219,8 +219,8 @@ impl ScaleAveraging {
     pub fn name(self) -> &'static str {
         match self {
             ScaleAveraging::Input => "input scale only",
-            ScaleAveraging::Coarser => "and a coarser view",
-            ScaleAveraging::ThreeScales => "three scales",
+            ScaleAveraging::Coarser => "input and 0.8x",
+            ScaleAveraging::ThreeScales => "0.8x, 1x and 1.2x",
         }
     }
 
