@@ -386,7 +386,9 @@ fn the_test_time_scales_are_a_menu_whose_predictions_are_kept_apart_and_remember
     let input_scale = RunSettings { scales: ScaleAveraging::Input, ..RunSettings::psv(FlipAveraging::Mirror) };
     assert!(PredictionCache::open(root, "default", &default_model_path(), input_scale).unwrap().is_fresh("synth_000000"));
     assert!(!root.join("predictions/default/layout/synth_000000.png").exists(), "the input scale alone: the mask is the layout mask");
-    assert!(h.state_mut().prediction_layout("default").is_some());
+    let mask = h.state_mut().prediction("default").unwrap();
+    let found = h.state_mut().prediction_layout("default").unwrap();
+    assert_eq!(*found, extract_layout(&mask, &ClassTable::default(), 1.0, &LayoutOptions::default()));
     let folder = root.to_path_buf();
     assert_eq!(psvmark::app::PsvApp::new(Some(&folder), Some(settings)).reviewer.scales, ScaleAveraging::Input);
 }

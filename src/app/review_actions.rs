@@ -243,13 +243,15 @@ impl PsvApp {
         if let Some(layout) = self.reviewer.layouts.get(&key) {
             return Some(layout.clone());
         }
-        // Found on the input scale's classes, which the cache keeps beside a coarser view's mask.
-        let mask = match self.cache(model)?.load_layout_mask(&stem)? {
-            Ok(mask) => mask,
-            Err(error) => {
+        // Found on the input scale's classes, which the cache keeps beside a coarser view's
+        // mask; without them the prediction (read once) is its own layout mask.
+        let mask = match self.cache(model)?.load_layout_mask(&stem) {
+            Some(Ok(mask)) => Arc::new(mask),
+            Some(Err(error)) => {
                 self.message = Some(error.to_string());
                 return None;
             }
+            None => self.prediction(model)?,
         };
         let session = self.session.as_ref()?;
         let layout = Arc::new(extract_layout(&mask, &session.classes, session.ground_scale().cm_per_px, &LayoutOptions::default()));

@@ -131,11 +131,12 @@ impl PredictionCache {
         self.dir.join(SURE_DIR).join(format!("{stem}.png"))
     }
 
-    /// The mask to find the slots and lanes of `stem`'s fresh prediction on: its layout mask
-    /// when one was recorded, else the prediction itself.
+    /// The layout mask of `stem`'s fresh prediction, when one was recorded: the mask to find
+    /// its slots and lanes on where that is not the prediction itself (the caller, who has
+    /// that already, falls back on it).
     pub fn load_layout_mask(&self, stem: &str) -> Option<Result<GrayImage>> {
         let path = self.layout_path(stem);
-        if self.is_fresh(stem) && path.is_file() { Some(read_mask(&path)) } else { self.load(stem) }
+        (self.is_fresh(stem) && path.is_file()).then(|| read_mask(&path))
     }
 
     fn layout_path(&self, stem: &str) -> PathBuf {

@@ -560,14 +560,14 @@ impl Predictor {
         }
     }
 
-    /// The pixel mask of the mean of `logits`' scales at `width` x `height` and, when `sure`
-    /// is asked for, the pixels it is sure of ([`SURE_MARGIN`]); both with their entrance
-    /// lines' lane paint given the slot class when that is on. Last, with `sure` (for
-    /// labeling) the layout mask (the input scale's classes) when it is not the pixel mask.
-    fn masks(&self, logits: Vec<Tensor<4>>, width: u32, height: u32, sure: bool) -> (GrayImage, Option<GrayImage>, Option<GrayImage>) {
-        let layout_mask = (logits.len() > 1 && (sure || self.entrance_lines)).then(|| self.mask_at(logits[0].clone(), width, height));
+    /// The pixel mask of the mean of `logits`' scales at `width` x `height` and, `for_labeling`,
+    /// the pixels it is sure of ([`SURE_MARGIN`]); both with their entrance lines' lane paint
+    /// given the slot class when that is on. Last, `for_labeling`, the layout mask (the input
+    /// scale's classes) when it is not the pixel mask.
+    fn masks(&self, logits: Vec<Tensor<4>>, width: u32, height: u32, for_labeling: bool) -> (GrayImage, Option<GrayImage>, Option<GrayImage>) {
+        let layout_mask = (logits.len() > 1 && (for_labeling || self.entrance_lines)).then(|| self.mask_at(logits[0].clone(), width, height));
         let logits = average(logits);
-        let (mask, sure) = match (sure, self.resize_in_argmax) {
+        let (mask, sure) = match (for_labeling, self.resize_in_argmax) {
             (false, _) => (self.mask_at(logits, width, height), None),
             (true, true) => {
                 let mut masks = argmax_resized_with_margins(logits, width, height, &[0.0, SURE_MARGIN]);

@@ -176,7 +176,7 @@ mod tests {
         assert!(prediction.sure.pixels().zip(prediction.mask.pixels()).all(|(sure, class)| sure[0] == 0 || sure[0] == class[0]));
         assert!(cache.load_sure("a").is_some_and(|sure| sure.is_ok()), "the cache keeps the sure pixels beside the mask");
         assert!(!cache.dir.join("layout/a.png").exists(), "at the input scale alone the layout mask is the mask");
-        assert_eq!(cache.load_layout_mask("a").unwrap().unwrap(), cache.load("a").unwrap().unwrap());
+        assert!(cache.load_layout_mask("a").is_none() && cache.load("a").is_some());
 
         // With a coarser view, the cache keeps the input scale's classes to find slots on.
         let coarser = Predictor::new(SegmentationNet::new(&config, &device), config.clone(), device.clone()).with_scales(ScaleAveraging::Coarser);
@@ -189,6 +189,7 @@ mod tests {
         cache.store("a", &prediction.mask, None, None).unwrap();
         assert!(cache.load_sure("a").is_none(), "a mask stored without sure pixels drops the older ones");
         assert!(!cache.dir.join("sure/a.png").exists() && !cache.dir.join("layout/a.png").exists());
-        assert_eq!(cache.load_layout_mask("a").unwrap().unwrap(), prediction.mask);
+        assert!(cache.load_layout_mask("a").is_none(), "a mask stored without a layout mask drops the older one");
+        assert_eq!(cache.load("a").unwrap().unwrap(), prediction.mask);
     }
 }
