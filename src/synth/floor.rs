@@ -2,7 +2,9 @@
 //! joints, tyre marks, stains and cracks. Everything here is unlabelled.
 
 use super::canvas::{Canvas, Field, Rgb};
+use super::covers::paint_covers;
 use super::geom::*;
+use super::markings::Layout;
 use crate::rng::{Rng, hash_unit};
 
 #[derive(Clone, Copy, PartialEq, Debug)]
@@ -73,8 +75,10 @@ impl Material {
 }
 
 /// Paints the whole floor: base material, a zone of another material, joints,
-/// tyre marks, stains (some centred in slots) and cracks.
-pub fn paint_floor(canvas: &mut Canvas, rng: &mut Rng, kind: FloorKind, frame: &RoadFrame, slot_centres: &[P]) {
+/// tyre marks, stains (some centred in slots), cracks and covers.
+pub fn paint_floor(canvas: &mut Canvas, rng: &mut Rng, kind: FloorKind, layout: &Layout) {
+    let frame = &layout.frame;
+    let slot_centres: Vec<P> = layout.spaces.iter().map(|s| s.centre).collect();
     let material = Material::of(kind, rng);
     paint_material(canvas, rng, &material, None);
     if rng.chance(0.4) {
@@ -86,10 +90,12 @@ pub fn paint_floor(canvas: &mut Canvas, rng: &mut Rng, kind: FloorKind, frame: &
     for _ in 0..rng.int_range(0, 4) {
         paint_tyre_mark(canvas, rng, frame);
     }
-    paint_stains(canvas, rng, frame, slot_centres);
+    paint_stains(canvas, rng, frame, &slot_centres);
     for _ in 0..rng.int_range(0, 6) {
         paint_crack(canvas, rng);
     }
+    // Last, so that the floor's other draws stay as they were before covers.
+    paint_covers(canvas, rng, layout);
 }
 
 /// Fills `region` (or the whole canvas) with `material`.

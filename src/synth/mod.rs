@@ -13,6 +13,7 @@ pub mod style;
 pub mod through_rig;
 mod camera;
 mod canvas;
+mod covers;
 mod distractors;
 mod floor;
 mod geom;
@@ -86,10 +87,8 @@ fn paint_ground(rng: &mut Rng, size: usize, car: &Rect, raised: Option<&mut obje
     // Each stage gets its own stream, so changing one stage leaves the others' draws alone.
     let layout = markings::generate(&mut rng.fork(), size, car);
     let floor_kind = FloorKind::random(rng);
-    let slot_centres: Vec<[f64; 2]> = layout.spaces.iter().map(|s| s.centre).collect();
-
     let mut canvas = Canvas::new(size, size);
-    floor::paint_floor(&mut canvas, &mut rng.fork(), floor_kind, &layout.frame, &slot_centres);
+    floor::paint_floor(&mut canvas, &mut rng.fork(), floor_kind, &layout);
     markings::paint_markings(&mut canvas, &layout.markings, &mut rng.fork());
     let mut lighting = Lighting::random(&mut rng.fork(), size);
     let indoor = floor_kind.indoor();
