@@ -115,7 +115,7 @@ impl Cover {
         let inner = image(self.shape_inset(self.gap_cm + self.frame_cm));
         match self.infill {
             Infill::Floor { shade } => {
-                // The floor itself shows through, shaded: a lid cast of the same material.
+                // A lid cast of the floor's own material: the floor's colour at its centre, shaded.
                 let seam = image(self.shape_inset(self.gap_cm + self.frame_cm - 1.0));
                 canvas.blend_polygon(&seam, [20.0, 20.0, 20.0], |_, _| 0.5);
                 let colour = floor_colour(canvas, frame.to_image(self.centre)).map(|c| c * shade);
