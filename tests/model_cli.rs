@@ -305,7 +305,16 @@ fn models_run_each_dataset_at_its_ground_scale() {
     std::fs::rename(masks_only.join("masks"), data.join("masks")).unwrap();
     let out = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&data), "--data", arg(&other), "--split", "all", "--out", arg(&report)]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(String::from_utf8_lossy(&out.stdout).contains("24 images of the all split"), "{}", String::from_utf8_lossy(&out.stdout));
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(stdout.contains("24 images of the all split"), "{stdout}");
+    // Each dataset also gets a row of its own, with the scores it gets alone.
+    let row = |stdout: &str, name: &str| stdout.lines().find(|line| line.starts_with(&format!("| {name} |"))).map(|line| line[name.len() + 3..].to_string());
+    assert!(row(&stdout, "last: data").is_some(), "{stdout}");
+    let alone = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&other), "--split", "all", "--out", arg(&dir.path().join("other.json"))]).output().unwrap();
+    assert!(alone.status.success(), "{}", String::from_utf8_lossy(&alone.stderr));
+    let alone = String::from_utf8_lossy(&alone.stdout).into_owned();
+    assert!(row(&alone, "last: other").is_none(), "one dataset, one row: {alone}");
+    assert_eq!(row(&stdout, "last: other"), row(&alone, "last"), "{stdout}\n{alone}");
 }
 
 #[test]

@@ -40,6 +40,8 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     // as one set (one confusion matrix).
     let mut all_labels: Option<MaskFolder> = None;
     let mut all_stems = BTreeSet::new();
+    // Each dataset's own stems, to score it apart too: one set's class can hide in the mean.
+    let mut dataset_stems: Vec<(String, BTreeSet<String>)> = Vec::new();
     for data in &args.data {
         let dataset = Dataset::open(data)?;
         let stems = dataset.split_or_default(&args.split)?;
@@ -69,6 +71,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
             eprintln!("error: {} image(s) of the {} split could not be read; no report written:{}", outcome.skipped.len(), args.split, listed.concat());
             return Ok(ExitCode::from(1));
         }
+        dataset_stems.push((dataset_name(data), stems.iter().cloned().collect()));
         all_stems.extend(stems);
         match &mut all_labels {
             Some(all) if all.kind != labels.kind => {
@@ -92,8 +95,29 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let name = model.file_stem().unwrap_or_default().to_string_lossy().into_owned();
     let data: Vec<String> = args.data.iter().map(|d| d.display().to_string()).collect();
     println!("{} images of the {} split of {}:\n", report.summary.images, args.split, data.join(" + "));
-    print!("{}", table_iii(&[(name.as_str(), &report)]));
+    let mut rows = vec![(name.clone(), report)];
+    if dataset_stems.len() > 1 {
+        for (dataset, stems) in &dataset_stems {
+            let only = |folder: &MaskFolder| {
+                let mut folder = folder.clone();
+                folder.files.retain(|stem, _| stems.contains(stem));
+                folder
+            };
+            match super::report::scored_or_listed(report::evaluate(&only(&labels), &only(&predictions), &classes, &ReportOptions::default(), &|| {}))? {
+                Ok(report) => rows.push((format!("{name}: {dataset}"), report)),
+                Err(code) => return Ok(code),
+            }
+        }
+    }
+    let rows: Vec<(&str, &report::Report)> = rows.iter().map(|(name, report)| (name.as_str(), report)).collect();
+    print!("{}", table_iii(&rows));
     Ok(ExitCode::SUCCESS)
+}
+
+/// A dataset's name in the per-dataset rows: its folder's name.
+fn dataset_name(data: &std::path::Path) -> String {
+    let absolute = std::path::absolute(data).unwrap_or_else(|_| data.to_path_buf());
+    absolute.file_name().map_or_else(|| data.display().to_string(), |name| name.to_string_lossy().into_owned())
 }
 
 /// Each image must have its label's size (predictions are never resized): checked before
