@@ -87,8 +87,10 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     // Only the masks just written: a reused --pred-out may hold older ones.
     let mut predictions = MaskFolder::open_as(&pred_dir, MaskKind::IndexMasks)?;
     predictions.files.retain(|stem, _| all_stems.contains(stem));
-    let report = match super::report::scored_or_listed(report::evaluate(&labels, &predictions, &classes, &ReportOptions::default(), &|| {}))? {
-        Ok(report) => report,
+    // With one dataset its row is the whole set's; with several, each also gets its own.
+    let groups: Vec<&BTreeSet<String>> = if dataset_stems.len() > 1 { dataset_stems.iter().map(|(_, stems)| stems).collect() } else { Vec::new() };
+    let (report, dataset_reports) = match super::report::scored_or_listed(report::evaluate_groups(&labels, &predictions, &classes, &ReportOptions::default(), &|| {}, &groups))? {
+        Ok(reports) => reports,
         Err(code) => return Ok(code),
     };
     report::write_files(&report, &args.outputs.files(), &labels, &predictions, &classes)?;
@@ -96,19 +98,7 @@ pub fn run(args: EvalArgs) -> anyhow::Result<ExitCode> {
     let data: Vec<String> = args.data.iter().map(|d| d.display().to_string()).collect();
     println!("{} images of the {} split of {}:\n", report.summary.images, args.split, data.join(" + "));
     let mut rows = vec![(name.clone(), report)];
-    if dataset_stems.len() > 1 {
-        for (dataset, stems) in &dataset_stems {
-            let only = |folder: &MaskFolder| {
-                let mut folder = folder.clone();
-                folder.files.retain(|stem, _| stems.contains(stem));
-                folder
-            };
-            match super::report::scored_or_listed(report::evaluate(&only(&labels), &only(&predictions), &classes, &ReportOptions::default(), &|| {}))? {
-                Ok(report) => rows.push((format!("{name}: {dataset}"), report)),
-                Err(code) => return Ok(code),
-            }
-        }
-    }
+    rows.extend(dataset_stems.iter().zip(dataset_reports).map(|((dataset, _), report)| (format!("{name}: {dataset}"), report)));
     let rows: Vec<(&str, &report::Report)> = rows.iter().map(|(name, report)| (name.as_str(), report)).collect();
     print!("{}", table_iii(&rows));
     Ok(ExitCode::SUCCESS)

@@ -4,7 +4,7 @@ use clap::Args;
 use psvmark::ClassTable;
 use psvmark::dataset::MaskFolder;
 use psvmark::formats::label_file::ReviewStatus;
-use psvmark::report::{self, Report, ReportError, ReportFiles, ReportOptions};
+use psvmark::report::{self, ReportError, ReportFiles, ReportOptions};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -90,9 +90,9 @@ pub fn run(args: ReportArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The report, or exit code 1 once the files that could not be scored are listed on
+/// The score, or exit code 1 once the files that could not be scored are listed on
 /// stderr; an error that is not about one file stays an error.
-pub fn scored_or_listed(result: Result<Report, ReportError>) -> anyhow::Result<Result<Report, ExitCode>> {
+pub fn scored_or_listed<T>(result: Result<T, ReportError>) -> anyhow::Result<Result<T, ExitCode>> {
     match result {
         Ok(report) => Ok(Ok(report)),
         Err(problems @ ReportError::Problems(_)) => {

@@ -15,6 +15,7 @@ use crate::formats::label_file::{LabelFile, ReviewStatus};
 use crate::metrics::ConfusionMatrix;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeSet;
 use std::path::Path;
 
 pub use html::{Thumbnail, render_thumbnail};
@@ -102,6 +103,44 @@ pub fn evaluate(
     options: &ReportOptions,
     on_image: &(dyn Fn() + Sync),
 ) -> Result<Report, ReportError> {
+    let (scored, skipped) = score_images(labels, predictions, classes, options, on_image)?;
+    Ok(report_of(scored, skipped, classes))
+}
+
+/// [`evaluate`], and a report of each group of stems apart, from the same pass over the
+/// images (each mask read once).
+pub fn evaluate_groups(
+    labels: &MaskFolder,
+    predictions: &MaskFolder,
+    classes: &ClassTable,
+    options: &ReportOptions,
+    on_image: &(dyn Fn() + Sync),
+    groups: &[&BTreeSet<String>],
+) -> Result<(Report, Vec<Report>), ReportError> {
+    let (scored, skipped) = score_images(labels, predictions, classes, options, on_image)?;
+    let reports = groups
+        .iter()
+        .map(|group| {
+            let scored = scored.iter().filter(|(row, _)| group.contains(&row.stem)).cloned().collect();
+            let skipped = skipped.iter().filter(|problem| group.contains(&problem.stem)).cloned().collect();
+            report_of(scored, skipped, classes)
+        })
+        .collect();
+    Ok((report_of(scored, skipped, classes), reports))
+}
+
+/// One image's row of the report and its confusion matrix.
+type ScoredImage = (ImageRow, ConfusionMatrix);
+
+/// Each matched image's row and confusion matrix, and the files that could not be scored
+/// (an error unless `options.allow_missing`).
+fn score_images(
+    labels: &MaskFolder,
+    predictions: &MaskFolder,
+    classes: &ClassTable,
+    options: &ReportOptions,
+    on_image: &(dyn Fn() + Sync),
+) -> Result<(Vec<ScoredImage>, Vec<Problem>), ReportError> {
     if options.status.is_some() && labels.kind != crate::dataset::MaskKind::Polygons {
         return Err(crate::error::Error::invalid(&labels.dir, "--status needs polygon label files (index masks carry no review status)").into());
     }
@@ -132,14 +171,10 @@ pub fn evaluate(
         })
         .collect();
 
-    let mut total = ConfusionMatrix::new();
     let mut images = Vec::new();
     for result in scored {
         match result {
-            Ok((row, matrix)) => {
-                total.merge(&matrix);
-                images.push(row);
-            }
+            Ok(image) => images.push(image),
             Err(problem) => problems.push(problem),
         }
     }
@@ -147,12 +182,23 @@ pub fn evaluate(
     if !problems.is_empty() && !options.allow_missing {
         return Err(ReportError::Problems(problems));
     }
+    Ok((images, problems))
+}
+
+/// The report of scored images: their summed confusion matrix, their rows worst first.
+fn report_of(scored: Vec<ScoredImage>, skipped: Vec<Problem>, classes: &ClassTable) -> Report {
+    let mut total = ConfusionMatrix::new();
+    let mut images = Vec::with_capacity(scored.len());
+    for (row, matrix) in scored {
+        total.merge(&matrix);
+        images.push(row);
+    }
     // Worst first; images without any IoU last; ties by stem for stable output.
     images.sort_by(|a, b| {
         let key = |r: &ImageRow| r.miou.unwrap_or(f64::INFINITY);
         key(a).total_cmp(&key(b)).then_with(|| a.stem.cmp(&b.stem))
     });
-    Ok(build_report(&total, images, problems, classes))
+    build_report(&total, images, skipped, classes)
 }
 
 fn score_image(
@@ -276,4 +322,38 @@ pub fn write_files(
 /// Formats a fraction as a percentage with two decimals, `–` for none.
 pub fn percent(value: Option<f64>) -> String {
     value.map_or_else(|| "–".to_string(), |v| format!("{:.2}", v * 100.0))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn slots(root: &Path, widths: &[(&str, f64)]) -> MaskFolder {
+        std::fs::create_dir_all(root).unwrap();
+        for (stem, right) in widths {
+            let mut label = LabelFile::new(format!("../images/{stem}.png"), 10, 10);
+            label.push_region("parking_slot", vec![[0.0, 0.0], [*right, 0.0], [*right, 10.0], [0.0, 10.0]]);
+            label.save(&root.join(format!("{stem}.json"))).unwrap();
+        }
+        MaskFolder::open(root).unwrap()
+    }
+
+    #[test]
+    fn each_group_scores_as_its_images_alone() {
+        let dir = tempfile::tempdir().unwrap();
+        let labels = slots(&dir.path().join("labels"), &[("a1", 5.0), ("a2", 5.0), ("b1", 5.0)]);
+        let predictions = slots(&dir.path().join("pred"), &[("a1", 5.0), ("a2", 4.0), ("b1", 8.0)]);
+        let (classes, options) = (ClassTable::default(), ReportOptions::default());
+        let group = |stems: &[&str]| stems.iter().map(|s| s.to_string()).collect::<BTreeSet<String>>();
+        let (a, b) = (group(&["a1", "a2"]), group(&["b1"]));
+        let (whole, groups) = evaluate_groups(&labels, &predictions, &classes, &options, &|| {}, &[&a, &b]).unwrap();
+        assert_eq!(whole, evaluate(&labels, &predictions, &classes, &options, &|| {}).unwrap());
+        let alone = |stems: &BTreeSet<String>| {
+            let only = |folder: &MaskFolder| MaskFolder { files: folder.files.iter().filter(|(s, _)| stems.contains(*s)).map(|(s, p)| (s.clone(), p.clone())).collect(), ..folder.clone() };
+            evaluate(&only(&labels), &only(&predictions), &classes, &options, &|| {}).unwrap()
+        };
+        assert_eq!(groups, [alone(&a), alone(&b)]);
+        assert_eq!(groups[1].classes[1].iou, Some(5.0 / 8.0));
+        assert_ne!(groups[0].summary.miou, whole.summary.miou);
+    }
 }
