@@ -32,8 +32,9 @@ pub struct InferenceArgs {
     pub align_rows: bool,
     /// Give lane-class paint on the entrance lines of the slots found in a prediction the
     /// slot class, as the labeling rule has it (the network calls broken entrance lines
-    /// dashed lanes): +0.26 mIoU points on the synthetic test split, +0.1 on the real
-    /// validation set (input scale alone)
+    /// dashed lanes). Every mask already gives a marking's touching pieces its majority
+    /// class, so this changes only pieces that touch no slot mark: on the real validation set
+    /// its last white_dashed pixels (parking_slot +0.3 IoU points), on synthetic sets nothing
     #[arg(long)]
     pub entrance_lines: bool,
 }

@@ -15,6 +15,7 @@ use crate::layout::entrance_lines::EntranceLines;
 use serde::{Deserialize, Serialize};
 
 use super::{
+    class_vote::{follow_relabels, one_class_per_marking},
     config::ModelConfig,
     kernels::{host_values, upsample::bilinear_taps},
     levels,
@@ -256,9 +257,9 @@ pub struct RunSettings {
     pub row_alignment: bool,
 }
 
-/// Marks predictions made since under-exposed images are levelled, so that those cached
-/// before are made again.
-const LEVELLED: &str = "levelled";
+/// Marks predictions made since under-exposed images are levelled and each marking has one
+/// class ([`one_class_per_marking`]), so that those cached before are made again.
+const PIPELINE: &str = "levelled one-class";
 
 impl RunSettings {
     /// PSV images (1 cm per pixel) with these flips and the default scale averaging.
@@ -273,7 +274,7 @@ impl RunSettings {
         for name in [self.scales.cache_key(), self.row_alignment.then_some("rows-aligned")].into_iter().flatten() {
             flips = format!("{flips} {name}");
         }
-        if self.cm_per_px == crate::ground_scale::PSV_CM_PER_PX { format!("{flips} {LEVELLED}") } else { format!("{flips} {:.4}cm {LEVELLED}", self.cm_per_px) }
+        if self.cm_per_px == crate::ground_scale::PSV_CM_PER_PX { format!("{flips} {PIPELINE}") } else { format!("{flips} {:.4}cm {PIPELINE}", self.cm_per_px) }
     }
 
     /// `predictor` set to run this way: these flips (and scales), and the input scale that shows it
@@ -551,7 +552,7 @@ impl Predictor {
         Ok(views)
     }
 
-    /// The index mask of network-size logits at `width` x `height`.
+    /// The index mask (per-pixel argmax) of network-size logits at `width` x `height`.
     fn mask_at(&self, logits: Tensor<4>, width: u32, height: u32) -> GrayImage {
         if self.resize_in_argmax {
             argmax_resized(logits, width, height)
@@ -560,14 +561,14 @@ impl Predictor {
         }
     }
 
-    /// The pixel mask of the mean of `logits`' scales at `width` x `height` and, `for_labeling`,
-    /// the pixels it is sure of ([`SURE_MARGIN`]); both with their entrance lines' lane paint
-    /// given the slot class when that is on. Last, `for_labeling`, the layout mask (the input
-    /// scale's classes) when it is not the pixel mask.
+    /// The pixel mask of the mean of `logits`' scales at `width` x `height`, one class per
+    /// marking, and, `for_labeling`, the pixels it is sure of ([`SURE_MARGIN`]); both with their
+    /// entrance lines' lane paint given the slot class when that is on. Last, `for_labeling`,
+    /// the layout mask (the input scale's argmax) when it is not the pixel mask.
     fn masks(&self, logits: Vec<Tensor<4>>, width: u32, height: u32, for_labeling: bool) -> (GrayImage, Option<GrayImage>, Option<GrayImage>) {
         let layout_mask = (logits.len() > 1 && (for_labeling || self.entrance_lines)).then(|| self.mask_at(logits[0].clone(), width, height));
         let logits = average(logits);
-        let (mask, sure) = match (for_labeling, self.resize_in_argmax) {
+        let (argmax, sure) = match (for_labeling, self.resize_in_argmax) {
             (false, _) => (self.mask_at(logits, width, height), None),
             (true, true) => {
                 let mut masks = argmax_resized_with_margins(logits, width, height, &[0.0, SURE_MARGIN]);
@@ -579,6 +580,15 @@ impl Predictor {
                 (self.mask_at(logits, width, height), Some(sure))
             }
         };
+        // The pixel mask gives each marking one class; slots and lanes are found on the
+        // argmax, whose broken slot-line ends the slot finder reads itself (with the vote,
+        // the real lots' slots right 5 against 6, docs/model.md).
+        let mask = one_class_per_marking(&argmax);
+        let sure = sure.map(|mut sure| {
+            follow_relabels(&mut sure, &argmax, &mask);
+            sure
+        });
+        let layout_mask = layout_mask.or_else(|| ((for_labeling || self.entrance_lines) && mask != argmax).then_some(argmax));
         let classes = crate::classes::ClassTable::default();
         let lines = match (self.entrance_lines, classes.index_of(crate::layout::PARKING_SLOT_CLASS)) {
             (true, Some(slot_class)) => EntranceLines::found_on(layout_mask.as_ref().unwrap_or(&mask), &classes, slot_class, self.image_cm_per_px()),
@@ -694,13 +704,18 @@ mod tests {
             assert_eq!(logits.dims(), single.dims());
             assert!((logits.clone() - expected).abs().max().into_scalar::<f32>() < 1e-5, "{scales:?}");
             assert!((logits - single.clone()).abs().max().into_scalar::<f32>() > 1e-4, "{scales:?}: the other scales change the logits");
-            // Slots are found on the input scale's classes alone.
-            assert_eq!(averaged.predict_layout_mask(&image).unwrap(), at_scale(0.5).predict(&image).unwrap());
+            // Slots are found on the input scale's classes alone (its argmax, before the vote).
+            assert_eq!(one_class_per_marking(&averaged.predict_layout_mask(&image).unwrap()), at_scale(0.5).predict(&image).unwrap());
             let prediction = averaged.predict_for_labeling(&image).unwrap();
             assert_eq!(prediction.mask, averaged.predict(&image).unwrap());
             assert_eq!(prediction.layout_mask, Some(averaged.predict_layout_mask(&image).unwrap()));
         }
-        assert_eq!(at_scale(0.5).predict_for_labeling(&image).unwrap().layout_mask, None, "the input scale alone: the layout mask is the mask");
+        // The input scale alone: the layout mask is the argmax, kept apart only where the vote
+        // changed the mask.
+        let single = at_scale(0.5).predict_for_labeling(&image).unwrap();
+        let layout = at_scale(0.5).predict_layout_mask(&image).unwrap();
+        assert_eq!(single.layout_mask.is_some(), single.mask != layout);
+        assert_eq!(single.layout_mask.unwrap_or(single.mask), layout);
     }
 
     /// Row alignment runs a second, turned view only where the slot lines run off the axes:
@@ -724,38 +739,48 @@ mod tests {
     }
 
     /// The ground scale the predictor derives for the entrance-line rule is the one it was set
-    /// to run at. On a bundled sample where the mirrored default calls a piece of a slot's
-    /// entrance line white_solid, the rule gives that piece the slot class: it changes only
-    /// lane-class pixels, only into the slot class, and the labels call the changed pixels
-    /// they mark parking_slot; on a sample without such a piece it changes nothing.
+    /// to run at.
     #[test]
-    fn entrance_lines_take_the_slot_class_at_the_images_ground_scale() {
+    fn entrance_lines_run_at_the_images_ground_scale() {
         let load = || Predictor::from_checkpoint(&crate::assets::default_model_path(), Device::flex()).unwrap().0.with_flip_averaging(FlipAveraging::Mirror);
         for cm_per_px in [1.0, 1.6667, 2.0] {
             let predictor = RunSettings { cm_per_px, ..RunSettings::psv(FlipAveraging::Mirror) }.apply(load()).unwrap();
             assert!((predictor.image_cm_per_px() - cm_per_px).abs() < 1e-9, "{cm_per_px}");
         }
-        let samples = crate::assets::samples_dir();
-        let (raw, relabelled) = (load(), load().with_entrance_lines(true));
-        let changes = |stem: &str| {
-            let image = image::open(samples.join(format!("images/{stem}.jpg"))).unwrap().to_rgb8();
-            let labels = crate::formats::mask_png::read_mask(&samples.join(format!("masks/{stem}.png"))).unwrap();
-            let (before, after) = (raw.predict(&image).unwrap(), relabelled.predict(&image).unwrap());
-            let mut labelled_slot = 0;
-            let mut changed = 0;
-            for ((b, a), truth) in before.pixels().zip(after.pixels()).zip(labels.pixels()) {
-                if b != a {
-                    assert!(b[0] > 1 && a[0] == 1, "{stem}: class {} became {}", b[0], a[0]);
-                    assert!(truth[0] <= 1, "{stem}: a pixel labelled {} took the slot class", truth[0]);
-                    changed += 1;
-                    labelled_slot += usize::from(truth[0] == 1);
-                }
-            }
-            (changed, labelled_slot)
-        };
-        let (changed, labelled_slot) = changes("synth_000000");
-        assert!(changed > 100 && labelled_slot > 100, "{changed} pixels changed, {labelled_slot} of them labelled parking_slot");
-        assert_eq!(changes("synth_000002"), (0, 0));
+    }
+
+    /// The pixel mask's two rules in order, on logits that call a parallel slot's entrance
+    /// (two T marks 500 px apart) white_dashed in four pieces. The piece that touches a T bar
+    /// is the minority of that marking and takes the slot class by the vote alone; the three
+    /// on the entrance that touch nothing stay dashed, unless the entrance-line rule is on.
+    #[test]
+    fn the_vote_joins_touching_pieces_and_entrance_lines_take_the_rest() {
+        let classes = crate::classes::ClassTable::default();
+        let (slot, dashed) = (classes.index_of(crate::layout::PARKING_SLOT_CLASS).unwrap(), classes.index_of("white_dashed").unwrap());
+        let band = |x0: f64, x1: f64, y0: f64, y1: f64| vec![[x0, y0], [x1, y0], [x1, y1], [x0, y1]];
+        let marks: Vec<Vec<[f64; 2]>> = [150.0, 650.0].into_iter().flat_map(|x| [band(x - 50.0, x + 50.0, 143.0, 157.0), band(x - 7.0, x + 7.0, 150.0, 400.0)]).collect();
+        let dashes: Vec<Vec<[f64; 2]>> = [230.0, 350.0, 470.0].into_iter().map(|x| band(x, x + 80.0, 143.0, 157.0)).chain([band(560.0, 600.0, 143.0, 157.0)]).collect();
+        let regions = marks.iter().map(|p| (p.as_slice(), slot)).chain(dashes.iter().map(|p| (p.as_slice(), dashed)));
+        let (width, height) = (1000, 1200);
+        let mask = crate::geometry::raster::rasterize(width, height, regions);
+        // Logits that pick each pixel's class by 10.
+        let classes_count = classes.classes.len();
+        let mut values = vec![0f32; classes_count * (width * height) as usize];
+        for (index, pixel) in mask.pixels().enumerate() {
+            values[pixel[0] as usize * (width * height) as usize + index] = 10.0;
+        }
+        let logits = Tensor::<4>::from_data(TensorData::new(values, [1, classes_count, height as usize, width as usize]), &Device::flex());
+        let config = ModelConfig { width: None, channels: Some([2, 3, 4, 5, 6]), input_scale: 0.5, ..Default::default() };
+        let predictor = |lines: bool| Predictor::new(SegmentationNet::new(&config, &Device::flex()), config.clone(), Device::flex()).with_entrance_lines(lines);
+        let class_at = |mask: &GrayImage, x: u32| mask.get_pixel(x, 150)[0];
+        let (voted, _, layout) = predictor(false).masks(vec![logits.clone()], width, height, true);
+        assert_eq!(layout.as_ref(), Some(&mask), "slots are found on the argmax");
+        assert_eq!(class_at(&voted, 580), slot, "the piece touching a T bar");
+        assert!([270, 390, 510].iter().all(|&x| class_at(&voted, x) == dashed), "pieces touching nothing");
+        let (relabelled, _, _) = predictor(true).masks(vec![logits], width, height, true);
+        assert!([270, 390, 510, 580].iter().all(|&x| class_at(&relabelled, x) == slot), "on the entrance line");
+        assert_eq!(relabelled.pixels().filter(|p| p[0] == dashed).count(), 0);
+        assert_eq!(relabelled.pixels().filter(|p| p[0] == 0).count(), mask.pixels().filter(|p| p[0] == 0).count(), "background stays");
     }
 
     /// How far the logits of `image` flipped by `flip` are from the logits of the flipped image.

@@ -3,6 +3,7 @@
 pub mod augment;
 pub mod average;
 pub mod calibrate;
+pub mod class_vote;
 pub mod backend;
 pub mod cache;
 pub mod config;
