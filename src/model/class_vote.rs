@@ -3,7 +3,8 @@
 //! line's worn end white_dashed; a T bar white_solid where it meets its separator. Each such
 //! minority piece is given the class most of its marking has (the marking: its connected
 //! marking pixels, any class). Measured on the default model (docs/model.md, "One class per
-//! marking"): +0.3 to +1.0 mIoU points on every set, and fewer pre-label fixes.
+//! marking"): +0.2 to +1.0 mIoU points on every set of 15 images or more, and fewer pre-label
+//! fixes.
 
 use image::GrayImage;
 
