@@ -18,7 +18,8 @@ pub const MINORITY_SHARE: f64 = 0.5;
 ///
 /// Union-find over the marking pixels alone, both groupings in one scan, rather than
 /// imageproc's `connected_components` twice: that labels every pixel of the image twice,
-/// 63 ms a 1000 x 1000 prediction against 4 ms here (a few per cent of its pixels are paint).
+/// 63 ms a 1000 x 1000 prediction against about 6 ms here (a few per cent of its pixels are
+/// paint).
 pub fn one_class_per_marking(mask: &GrayImage) -> GrayImage {
     let width = mask.width() as usize;
     let pixels = mask.as_raw();
