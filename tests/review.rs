@@ -12,7 +12,7 @@ use psvmark::formats::label_file::ReviewStatus;
 use psvmark::formats::mask_png::read_mask;
 use psvmark::layout::{LayoutFile, LayoutOptions, extract_layout};
 use psvmark::model::cache::PredictionCache;
-use psvmark::model::class_vote::one_class_per_marking;
+use psvmark::model::pixel_mask::pixel_mask;
 use psvmark::model::infer::{FlipAveraging, RunSettings, ScaleAveraging};
 use psvmark::assets::default_model_path;
 use psvmark::review::is_machine_made;
@@ -388,11 +388,11 @@ fn the_test_time_scales_are_a_menu_whose_predictions_are_kept_apart_and_remember
     let cache = PredictionCache::open(root, "default", &default_model_path(), input_scale).unwrap();
     assert!(cache.is_fresh("synth_000000"));
     // The input scale alone: the layout mask is the argmax, kept beside the mask only where
-    // one class per marking changed it.
+    // the pixel mask's rules (one class per marking, wide slot lines) changed it.
     let mask = h.state_mut().prediction("default").unwrap();
     let layout_mask = cache.load_layout_mask("synth_000000").transpose().unwrap();
     let layout_mask = layout_mask.unwrap_or_else(|| (*mask).clone());
-    assert_eq!(one_class_per_marking(&layout_mask), *mask);
+    assert_eq!(pixel_mask(&layout_mask), *mask);
     let found = h.state_mut().prediction_layout("default").unwrap();
     assert_eq!(*found, extract_layout(&layout_mask, &ClassTable::default(), 1.0, &LayoutOptions::default()));
     let folder = root.to_path_buf();

@@ -95,10 +95,10 @@ pub fn sweep_logit_offsets(
             .map_err(|error| anyhow::anyhow!("cannot read the logits: {error:?}"))?;
         scores.par_iter_mut().try_for_each(|score| {
             anyhow::ensure!(score.offsets.len() == classes, "{} offsets for {classes} classes", score.offsets.len());
-            // Scored as the predictor's masks are made: one class per marking.
+            // Scored as the predictor's masks are made: one class per marking, wide slot lines.
             let argmax = argmax_with_offsets(values, classes, height * width, &score.offsets);
             let argmax = image::GrayImage::from_raw(width as u32, height as u32, argmax).context("logits of one image")?;
-            let mask = super::class_vote::one_class_per_marking(&argmax).into_raw();
+            let mask = super::pixel_mask::pixel_mask(&argmax).into_raw();
             score
                 .matrix
                 .add_masks(label.as_raw(), &mask)

@@ -110,13 +110,13 @@ pub fn follow_relabels(also: &mut GrayImage, before: &GrayImage, after: &GrayIma
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     use image::Luma;
 
     /// A mask drawn from rows of characters: '.' background, digits the class.
-    fn mask_of(rows: &[&str]) -> GrayImage {
+    pub(crate) fn mask_of(rows: &[&str]) -> GrayImage {
         let (width, height) = (rows[0].len() as u32, rows.len() as u32);
         GrayImage::from_fn(width, height, |x, y| {
             let c = rows[y as usize].as_bytes()[x as usize];
@@ -124,7 +124,8 @@ mod tests {
         })
     }
 
-    fn rows_of(mask: &GrayImage) -> Vec<String> {
+    /// [`mask_of`]'s rows of a mask.
+    pub(crate) fn rows_of(mask: &GrayImage) -> Vec<String> {
         (0..mask.height()).map(|y| (0..mask.width()).map(|x| match mask.get_pixel(x, y)[0] { 0 => '.', c => (b'0' + c) as char }).collect()).collect()
     }
 

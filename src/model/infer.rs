@@ -15,7 +15,8 @@ use crate::layout::entrance_lines::EntranceLines;
 use serde::{Deserialize, Serialize};
 
 use super::{
-    class_vote::{follow_relabels, one_class_per_marking},
+    class_vote::follow_relabels,
+    pixel_mask::pixel_mask,
     config::ModelConfig,
     kernels::{host_values, upsample::bilinear_taps},
     levels,
@@ -257,9 +258,10 @@ pub struct RunSettings {
     pub row_alignment: bool,
 }
 
-/// Marks predictions made since under-exposed images are levelled and each marking has one
-/// class ([`one_class_per_marking`]), so that those cached before are made again.
-const PIPELINE: &str = "levelled one-class";
+/// Marks predictions made since under-exposed images are levelled, each marking has one
+/// class and slot lines are widened ([`pixel_mask`]), so that those cached before are made
+/// again.
+const PIPELINE: &str = "levelled one-class wide-slots";
 
 impl RunSettings {
     /// PSV images (1 cm per pixel) with these flips and the default scale averaging.
@@ -580,10 +582,10 @@ impl Predictor {
                 (self.mask_at(logits, width, height), Some(sure))
             }
         };
-        // The pixel mask gives each marking one class; slots and lanes are found on the
-        // argmax, whose broken slot-line ends the slot finder reads itself (with the vote,
-        // the real lots' slots right 5 against 6, docs/model.md).
-        let mask = one_class_per_marking(&argmax);
+        // The pixel mask gives each marking one class and widens slot lines; slots and lanes
+        // are found on the argmax, whose broken slot-line ends the slot finder reads itself
+        // (with the vote, the real lots' slots right 5 against 6, docs/model.md).
+        let mask = pixel_mask(&argmax);
         let sure = sure.map(|mut sure| {
             follow_relabels(&mut sure, &argmax, &mask);
             sure
@@ -704,14 +706,15 @@ mod tests {
             assert_eq!(logits.dims(), single.dims());
             assert!((logits.clone() - expected).abs().max().into_scalar::<f32>() < 1e-5, "{scales:?}");
             assert!((logits - single.clone()).abs().max().into_scalar::<f32>() > 1e-4, "{scales:?}: the other scales change the logits");
-            // Slots are found on the input scale's classes alone (its argmax, before the vote).
-            assert_eq!(one_class_per_marking(&averaged.predict_layout_mask(&image).unwrap()), at_scale(0.5).predict(&image).unwrap());
+            // Slots are found on the input scale's classes alone (its argmax, before the vote
+            // and the widening).
+            assert_eq!(pixel_mask(&averaged.predict_layout_mask(&image).unwrap()), at_scale(0.5).predict(&image).unwrap());
             let prediction = averaged.predict_for_labeling(&image).unwrap();
             assert_eq!(prediction.mask, averaged.predict(&image).unwrap());
             assert_eq!(prediction.layout_mask, Some(averaged.predict_layout_mask(&image).unwrap()));
         }
         // The input scale alone: the layout mask is the argmax, kept apart only where the vote
-        // changed the mask.
+        // or the widening changed the mask.
         let single = at_scale(0.5).predict_for_labeling(&image).unwrap();
         let layout = at_scale(0.5).predict_layout_mask(&image).unwrap();
         assert_eq!(single.layout_mask.is_some(), single.mask != layout);
@@ -780,7 +783,8 @@ mod tests {
         let (relabelled, _, _) = predictor(true).masks(vec![logits], width, height, true);
         assert!([270, 390, 510, 580].iter().all(|&x| class_at(&relabelled, x) == slot), "on the entrance line");
         assert_eq!(relabelled.pixels().filter(|p| p[0] == dashed).count(), 0);
-        assert_eq!(relabelled.pixels().filter(|p| p[0] == 0).count(), mask.pixels().filter(|p| p[0] == 0).count(), "background stays");
+        let background = |mask: &GrayImage| mask.pixels().filter(|p| p[0] == 0).count();
+        assert_eq!(background(&relabelled), background(&voted), "the rule takes no background");
     }
 
     /// How far the logits of `image` flipped by `flip` are from the logits of the flipped image.

@@ -16,6 +16,7 @@ pub mod labeling_loop;
 pub mod levels;
 pub mod loss;
 pub mod network;
+pub mod pixel_mask;
 pub mod precision;
 pub mod predict_folder;
 pub mod pseudo_label;
