@@ -514,7 +514,8 @@ fn sort_by_uncertainty_and_ctrl_enter_follows_it_after_running_the_model() {
     assert_eq!(scores.len(), 10);
     let (most, score) = scores.iter().max_by(|a, b| a.1.total_cmp(b.1)).map(|(s, v)| (s.clone(), *v)).unwrap();
     h.get_by_label_contains(&format!("{most}  ("));
-    assert!(h.query_by_label_contains(&format!("u {score:.2}")).is_some());
+    // Another image may share the score to two decimals.
+    assert!(h.query_all_by_label_contains(&format!("u {score:.2}")).next().is_some());
     h.get_by_label("order").click();
     h.run_steps(2);
     h.get_by_label("most uncertain first").click();

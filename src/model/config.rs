@@ -190,9 +190,16 @@ impl ModelConfig {
         })
     }
 
-    /// Network input size for an image of `width` x `height` (at least 1 px each side).
+    /// Network input size for an image of `width` x `height`: each side scaled by the input
+    /// scale and rounded to the nearest multiple of [`SIZE_MULTIPLE`] (at least one), so the
+    /// network never sees padding. It trains on crops of such sizes, and the grey padding
+    /// it never saw spoilt the lines next to it: in the mirrored view a real garage
+    /// frame's faint slot line along its left border lay beside the padding, and its slot
+    /// IoU fell from 54 to 35 % when the ground scale was off by 2.5 % (docs/model.md, "No
+    /// padding"). The scale moves by at most half a multiple: 2.4 % at 500 px.
     pub fn scaled_size(&self, width: u32, height: u32) -> (u32, u32) {
-        let scale = |side: u32| ((side as f64 * self.input_scale).round() as u32).max(1);
+        let multiple = SIZE_MULTIPLE as f64;
+        let scale = |side: u32| (((side as f64 * self.input_scale / multiple).round() as u32).max(1)) * SIZE_MULTIPLE as u32;
         (scale(width), scale(height))
     }
 }
@@ -211,7 +218,16 @@ mod tests {
         assert_eq!(config.arch, Architecture::VhHfcn);
         assert_eq!(config.vh_combine, VhCombine::ConvPlus);
         assert_eq!(config.stage_channels(), [16, 32, 64, 128, 128]);
-        assert_eq!(config.scaled_size(1000, 999), (500, 500));
+        assert_eq!(config.scaled_size(1000, 999), (512, 512));
+    }
+
+    #[test]
+    fn network_sizes_are_the_nearest_multiples_of_32() {
+        let at = |input_scale: f64| ModelConfig { input_scale, ..Default::default() };
+        assert_eq!(at(1.0).scaled_size(480, 600), (480, 608), "a garage frame: 600 is nearer 608 than 576");
+        assert_eq!(at(0.8).scaled_size(600, 600), (480, 480));
+        assert_eq!(at(0.5).scaled_size(1000, 620), (512, 320));
+        assert_eq!(at(0.5).scaled_size(20, 1), (32, 32), "never under one multiple");
     }
 
     #[test]

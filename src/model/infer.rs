@@ -258,10 +258,10 @@ pub struct RunSettings {
     pub row_alignment: bool,
 }
 
-/// Marks predictions made since under-exposed images are levelled, each marking has one
-/// class and slot lines are widened ([`pixel_mask`]), so that those cached before are made
-/// again.
-const PIPELINE: &str = "levelled one-class wide-slots";
+/// Marks predictions made since under-exposed images are levelled, the network sees no
+/// padding ([`ModelConfig::scaled_size`]), each marking has one class and slot lines are
+/// widened ([`pixel_mask`]), so that those cached before are made again.
+const PIPELINE: &str = "levelled unpadded one-class wide-slots";
 
 impl RunSettings {
     /// PSV images (1 cm per pixel) with these flips and the default scale averaging.
@@ -695,7 +695,8 @@ mod tests {
         let config = ModelConfig { width: None, channels: Some([2, 3, 4, 5, 6]), input_scale: 0.5, ..Default::default() };
         let model = SegmentationNet::new(&config, &device);
         let at_scale = |input_scale: f64| Predictor::new(model.clone(), ModelConfig { input_scale, ..config.clone() }, device.clone());
-        let image = RgbImage::from_fn(90, 70, |x, y| image::Rgb([(x * 3) as u8, (y * 3) as u8, ((x * y) % 251) as u8]));
+        // Large enough that each scale's network size (a multiple of 32) differs.
+        let image = RgbImage::from_fn(300, 200, |x, y| image::Rgb([(x * 3) as u8, (y * 3) as u8, ((x * y) % 251) as u8]));
         let single = network_size_logits(&at_scale(0.5), &image);
         let [_, _, height, width] = single.dims();
         let at = |s: f64| resize_bilinear(network_size_logits(&at_scale(s), &image), [height, width]);
