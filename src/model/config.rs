@@ -198,8 +198,8 @@ impl ModelConfig {
     /// IoU fell from 54 to 35 % when the ground scale was off by 2.5 % (docs/model.md, "No
     /// padding"). The scale moves by at most half a multiple: 2.4 % at 500 px.
     pub fn scaled_size(&self, width: u32, height: u32) -> (u32, u32) {
-        let multiple = SIZE_MULTIPLE as f64;
-        let scale = |side: u32| (((side as f64 * self.input_scale / multiple).round() as u32).max(1)) * SIZE_MULTIPLE as u32;
+        let multiple = SIZE_MULTIPLE as u32;
+        let scale = |side: u32| ((side as f64 * self.input_scale / multiple as f64).round() as u32).max(1) * multiple;
         (scale(width), scale(height))
     }
 }

@@ -31,14 +31,13 @@ pub fn pixel_mask(argmax: &GrayImage) -> GrayImage {
 /// that class (four-connected: a pixel a side, corners stay round). Other classes never
 /// change, so a slot line never grows over a lane.
 ///
-/// From each slot pixel to its neighbours, not imageproc's `dilate` of a slot-only copy: that took 9.6 ms
-/// a 1000 x 1000 mask against 0.9 ms here.
+/// From each slot pixel (a few per cent of them) to its neighbours, not imageproc's `dilate`
+/// of a slot-only copy: that took 9.6 ms a 1000 x 1000 mask against 0.9 ms here.
 pub fn widen_slot_lines(mask: &GrayImage, slot_class: u8) -> GrayImage {
     let (width, height) = (mask.width() as usize, mask.height() as usize);
     let pixels = mask.as_raw();
     let mut widened = mask.clone();
     let out = &mut *widened;
-    // From each slot pixel (a few per cent of them) to its background neighbours.
     for (index, _) in pixels.iter().enumerate().filter(|&(_, &class)| class == slot_class) {
         let (x, y) = (index % width, index / width);
         let neighbours = [(x > 0).then(|| index - 1), (x + 1 < width).then(|| index + 1), (y > 0).then(|| index - width), (y + 1 < height).then(|| index + width)];
