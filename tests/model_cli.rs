@@ -610,3 +610,35 @@ fn finetune_blends_the_last_epoch_into_the_start_model_or_keeps_the_best_epoch()
     let message = String::from_utf8_lossy(&finetune(&dir.path().join("bad.safetensors"), &["--start-share", "1"]).stderr).into_owned();
     assert!(message.contains("start model's share must be in 0..1"), "{message}");
 }
+
+#[test]
+fn adapt_moves_the_batch_norm_statistics_to_the_images_outside_val_and_test() {
+    let dir = tempfile::tempdir().unwrap();
+    let (data, config) = setup(dir.path());
+    let run = dir.path().join("run");
+    let trained = psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run), "--epochs", "1"]).args(TINY_STEPS).output().unwrap();
+    assert!(trained.status.success(), "{}", String::from_utf8_lossy(&trained.stderr));
+    let base = run.join("last.safetensors");
+    let adapted = dir.path().join("adapted.safetensors");
+    let out = psvmark().args(["adapt", "--data", arg(&data), "--model", arg(&base), "--out", arg(&adapted)]).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // synth's 6:1:3 splits of 20 images leave 12 outside val and test, 4 views each.
+    assert!(String::from_utf8_lossy(&out.stdout).contains("mean over 12 images (48 network views)"), "{}", String::from_utf8_lossy(&out.stdout));
+    let info = psvmark::model::weights::read_checkpoint_info(&adapted).unwrap();
+    let metrics: Value = serde_json::from_str(&info.metrics_json).unwrap();
+    assert_eq!(metrics["adapted"]["images"], 12);
+    assert_eq!(metrics["adapted"]["keep_share"], 0.0);
+    // The weights are the same and the statistics are not: the logits change.
+    let logits = |model: &Path| {
+        let device = burn::prelude::Device::flex();
+        let (net, _) = psvmark::model::weights::load_checkpoint(model, &device).unwrap();
+        let first = psvmark::dataset::Dataset::open(&data).unwrap().images.into_values().next().unwrap();
+        let image = psvmark::formats::image_file::read_rgb(&first).unwrap();
+        let input = psvmark::model::infer::images_to_tensor(&[image], &device);
+        net.forward(input).logits.into_data().convert::<f32>().try_to_vec::<f32>().unwrap()
+    };
+    let gap = logits(&base).iter().zip(logits(&adapted)).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+    assert!(gap > 1e-3, "the adapted model's logits moved by {gap}");
+    let message = stderr_of(psvmark().args(["adapt", "--data", arg(&data), "--model", arg(&base), "--out", arg(&adapted), "--keep", "1"]));
+    assert!(message.contains("share must be in 0..1"), "{message}");
+}

@@ -2,6 +2,7 @@
 //! in its own file and only calls library functions.
 
 mod ablate;
+mod adapt;
 mod agreement;
 mod app;
 mod average;
@@ -63,6 +64,8 @@ enum Command {
     Calibrate(calibrate::CalibrateArgs),
     /// Fine-tune a model on a dataset's accepted and done labels, blend it into the model it started from, and write it (the labeling loop, headless)
     Finetune(finetune::FinetuneArgs),
+    /// Adapt a model's batch-norm statistics to a dataset's unlabelled images (AdaBN): no labels, no training
+    Adapt(adapt::AdaptArgs),
     /// Double a checkpoint's channels without changing its outputs, to train a bigger model from a smaller one (use with train --init)
     Widen(widen::WidenArgs),
     /// Average the weights of checkpoints of one run (stochastic weight averaging), then calibrate the mean
@@ -108,6 +111,7 @@ pub fn run() -> ExitCode {
         Command::Layout(args) => layout::run(args),
         Command::Calibrate(args) => calibrate::run(args),
         Command::Finetune(args) => finetune::run(args),
+        Command::Adapt(args) => adapt::run(args),
         Command::Widen(args) => widen::run(args),
         Command::Average(args) => average::run(args),
         Command::Precision(args) => precision::run(args),

@@ -1,5 +1,6 @@
 //! The VH-HFCN model family: configuration, network, loss, checkpoints, inference, training.
 
+pub mod adapt;
 pub mod augment;
 pub mod average;
 pub mod calibrate;

@@ -392,6 +392,16 @@ impl SegmentationNet {
         self.map_conv_layers(ConvBnRelu::fold_batch_norm)
     }
 
+    /// Every batch norm with running-statistic momentum `momentum` (see [`super::adapt`]).
+    pub fn with_batch_norm_momentum(self, momentum: f64) -> Self {
+        self.map_conv_layers(|mut layer| {
+            if let Some(bn) = layer.bn.as_mut() {
+                bn.momentum = momentum;
+            }
+            layer
+        })
+    }
+
     /// `change` applied to every conv + batch norm + ReLU layer: the encoder's, the
     /// VH-stage's and the decoder's.
     fn map_conv_layers(mut self, change: impl Fn(ConvBnRelu) -> ConvBnRelu) -> Self {
