@@ -467,6 +467,9 @@ fn fine_tune_on_the_finished_labels_see_progress_and_pre_label_with_the_new_mode
     h.get_by_label_contains("3 images done or accepted");
     // The settings the fine-tune runs with are shown, the blend with the start model among them.
     h.get_by_label("start model's share");
+    // Adapting the batch norms to the folder's images first is one tick, remembered.
+    click_label(&mut h, "adapt the batch norms to this folder's images first");
+    assert!(psvmark::app::settings::Settings::load(&settings_path).finetune.adapt);
     click_label(&mut h, "Fine-tune default on this dataset");
     assert!(h.state().reviewer.finetune.as_ref().unwrap().is_running());
     // Its progress shows while it trains; Cancel is there.
@@ -474,7 +477,7 @@ fn fine_tune_on_the_finished_labels_see_progress_and_pre_label_with_the_new_mode
     let mut saw_progress = false;
     while h.state().reviewer.finetune.as_ref().unwrap().is_running() {
         assert!(start.elapsed().as_secs() < 600, "the fine-tune did not finish");
-        saw_progress |= h.query_by_label_contains("epoch 1 / 1").is_some() || h.query_by_label_contains("calibrating").is_some();
+        saw_progress |= ["epoch 1 / 1", "calibrating", "adapting the batch norms"].iter().any(|text| h.query_by_label_contains(text).is_some());
         std::thread::sleep(std::time::Duration::from_millis(50));
         h.step();
     }
@@ -484,6 +487,7 @@ fn fine_tune_on_the_finished_labels_see_progress_and_pre_label_with_the_new_mode
     let dataset = root.canonicalize().unwrap().file_name().unwrap().to_string_lossy().to_string();
     let name = format!("{dataset}-1");
     assert!(message.starts_with(&format!("fine-tuned {name} on 2 images")), "{message}");
+    assert!(message.contains("; batch norms adapted to the images: val mIoU"), "{message}");
     // The new model is in the list, selected, with what it saw; the settings remember it.
     let entry = h.state().reviewer.models.selected().unwrap().clone();
     assert_eq!(entry.name, name);

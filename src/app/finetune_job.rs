@@ -37,6 +37,8 @@ pub struct FinetuneJob {
     pub losses: Vec<[f64; 2]>,
     /// Validation mIoU (percent) by epoch, at the step it was measured.
     pub val_miou: Vec<[f64; 2]>,
+    /// `done` of `total` images of the batch-norm adaptation while it runs (before training).
+    pub adapting: Option<(usize, usize)>,
     /// `done` of `total` image passes of the calibration, once it runs.
     pub calibrating: Option<(usize, usize)>,
     /// How it ended; `None` while it runs.
@@ -67,6 +69,7 @@ impl FinetuneJob {
             steps_done: 0,
             losses: Vec::new(),
             val_miou: Vec::new(),
+            adapting: None,
             calibrating: None,
             outcome: None,
             model_info: None,
@@ -155,6 +158,7 @@ impl FinetuneJob {
         match event {
             FinetuneEvent::Started { set, steps_per_epoch } => {
                 (self.train_images, self.val_images, self.steps_per_epoch) = (set.train.len(), set.val.len(), steps_per_epoch);
+                self.adapting = None;
             }
             FinetuneEvent::Train(TrainEvent::Step { epoch, step, steps_per_epoch, loss, .. }) => {
                 self.steps_per_epoch = steps_per_epoch;
@@ -169,6 +173,7 @@ impl FinetuneJob {
             }
             FinetuneEvent::Train(TrainEvent::Checkpoint { .. }) => {}
             FinetuneEvent::Calibrating { done, total } => self.calibrating = Some((done, total)),
+            FinetuneEvent::Adapting { done, total } => self.adapting = Some((done, total)),
         }
     }
 }

@@ -51,6 +51,7 @@ impl PsvApp {
                 ui.add(egui::DragValue::new(&mut settings.start_share).range(0.0..=0.95).speed(0.01)).labelled_by(label.id);
                 ui.end_row();
             });
+            ui.checkbox(&mut settings.adapt, "adapt the batch norms to this folder's images first").on_hover_text("Re-estimate the start model's batch-norm statistics on every image outside the val and test splits (no labels), and start from that model only when it scores better on the validation images: it helps where a domain differs in look (night scenes +4.8 mIoU) and costs points where it differs in content (the real lots)");
             ui.checkbox(&mut settings.calibrate, "calibrate on the validation images").on_hover_text("Sweep the logit offsets afterwards, as psvmark calibrate does; worth it with tens of validation images, not a handful");
         });
         if settings != self.settings.finetune {
@@ -111,7 +112,14 @@ impl PsvApp {
         let (message, model) = match result {
             Ok(outcome) => match &outcome.model {
                 Some(model) => (
-                    format!("fine-tuned {} on {} images in {:.0} s: {}", model_name(model), outcome.set.train.len(), outcome.seconds, outcome.summary()),
+                    format!(
+                        "fine-tuned {} on {} images in {:.0} s: {}{}",
+                        model_name(model),
+                        outcome.set.train.len(),
+                        outcome.seconds,
+                        outcome.summary(),
+                        outcome.adaptation.as_ref().map_or(String::new(), |adaptation| format!("; {}", adaptation.summary()))
+                    ),
                     Some(model.clone()),
                 ),
                 None => (format!("fine-tune cancelled after {} epochs; Resume goes on from there", outcome.training.epochs_completed), None),
@@ -128,7 +136,8 @@ impl PsvApp {
 
 fn finetune_progress_ui(ui: &mut Ui, job: &FinetuneJob) {
     let epoch = if job.steps_per_epoch == 0 { 0 } else { job.steps_done.div_ceil(job.steps_per_epoch) };
-    let text = match (job.calibrating, job.is_running()) {
+    let text = match (job.adapting.or(job.calibrating), job.is_running()) {
+        (Some((done, total)), true) if job.adapting.is_some() => format!("adapting the batch norms to the images {done} / {total}"),
         (Some((done, total)), true) => format!("calibrating {done} / {total}"),
         (None, true) => {
             let left = job.seconds_left().map_or("estimating the time left".to_string(), |s| format!("{} left", duration(s)));

@@ -53,6 +53,10 @@ pub struct SettingsArgs {
     /// handful of images the sweep fits them, not the domain)
     #[arg(long)]
     calibrate: bool,
+    /// Adapt the start model's batch norms to the dataset's images first (`psvmark adapt`),
+    /// and start from the adapted model when it scores better on the validation images
+    #[arg(long)]
+    adapt: bool,
     #[arg(long, default_value_t = FinetuneSettings::default().seed)]
     seed: u64,
 }
@@ -67,6 +71,7 @@ impl SettingsArgs {
             val_share: self.val_share,
             start_share: self.start_share,
             calibrate: self.calibrate,
+            adapt: self.adapt,
             seed: self.seed,
         }
     }
@@ -107,8 +112,16 @@ pub fn run(args: FinetuneArgs) -> anyhow::Result<ExitCode> {
             bar.set_position(done as u64);
             bar.set_message("calibrating");
         }
+        FinetuneEvent::Adapting { done, total } => {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            bar.set_message("adapting");
+        }
     })?;
     bar.finish_and_clear();
+    if let Some(adaptation) = &outcome.adaptation {
+        println!("{}", adaptation.summary());
+    }
     if let Some((before, after)) = outcome.calibration {
         println!("calibrated on the validation images: mIoU {} % -> {} %", percent(before), percent(after));
     }

@@ -9,6 +9,7 @@
 //! (`<model>.run/`) keeps the resume state, so an interrupted fine-tune loses at most the
 //! epoch it was in.
 
+use super::adapt::adapt;
 use super::average::blend_with_start;
 use super::backend::Backend;
 use super::calibrate::{calibrate, default_offsets};
@@ -51,6 +52,10 @@ pub struct FinetuneSettings {
     pub start_share: f64,
     /// Sweep the logit offsets on the validation images afterwards (`psvmark calibrate`).
     pub calibrate: bool,
+    /// First adapt the start model's batch-norm statistics to the dataset's images
+    /// ([`super::adapt`]), and start from the adapted model when it scores better on the
+    /// validation images.
+    pub adapt: bool,
     pub seed: u64,
 }
 
@@ -62,7 +67,7 @@ impl Default for FinetuneSettings {
     /// calibration is off: swept on a handful of held-back images it costs the blend 1 to
     /// 3 points on unseen ones (both measured in docs/labeling-loop.md).
     fn default() -> Self {
-        Self { epochs: 20, batch_size: 4, learning_rate: 5e-5, crop: 384, val_share: 0.2, start_share: 2.0 / 3.0, calibrate: false, seed: 7 }
+        Self { epochs: 20, batch_size: 4, learning_rate: 5e-5, crop: 384, val_share: 0.2, start_share: 2.0 / 3.0, calibrate: false, adapt: false, seed: 7 }
     }
 }
 
@@ -192,6 +197,8 @@ pub enum FinetuneEvent {
     Train(TrainEvent),
     /// One image of the calibration sweep (of `total` image passes).
     Calibrating { done: usize, total: usize },
+    /// One image of the batch-norm adaptation (of `total`).
+    Adapting { done: usize, total: usize },
 }
 
 #[derive(Debug, Clone)]
@@ -208,8 +215,27 @@ pub struct FinetuneOutcome {
     /// Validation mIoU of the weights written (after any calibration); `None` without
     /// validation images.
     pub written_miou: Option<f64>,
+    /// The batch-norm adaptation, when asked for.
+    pub adaptation: Option<Adaptation>,
     /// Wall-clock seconds of the whole fine-tune.
     pub seconds: f64,
+}
+
+/// How the start model and the one adapted to the dataset's images scored on the validation
+/// images, and which one the fine-tune started from.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Adaptation {
+    pub start_miou: Option<f64>,
+    pub adapted_miou: Option<f64>,
+    pub kept: bool,
+}
+
+impl Adaptation {
+    pub fn summary(&self) -> String {
+        let (start, adapted) = (crate::report::percent(self.start_miou), crate::report::percent(self.adapted_miou));
+        let choice = if self.kept { "starting from the adapted model" } else { "starting from the model as it was" };
+        format!("batch norms adapted to the images: val mIoU {start} % -> {adapted} %, {choice}")
+    }
 }
 
 impl FinetuneOutcome {
@@ -250,6 +276,13 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
     let run = run_dir(&request.out);
     let resume = request.resume && can_resume(&request.out);
     let settings = &request.settings;
+    let device = request.backend.device();
+    // A resumed run goes on from the start it chose the first time.
+    let adaptation = if settings.adapt && !resume { Some(adapt_start(request, &run, &val_set, &device, on_event)?) } else { None };
+    let start_model = match &adaptation {
+        Some((adaptation, adapted)) if adaptation.kept => adapted.clone(),
+        _ => request.base_model.clone(),
+    };
     let options = TrainOptions {
         epochs: settings.epochs,
         batch_size: settings.batch_size,
@@ -261,7 +294,7 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
         backend: request.backend,
         out_dir: run.clone(),
         resume,
-        init: (!resume).then(|| request.base_model.clone()),
+        init: (!resume).then(|| start_model.clone()),
         class_table_json: serde_json::to_string(&classes)?,
         cancel: request.cancel.clone(),
         ..TrainOptions::default()
@@ -271,7 +304,8 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
     on_event(FinetuneEvent::Started { set: set.clone(), steps_per_epoch: set.train.len().div_ceil(settings.batch_size) });
     let training = train(&config, &options, &train_set, &val_set, &mut |event| on_event(FinetuneEvent::Train(event)))
         .with_context(|| format!("fine-tuning {} on {}", request.base_model.display(), request.root.display()))?;
-    let mut outcome = FinetuneOutcome { model: None, set, training, calibration: None, start_share: None, written_miou: None, seconds: 0.0 };
+    let adaptation = adaptation.map(|(adaptation, _)| adaptation);
+    let mut outcome = FinetuneOutcome { model: None, set, training, calibration: None, start_share: None, written_miou: None, adaptation, seconds: 0.0 };
     if outcome.training.cancelled {
         outcome.seconds = started.elapsed().as_secs_f64();
         return Ok(outcome);
@@ -288,7 +322,6 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
     } else {
         outcome.training.best_checkpoint.clone().unwrap_or(last)
     };
-    let device = request.backend.device();
     let (mut model, mut info) = load_checkpoint(&chosen, &device)?;
     if settings.calibrate && !val_set.is_empty() {
         let total = super::calibrate::CALIBRATION_PASSES * val_set.len();
@@ -319,6 +352,7 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
         "epochs": outcome.training.epochs_completed,
         "seconds": outcome.seconds.round(),
         "trained_on": outcome.set.train,
+        "adaptation": outcome.adaptation.as_ref().map(|a| json!({ "start_miou": a.start_miou, "adapted_miou": a.adapted_miou, "kept": a.kept })),
     });
     info.metrics_json = metrics.to_string();
     if let Some(folder) = request.out.parent().filter(|p| !p.as_os_str().is_empty()) {
@@ -327,6 +361,32 @@ pub fn finetune(request: &FinetuneRequest, on_event: &mut dyn FnMut(FinetuneEven
     save_checkpoint(&request.out, &model, &info)?;
     outcome.model = Some(request.out.clone());
     Ok(outcome)
+}
+
+/// Adapts the start model's batch norms to the dataset's images ([`adapt`]) into the run
+/// folder and scores both models on the validation images: the adapted one is the start only
+/// when it scores better (on a domain whose content differs from the training scenes the
+/// adaptation can cost points; without validation images nothing says it helps, so the
+/// start model stays).
+fn adapt_start(
+    request: &FinetuneRequest,
+    run: &Path,
+    val_set: &DatasetSamples,
+    device: &burn::prelude::Device,
+    on_event: &mut dyn FnMut(FinetuneEvent),
+) -> anyhow::Result<(Adaptation, PathBuf)> {
+    let adapted = run.join("adapted.safetensors");
+    adapt(&request.base_model, std::slice::from_ref(&request.root), &adapted, 0.0, device, &mut |done, total| on_event(FinetuneEvent::Adapting { done, total }))?;
+    let score = |path: &Path| -> anyhow::Result<Option<f64>> {
+        if val_set.is_empty() {
+            return Ok(None);
+        }
+        let (model, info) = load_checkpoint(path, device)?;
+        Ok(evaluate(&Predictor::new(model, info.config, device.clone()), val_set)?.miou())
+    };
+    let (start_miou, adapted_miou) = (score(&request.base_model)?, score(&adapted)?);
+    let kept = matches!((start_miou, adapted_miou), (Some(start), Some(adapted)) if adapted > start);
+    Ok((Adaptation { start_miou, adapted_miou, kept }, adapted))
 }
 
 #[cfg(test)]
@@ -402,16 +462,18 @@ mod tests {
         assert!(FinetuneSettings::default().validate().is_ok());
     }
 
-    #[test]
-    fn fine_tunes_a_model_on_the_finished_labels_and_records_what_it_saw() {
+    /// Four accepted 64 x 64 images with one white line each, at 1 cm per pixel, and an untrained tiny model:
+    /// the dataset's root, the model and how to make another like it.
+    fn tiny_lot(dir: &Path) -> (PathBuf, PathBuf, impl Fn(&Path)) {
         use crate::model::config::{Architecture, ModelConfig};
         use crate::model::network::SegmentationNet;
         use crate::model::weights::CheckpointInfo;
-        let dir = tempfile::tempdir().unwrap();
-        let root = dir.path().join("lot");
+        let root = dir.join("lot");
         for sub in ["images", "labels"] {
             std::fs::create_dir_all(root.join(sub)).unwrap();
         }
+        // At the model's own ground scale (the estimate for a 64 px image is 15.6 cm per pixel).
+        std::fs::write(root.join("dataset.json"), r#"{"format":"psvmark.dataset","version":1,"cm_per_px":1.0}"#).unwrap();
         for index in 0..4u32 {
             let stem = format!("s{index}");
             let left = 10 + 9 * index;
@@ -426,10 +488,17 @@ mod tests {
             label.save(&root.join(format!("labels/{stem}.json"))).unwrap();
         }
         let config = ModelConfig { arch: Architecture::VhHfcn, vh_kernel: 3, width: None, channels: Some([4, 8, 8, 16, 16]), input_scale: 1.0, ..Default::default() };
-        let device = Backend::Flex.device();
-        let base = dir.path().join("base.safetensors");
         let info = CheckpointInfo { config: config.clone(), class_table_json: serde_json::to_string(&ClassTable::default()).unwrap(), metrics_json: "{}".into() };
-        save_checkpoint(&base, &SegmentationNet::new(&config, &device), &info).unwrap();
+        let make = move |path: &Path| save_checkpoint(path, &SegmentationNet::new(&config, &Backend::Flex.device()), &info).unwrap();
+        let base = dir.join("base.safetensors");
+        make(&base);
+        (root, base, make)
+    }
+
+    #[test]
+    fn fine_tunes_a_model_on_the_finished_labels_and_records_what_it_saw() {
+        let dir = tempfile::tempdir().unwrap();
+        let (root, base, make_model) = tiny_lot(dir.path());
 
         let out = next_model_path(&root);
         let settings = FinetuneSettings { epochs: 2, batch_size: 2, crop: 64, learning_rate: 1e-2, calibrate: true, ..Default::default() };
@@ -457,11 +526,34 @@ mod tests {
         assert_eq!(interrupted_runs(&root), std::slice::from_ref(&out));
         // Resumed with another model chosen, the run still blends into the one it started from.
         let other = dir.path().join("other.safetensors");
-        save_checkpoint(&other, &SegmentationNet::new(&config, &device), &info).unwrap();
+        make_model(&other);
         let resumed = FinetuneRequest { base_model: other, resume: true, ..request };
         finetune(&resumed, &mut |_| {}).unwrap();
         let metrics: serde_json::Value = serde_json::from_str(&read_checkpoint_info(&out).unwrap().metrics_json).unwrap();
         assert_eq!(metrics["finetune"]["base_model"], "base");
         assert!(metrics["blended"]["start"].as_str().unwrap().ends_with("base.safetensors"), "{}", metrics["blended"]);
+    }
+
+    #[test]
+    fn adapting_first_starts_from_the_adapted_model_only_when_it_validates_better() {
+        let dir = tempfile::tempdir().unwrap();
+        let (root, base, _) = tiny_lot(dir.path());
+        let out = root.join("models/adapted-first.safetensors");
+        let settings = FinetuneSettings { epochs: 1, batch_size: 2, crop: 64, learning_rate: 1e-2, adapt: true, ..Default::default() };
+        let request = FinetuneRequest { root: root.clone(), base_model: base, out: out.clone(), settings, backend: Backend::Flex, resume: false, cancel: None };
+        let mut events = Vec::new();
+        let outcome = finetune(&request, &mut |event| events.push(event)).unwrap();
+        // All four images adapt (the dataset has no val or test split); then training starts.
+        let adapting = events.iter().position(|e| matches!(e, FinetuneEvent::Adapting { done: 4, total: 4 })).expect("adapting progress");
+        assert!(adapting < events.iter().position(|e| matches!(e, FinetuneEvent::Started { .. })).unwrap());
+        let adaptation = outcome.adaptation.clone().expect("adapted");
+        let (start, adapted) = (adaptation.start_miou.unwrap(), adaptation.adapted_miou.unwrap());
+        assert_eq!(adaptation.kept, adapted > start);
+        let metrics: serde_json::Value = serde_json::from_str(&read_checkpoint_info(&out).unwrap().metrics_json).unwrap();
+        assert_eq!(metrics["finetune"]["adaptation"]["kept"], adaptation.kept);
+        let blended_from = metrics["blended"]["start"].as_str().unwrap().to_string();
+        assert_eq!(blended_from.ends_with("adapted.safetensors"), adaptation.kept, "{blended_from}");
+        assert!(run_dir(&out).join("adapted.safetensors").is_file());
+        assert!(adaptation.summary().contains("batch norms adapted to the images: val mIoU"));
     }
 }
