@@ -194,7 +194,7 @@ mod tests {
         let view = image(1);
         let training = host_values(model.forward(images_to_tensor(std::slice::from_ref(&view), &device)).logits);
         assert!(largest_gap(&inference_logits(&model, &view), &training) > 1e-2, "a fresh model's running statistics are not the image's");
-        let model = adapted(&model, &[view.clone()], &device);
+        let model = adapted(&model, std::slice::from_ref(&view), &device);
         assert!(largest_gap(&inference_logits(&model, &view), &training) < 1e-3);
     }
 
