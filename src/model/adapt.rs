@@ -64,13 +64,12 @@ pub fn network_views(image: &RgbImage, config: &ModelConfig, input_scale: f64) -
 /// norm's running statistics replaced by the mean of its batch statistics over `views`, one
 /// network input each, and its own statistics counted as `prior_views` more views: the
 /// momentum of step t is 1 / (t + 1 + prior_views), so after the last step each running
-/// statistic is that weighted mean, whatever the order. `view_done` is called after each.
+/// statistic is that weighted mean, whatever the order. Returns the model and the views' count.
 pub fn adapt_batch_norm(
     mut model: SegmentationNet,
     views: impl IntoIterator<Item = anyhow::Result<RgbImage>>,
     prior_views: f64,
     device: &Device,
-    view_done: &mut dyn FnMut(usize),
 ) -> anyhow::Result<(SegmentationNet, usize)> {
     ensure!(device.is_autodiff(), "adapting batch norm needs an autodiff device (its training path updates the statistics)");
     // No parameter is tracked, so the autodiff backend records no graph to keep (it keeps a
@@ -83,7 +82,6 @@ pub fn adapt_batch_norm(
         // Only the statistics the forward pass writes are wanted, not its output.
         drop(model.run(images_to_tensor(&[view], device), Outputs::FinalOnly, &mut |_| {}));
         count += 1;
-        view_done(count);
     }
     ensure!(count > 0, "no images to adapt the batch-norm statistics to");
     Ok((model.with_batch_norm_momentum(DEFAULT_MOMENTUM), count))
@@ -100,9 +98,10 @@ pub struct AdaptOutcome {
     pub views: usize,
 }
 
-/// Reads `model`, adapts its batch-norm statistics (keeping `keep_share` of its own) to the images of the datasets `roots`
-/// outside their val and test splits ([`adapt_images`]) in the views the predictor runs
-/// ([`network_views`]), and writes the result to `out`, its metrics saying what it adapted to.
+/// Reads `model`, adapts its batch-norm statistics (keeping `keep_share` of its own) to the
+/// images of the datasets `roots` outside their val and test splits ([`adapt_images`]) in the
+/// views the predictor runs ([`network_views`]), and writes the result to `out`, its metrics
+/// saying what it adapted to. `on_image` sees each image read (done, total).
 pub fn adapt(
     model_path: &Path,
     roots: &[PathBuf],
@@ -136,7 +135,7 @@ pub fn adapt(
     });
     let views_per_image = 2 * (1 + ScaleAveraging::default().other_factors().len());
     let prior_views = keep_share / (1.0 - keep_share) * (total * views_per_image) as f64;
-    let (model, views) = adapt_batch_norm(model, views, prior_views, &train_device, &mut |_| {})?;
+    let (model, views) = adapt_batch_norm(model, views, prior_views, &train_device)?;
     let mut metrics: serde_json::Value = serde_json::from_str(&info.metrics_json).unwrap_or_else(|_| json!({}));
     metrics["adapted"] = json!({
         "base_model": super::cache::model_name(model_path),
@@ -183,7 +182,7 @@ mod tests {
     }
 
     fn adapted(model: &SegmentationNet, views: &[RgbImage], device: &Device) -> SegmentationNet {
-        let (model, count) = adapt_batch_norm(copy(model, device), views.iter().cloned().map(Ok), 0.0, device, &mut |_| {}).unwrap();
+        let (model, count) = adapt_batch_norm(copy(model, device), views.iter().cloned().map(Ok), 0.0, device).unwrap();
         assert_eq!(count, views.len());
         model
     }
@@ -215,10 +214,10 @@ mod tests {
     #[test]
     fn a_plain_device_or_no_views_are_refused() {
         let (model, _, _) = tiny();
-        let message = adapt_batch_norm(model.clone(), [Ok(image(1))], 0.0, &Device::flex(), &mut |_| {}).unwrap_err().to_string();
+        let message = adapt_batch_norm(model.clone(), [Ok(image(1))], 0.0, &Device::flex()).unwrap_err().to_string();
         assert!(message.contains("autodiff"), "{message}");
         let (model, _, device) = tiny();
-        let message = adapt_batch_norm(model, std::iter::empty(), 0.0, &device, &mut |_| {}).unwrap_err().to_string();
+        let message = adapt_batch_norm(model, std::iter::empty(), 0.0, &device).unwrap_err().to_string();
         assert!(message.contains("no images"), "{message}");
     }
 
