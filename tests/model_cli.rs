@@ -24,6 +24,14 @@ fn setup(dir: &Path) -> (PathBuf, PathBuf) {
 /// A few steps of small batches: enough to train the tiny config through every code path.
 const TINY_STEPS: [&str; 8] = ["--batch", "2", "--lr", "0.01", "--crop", "64", "--max-steps", "2"];
 
+/// Trains the tiny config on `data` for one epoch of [`TINY_STEPS`] into `dir/run`; its last checkpoint.
+fn trained_tiny_model(dir: &Path, data: &Path, config: &Path) -> PathBuf {
+    let run = dir.join("run");
+    let trained = psvmark().args(["train", "--data", arg(data), "--config", arg(config), "--out", arg(&run), "--epochs", "1"]).args(TINY_STEPS).output().unwrap();
+    assert!(trained.status.success(), "{}", String::from_utf8_lossy(&trained.stderr));
+    run.join("last.safetensors")
+}
+
 /// The PNG files in `dir` (beside them is the list of what psvmark wrote there).
 fn png_files(dir: &Path) -> usize {
     std::fs::read_dir(dir).unwrap().filter(|e| e.as_ref().unwrap().path().extension().is_some_and(|x| x == "png")).count()
@@ -517,14 +525,7 @@ fn training_killed_at_any_moment_resumes_to_the_uninterrupted_result() {
 fn pseudo_labels_of_unlabelled_images_train_a_model_and_leave_the_validation_set_out() {
     let dir = tempfile::tempdir().unwrap();
     let (data, config) = setup(dir.path());
-    let run = dir.path().join("run");
-    let trained = psvmark()
-        .args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run)])
-        .args(["--epochs", "1"])
-        .args(TINY_STEPS)
-        .output()
-        .unwrap();
-    assert!(trained.status.success(), "{}", String::from_utf8_lossy(&trained.stderr));
+    let model = trained_tiny_model(dir.path(), &data, &config);
     // The "unlabelled" images: the dataset's images folder; a validation set labels 3 of them.
     let validation = dir.path().join("validation");
     std::fs::create_dir_all(validation.join("labels")).unwrap();
@@ -533,7 +534,7 @@ fn pseudo_labels_of_unlabelled_images_train_a_model_and_leave_the_validation_set
     }
     let pseudo = dir.path().join("pseudo-set");
     let output = psvmark()
-        .args(["pseudo-label", "--model", arg(&run.join("last.safetensors")), "--images", arg(&data.join("images")), "--out", arg(&pseudo)])
+        .args(["pseudo-label", "--model", arg(&model), "--images", arg(&data.join("images")), "--out", arg(&pseudo)])
         .args(["--except", arg(&validation), "--min-probability", "0.5", "--cm-per-px", "1.0"])
         .output()
         .unwrap();
@@ -547,14 +548,14 @@ fn pseudo_labels_of_unlabelled_images_train_a_model_and_leave_the_validation_set
     // Training takes the pseudo-labels (with the labelled set beside them) without complaint.
     let again = psvmark()
         .args(["train", "--data", arg(&pseudo), "--data", arg(&data), "--config", arg(&config), "--out", arg(&dir.path().join("self-trained"))])
-        .args(["--init", arg(&run.join("last.safetensors")), "--epochs", "1"])
+        .args(["--init", arg(&model), "--epochs", "1"])
         .args(TINY_STEPS)
         .output()
         .unwrap();
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
     assert!(String::from_utf8_lossy(&again.stdout).contains("training 29 images"), "{}", String::from_utf8_lossy(&again.stdout));
     // Evaluation never scores a model on its own guesses: the pseudo set has no truth for it.
-    let eval = psvmark().args(["eval", "--model", arg(&run.join("last.safetensors")), "--data", arg(&pseudo), "--split", "train", "--out", arg(&dir.path().join("r.json"))]).output().unwrap();
+    let eval = psvmark().args(["eval", "--model", arg(&model), "--data", arg(&pseudo), "--split", "train", "--out", arg(&dir.path().join("r.json"))]).output().unwrap();
     assert!(!eval.status.success());
 }
 
@@ -572,10 +573,7 @@ fn accept_all(data: &Path) {
 fn finetune_blends_the_last_epoch_into_the_start_model_or_keeps_the_best_epoch() {
     let dir = tempfile::tempdir().unwrap();
     let (data, config) = setup(dir.path());
-    let run = dir.path().join("run");
-    let start = psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run), "--epochs", "1"]).args(TINY_STEPS).output().unwrap();
-    assert!(start.status.success(), "{}", String::from_utf8_lossy(&start.stderr));
-    let base = run.join("last.safetensors");
+    let base = trained_tiny_model(dir.path(), &data, &config);
     let finetune = |out: &Path, extra: &[&str]| {
         psvmark()
             .args(["finetune", "--data", arg(&data), "--model", arg(&base), "--out", arg(out)])
@@ -615,10 +613,7 @@ fn finetune_blends_the_last_epoch_into_the_start_model_or_keeps_the_best_epoch()
 fn adapt_moves_the_batch_norm_statistics_to_the_images_outside_val_and_test() {
     let dir = tempfile::tempdir().unwrap();
     let (data, config) = setup(dir.path());
-    let run = dir.path().join("run");
-    let trained = psvmark().args(["train", "--data", arg(&data), "--config", arg(&config), "--out", arg(&run), "--epochs", "1"]).args(TINY_STEPS).output().unwrap();
-    assert!(trained.status.success(), "{}", String::from_utf8_lossy(&trained.stderr));
-    let base = run.join("last.safetensors");
+    let base = trained_tiny_model(dir.path(), &data, &config);
     let adapted = dir.path().join("adapted.safetensors");
     let out = psvmark().args(["adapt", "--data", arg(&data), "--model", arg(&base), "--out", arg(&adapted)]).output().unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

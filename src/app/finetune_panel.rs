@@ -136,14 +136,14 @@ impl PsvApp {
 
 fn finetune_progress_ui(ui: &mut Ui, job: &FinetuneJob) {
     let epoch = if job.steps_per_epoch == 0 { 0 } else { job.steps_done.div_ceil(job.steps_per_epoch) };
-    let text = match (job.adapting.or(job.calibrating), job.is_running()) {
-        (Some((done, total)), true) if job.adapting.is_some() => format!("adapting the batch norms to the images {done} / {total}"),
-        (Some((done, total)), true) => format!("calibrating {done} / {total}"),
-        (None, true) => {
+    let text = match (job.is_running(), job.adapting, job.calibrating) {
+        (true, Some((done, total)), _) => format!("adapting the batch norms to the images {done} / {total}"),
+        (true, None, Some((done, total))) => format!("calibrating {done} / {total}"),
+        (true, None, None) => {
             let left = job.seconds_left().map_or("estimating the time left".to_string(), |s| format!("{} left", duration(s)));
             format!("epoch {epoch} / {}, step {} / {} · {left}", job.epochs, job.steps_done, job.total_steps())
         }
-        (_, false) => format!("{} steps in {}", job.steps_done, duration(job.seconds_running())),
+        (false, ..) => format!("{} steps in {}", job.steps_done, duration(job.seconds_running())),
     };
     ui.add(egui::ProgressBar::new(job.fraction()).text(text).animate(job.is_running()));
     let slowest = job.slowest_frame_ms.map_or(String::new(), |ms| format!(" · slowest frame {ms:.1} ms"));

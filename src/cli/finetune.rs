@@ -107,15 +107,10 @@ pub fn run(args: FinetuneArgs) -> anyhow::Result<ExitCode> {
         }
         FinetuneEvent::Train(TrainEvent::Validated { epoch, miou, .. }) => bar.suspend(|| println!("epoch {epoch}: val mIoU {} %", percent(miou))),
         FinetuneEvent::Train(TrainEvent::Checkpoint { .. }) => {}
-        FinetuneEvent::Calibrating { done, total } => {
+        FinetuneEvent::Calibrating { done, total } | FinetuneEvent::Adapting { done, total } => {
             bar.set_length(total as u64);
             bar.set_position(done as u64);
-            bar.set_message("calibrating");
-        }
-        FinetuneEvent::Adapting { done, total } => {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-            bar.set_message("adapting");
+            bar.set_message(if matches!(event, FinetuneEvent::Adapting { .. }) { "adapting" } else { "calibrating" });
         }
     })?;
     bar.finish_and_clear();

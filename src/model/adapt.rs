@@ -5,6 +5,7 @@
 //! training mode and keeping the mean of their batch statistics as the running statistics moves
 //! every layer to the new domain without a label or a gradient step.
 
+use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, ensure};
@@ -31,7 +32,7 @@ pub struct AdaptImage {
 /// splits (those score models, so they never change one), each at its dataset's ground scale.
 pub fn adapt_images(root: &Path, config: &ModelConfig) -> anyhow::Result<Vec<AdaptImage>> {
     let dataset = Dataset::open(root)?;
-    let mut held_out = Vec::new();
+    let mut held_out = BTreeSet::new();
     for split in ["val", "test"] {
         held_out.extend(dataset.split(split)?.unwrap_or_default());
     }
@@ -46,11 +47,21 @@ pub fn adapt_images(root: &Path, config: &ModelConfig) -> anyhow::Result<Vec<Ada
     Ok(images)
 }
 
+/// The factors of the input scale the product's default prediction runs at.
+fn view_factors() -> impl Iterator<Item = &'static f64> {
+    std::iter::once(&1.0).chain(ScaleAveraging::default().other_factors())
+}
+
+/// How many views [`network_views`] makes of an image.
+fn views_per_image() -> usize {
+    2 * view_factors().count()
+}
+
 /// The network inputs the product's default prediction runs on an image: at the input
 /// scale and each of its coarser factors, each as it is and mirrored.
 pub fn network_views(image: &RgbImage, config: &ModelConfig, input_scale: f64) -> anyhow::Result<Vec<RgbImage>> {
     let mut views = Vec::new();
-    for factor in std::iter::once(&1.0).chain(ScaleAveraging::default().other_factors()) {
+    for factor in view_factors() {
         let config = ModelConfig { input_scale: input_scale * factor, ..config.clone() };
         config.validate()?;
         let prepared = prepare_for_network(image, &config);
@@ -133,8 +144,7 @@ pub fn adapt(
             Err(error) => vec![Err(error)],
         }
     });
-    let views_per_image = 2 * (1 + ScaleAveraging::default().other_factors().len());
-    let prior_views = keep_share / (1.0 - keep_share) * (total * views_per_image) as f64;
+    let prior_views = keep_share / (1.0 - keep_share) * (total * views_per_image()) as f64;
     let (model, views) = adapt_batch_norm(model, views, prior_views, &train_device)?;
     let mut metrics: serde_json::Value = serde_json::from_str(&info.metrics_json).unwrap_or_else(|_| json!({}));
     metrics["adapted"] = json!({
@@ -227,6 +237,7 @@ mod tests {
         let views = network_views(&image(1), &config, 1.0).unwrap();
         let sizes: Vec<_> = views.iter().map(RgbImage::dimensions).collect();
         assert_eq!(sizes, [(96, 64), (96, 64), (64, 64), (64, 64)], "the input scale and 0.8 of it, to multiples of 32");
+        assert_eq!(views.len(), views_per_image());
         assert_eq!(views[0], image::imageops::flip_horizontal(&views[1]));
     }
 
