@@ -145,7 +145,11 @@ fn strokes(bars: &[Bar]) -> Vec<(Vec<Point>, f64)> {
             .filter(|&j| j != i && bars[i].segment.angle_to(&bars[j].segment) >= CORNER_MIN_DEG)
             .flat_map(|j| [(j, 0), (j, 1)])
             .map(|(j, f)| (distance_sq(bars[i].end(e), bars[j].end(f)).sqrt(), j, f))
-            .filter(|&(d, j, _)| d <= bars[i].width.max(bars[j].width) * CORNER_REACH_WIDTHS)
+            .filter(|&(d, j, _)| {
+                let width = bars[i].width.max(bars[j].width);
+                let shorter_arm = bars[i].segment.length().min(bars[j].segment.length());
+                d <= width * CORNER_REACH_WIDTHS && shorter_arm <= width * CORNER_MAX_SHORTER_ARM_WIDTHS
+            })
             .min_by(|a, b| a.0.total_cmp(&b.0))
             .map(|(_, j, f)| (j, f))
     };
@@ -196,8 +200,12 @@ fn strokes(bars: &[Bar]) -> Vec<(Vec<Point>, f64)> {
 
 /// Bars meet at a corner when their directions differ by at least this (degrees)…
 const CORNER_MIN_DEG: f64 = 20.0;
-/// …and their ends are at most this many stroke widths apart.
+/// …their ends are at most this many stroke widths apart…
 const CORNER_REACH_WIDTHS: f64 = 1.5;
+/// …and the shorter of the two is at most this many widths long: an L's bar and a U's
+/// back are short, while two long lines meeting at a corner (a separator at the end of a
+/// back line, a rectangle's corner) are painted, and labelled, as two straight strokes.
+const CORNER_MAX_SHORTER_ARM_WIDTHS: f64 = 25.0;
 
 /// `bar` fitted to `class`'s paint: centred on it and as wide as it (the medians over
 /// cross-sections every pixel along it), its ends where the paint ends along its axis.
