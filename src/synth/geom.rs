@@ -181,39 +181,74 @@ pub fn band_polygon(line: &[P], width: f64) -> Vec<P> {
     left.chain(right).collect()
 }
 
-/// Pieces of `line` lying outside `rect`, in order.
-pub fn split_outside_rect(line: &[P], rect: &Rect) -> Vec<Vec<P>> {
+/// `line` without the points that lie on the straight line between their neighbours
+/// (within `tolerance`): the corners a labeler would click.
+pub fn without_collinear_points(line: &[P], tolerance: f64) -> Vec<P> {
+    let mut kept: Vec<P> = Vec::with_capacity(line.len());
+    for (i, &p) in line.iter().enumerate() {
+        let on_the_way = match (kept.last(), line.get(i + 1)) {
+            (Some(&before), Some(&after)) => {
+                let chord = sub(after, before);
+                let along = dot(chord, sub(p, before));
+                length(chord) > 0.0 && (cross(chord, sub(p, before)) / length(chord)).abs() <= tolerance && (0.0..=dot(chord, chord)).contains(&along)
+            }
+            _ => false,
+        };
+        if !on_the_way {
+            kept.push(p);
+        }
+    }
+    kept
+}
+
+/// Which side of a rectangle [`split_at_rect`] keeps.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub enum Keep {
+    Inside,
+    Outside,
+}
+
+/// Pieces of `line` lying on the `keep` side of `rect`, in order.
+pub fn split_at_rect(line: &[P], rect: &Rect, keep: Keep) -> Vec<Vec<P>> {
     let mut pieces = Vec::new();
     let mut current: Vec<P> = Vec::new();
+    let mut finish = |current: &mut Vec<P>| {
+        if current.len() >= 2 {
+            pieces.push(std::mem::take(current));
+        }
+        current.clear();
+    };
     for w in line.windows(2) {
         let (a, b) = (w[0], w[1]);
-        if current.is_empty() {
-            current.push(a);
+        // Exact at the ends: the kept pieces of a line are painted, and must not move by a rounding.
+        let at = |t: f64| if t == 0.0 { a } else if t == 1.0 { b } else { lerp(a, b, t) };
+        // The parts of this segment to keep, as intervals of its parameter.
+        let kept: Vec<(f64, f64)> = match (segment_inside_interval(a, b, rect), keep) {
+            (None, Keep::Inside) => vec![],
+            (None, Keep::Outside) => vec![(0.0, 1.0)],
+            (Some(inside), Keep::Inside) => vec![inside],
+            (Some((t0, t1)), Keep::Outside) => [(0.0, t0), (t1, 1.0)].into_iter().filter(|(from, to)| to > from).collect(),
+        };
+        if kept.is_empty() {
+            finish(&mut current);
         }
-        match segment_inside_interval(a, b, rect) {
-            None => current.push(b),
-            Some((t0, t1)) => {
-                if t0 > 0.0 {
-                    current.push(lerp(a, b, t0));
-                }
-                if current.len() >= 2 {
-                    pieces.push(std::mem::take(&mut current));
-                }
-                current.clear();
-                if t1 < 1.0 {
-                    current.push(lerp(a, b, t1));
-                    current.push(b);
-                }
+        for (from, to) in kept {
+            if from > 0.0 {
+                finish(&mut current);
+            }
+            if current.is_empty() {
+                current.push(at(from));
+            }
+            current.push(at(to));
+            if to < 1.0 {
+                finish(&mut current);
             }
         }
     }
-    if current.len() >= 2 {
-        pieces.push(current);
-    }
+    finish(&mut current);
     pieces
 }
 
-/// Liang-Barsky: the parameter interval of segment a->b inside `rect`, if any.
 fn segment_inside_interval(a: P, b: P, rect: &Rect) -> Option<(f64, f64)> {
     let d = sub(b, a);
     let (mut t0, mut t1) = (0.0f64, 1.0f64);
@@ -259,4 +294,39 @@ pub fn blob_polygon(rng: &mut Rng, centre: P, radius: f64, wobble: f64) -> Vec<P
 pub fn oriented_rect(centre: P, axis: P, length: f64, width: f64) -> Vec<P> {
     let (u, v) = (mul(axis, length / 2.0), mul(perp(axis), width / 2.0));
     vec![add(add(centre, u), v), sub(add(centre, u), v), sub(sub(centre, u), v), add(sub(centre, u), v)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_line_splits_into_its_pieces_inside_and_outside_a_rectangle() {
+        let rect = Rect { x0: 0.0, y0: 0.0, x1: 10.0, y1: 10.0 };
+        // A U whose bottom lies below the rectangle: in and out twice.
+        let u = [[2.0, 5.0], [2.0, 20.0], [8.0, 20.0], [8.0, 5.0]];
+        assert_eq!(split_at_rect(&u, &rect, Keep::Inside), vec![vec![[2.0, 5.0], [2.0, 10.0]], vec![[8.0, 10.0], [8.0, 5.0]]]);
+        assert_eq!(split_at_rect(&u, &rect, Keep::Outside), vec![vec![[2.0, 10.0], [2.0, 20.0], [8.0, 20.0], [8.0, 10.0]]]);
+        // A line through the rectangle: one piece inside, two outside.
+        let through = [[-5.0, 5.0], [15.0, 5.0]];
+        assert_eq!(split_at_rect(&through, &rect, Keep::Inside), vec![vec![[0.0, 5.0], [10.0, 5.0]]]);
+        assert_eq!(split_at_rect(&through, &rect, Keep::Outside), vec![vec![[-5.0, 5.0], [0.0, 5.0]], vec![[10.0, 5.0], [15.0, 5.0]]]);
+        // Wholly on one side: the line itself, or nothing.
+        let inside = [[1.0, 1.0], [3.0, 4.0], [6.0, 2.0]];
+        assert_eq!(split_at_rect(&inside, &rect, Keep::Inside), vec![inside.to_vec()]);
+        assert!(split_at_rect(&inside, &rect, Keep::Outside).is_empty());
+    }
+
+    #[test]
+    fn collinear_points_go_and_corners_stay() {
+        let line = [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [3.0, 3.0], [3.0, 5.0], [3.0, 7.0]];
+        assert_eq!(without_collinear_points(&line, 1e-3), vec![[0.0, 0.0], [3.0, 3.0], [3.0, 7.0]]);
+        // A bend smaller than the tolerance is not a corner; a larger one is.
+        let bent = [[0.0, 0.0], [5.0, 0.01], [10.0, 0.0]];
+        assert_eq!(without_collinear_points(&bent, 0.1), vec![[0.0, 0.0], [10.0, 0.0]]);
+        assert_eq!(without_collinear_points(&bent, 1e-3), bent.to_vec());
+        // A line that turns back on itself keeps the turn.
+        let back = [[0.0, 0.0], [10.0, 0.0], [5.0, 0.0]];
+        assert_eq!(without_collinear_points(&back, 1e-3), back.to_vec());
+    }
 }

@@ -30,6 +30,10 @@ struct Dashes {
 /// parking_slot IoU when widened by one pixel a side, and lost on synthetic scenes.
 pub const LABEL_RIM_CM: f64 = 2.0;
 
+/// Points of a label's centre line this close (px) to the straight line past them are
+/// left out: a straight lane is drawn with two clicks, whatever the generator sampled it at.
+const COLLINEAR_PX: f64 = 1e-3;
+
 /// One labelled marking in image pixels: a band around a polyline.
 pub struct Marking {
     pub class_index: u8,
@@ -46,6 +50,25 @@ impl Marking {
     /// The label polygon: the whole band with its rim, the gaps of a dashed lane included.
     pub fn outline(&self) -> Vec<P> {
         band_polygon(&self.line, self.width + 2.0 * self.rim)
+    }
+
+    /// The label polygons in a `width` x `height` image: the [`outline`](Self::outline)'s
+    /// pieces that lie in view. A stroke that leaves the image and comes back (a U whose
+    /// back lies outside) shows as two separate lines, which a labeler draws as two regions.
+    pub fn label_outlines(&self, width: usize, height: usize) -> Vec<Vec<P>> {
+        // Far enough out that no clipped end, nor the mitre of a corner cut away, reaches a pixel in view.
+        let margin = self.width + 2.0 * self.rim + 2.0;
+        let view = Rect { x0: 0.0, y0: 0.0, x1: width as f64, y1: height as f64 }.expand(margin);
+        let in_view = |polygon: &Vec<P>| {
+            let mut pixels = 0;
+            fill_polygon(polygon, width, height, |_, x0, x1| pixels += x1 - x0);
+            pixels > 0
+        };
+        split_at_rect(&self.line, &view, Keep::Inside)
+            .iter()
+            .map(|line| band_polygon(&without_collinear_points(line, COLLINEAR_PX), self.width + 2.0 * self.rim))
+            .filter(in_view)
+            .collect()
     }
 
     /// The polygons that receive paint: the whole band, or only the dashes.
@@ -94,6 +117,10 @@ impl LabelMask {
     fn draw(&mut self, poly: &[P]) {
         let width = self.width;
         fill_polygon(poly, width, self.height, |y, x0, x1| self.labelled[y * width + x0..y * width + x1].fill(true));
+    }
+
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
     }
 
     pub fn fraction(&self) -> f64 {
@@ -537,7 +564,7 @@ impl<'a> Designer<'a> {
             let width = frame.px(stroke.width);
             let keep_out = car.expand(width * 0.75 + 2.0);
             let dashes = stroke.dashes.map(|d| Dashes { on: frame.px(d.on), off: frame.px(d.off), phase: frame.px(d.phase) });
-            for line in split_outside_rect(&frame.points_to_image(&stroke.line), &keep_out) {
+            for line in split_at_rect(&frame.points_to_image(&stroke.line), &keep_out, Keep::Outside) {
                 let marking = Marking { class_index: stroke.class_index, line, width, rim, dashes, paint: stroke.paint };
                 let painted: usize = marking.painted_parts().iter().map(|p| pixel_count(p, self.size)).sum();
                 if painted >= min_pixels {
@@ -615,6 +642,28 @@ mod tests {
         let u = painted(&frame, &u_lines);
         assert_eq!(truth_marks(&[row(15.0, &[0.0, 300.0])], &frame, &u, &car, 1000).1.len(), 1);
         assert_eq!(truth_marks(&[row(0.0, &[0.0, 300.0])], &frame, &u, &car, 1000).0.len(), 0, "9 cm from paint");
+    }
+
+    /// A U whose back lies outside the image is labelled as the two lines in view, the
+    /// same pixels as its whole outline there, and a straight line by its two ends.
+    #[test]
+    fn a_marking_is_labelled_by_its_pieces_in_view_with_their_corners_only() {
+        let paint = PaintStyle::random(&mut Rng::new(1)).paint(&mut Rng::new(2), false);
+        let marking = |line: Vec<P>| Marking { class_index: PARKING_SLOT, line, width: 10.0, rim: 2.0, dashes: None, paint };
+        let u = marking(vec![[100.0, 50.0], [100.0, 250.0], [100.0, 400.0], [300.0, 400.0], [300.0, 50.0]]);
+        let pieces = u.label_outlines(400, 300);
+        assert_eq!(pieces.len(), 2);
+        assert!(pieces.iter().all(|piece| piece.len() == 4), "two straight bands: {pieces:?}");
+        let mut whole = LabelMask::new(400, 300);
+        whole.draw(&u.outline());
+        let mut split = LabelMask::new(400, 300);
+        pieces.iter().for_each(|piece| split.draw(piece));
+        assert_eq!(split.labelled, whole.labelled);
+        // Wholly in view: one region, its sampled straight run a single band.
+        let inside = marking(vec![[50.0, 50.0], [100.0, 50.0], [150.0, 50.0], [150.0, 200.0]]);
+        assert_eq!(inside.label_outlines(400, 300).iter().map(Vec::len).collect::<Vec<_>>(), [6]);
+        // Out of view (in the margin past the border): no region.
+        assert!(marking(vec![[-20.0, 50.0], [-20.0, 250.0]]).label_outlines(400, 300).is_empty());
     }
 
     #[test]

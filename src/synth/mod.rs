@@ -98,9 +98,15 @@ fn paint_ground(rng: &mut Rng, size: usize, car: &Rect, raised: Option<&mut obje
     Ground { canvas, layout, indoor }
 }
 
-/// The labels: the marking polygons themselves, exact by construction.
+/// The labels: the marking polygons themselves, exact by construction, one region for
+/// each piece of a marking in view.
 fn marking_regions(layout: &markings::Layout) -> Vec<SynthRegion> {
-    layout.markings.iter().map(|m| SynthRegion { class_index: m.class_index, points: m.outline() }).collect()
+    let (width, height) = layout.labels.size();
+    layout
+        .markings
+        .iter()
+        .flat_map(|m| m.label_outlines(width, height).into_iter().map(|points| SynthRegion { class_index: m.class_index, points }))
+        .collect()
 }
 
 /// The slot labels: the marking points and slots the layout was designed with.
