@@ -169,7 +169,10 @@ mod tests {
         assert!(share == 0.0 && none.pixels().all(|p| p[0] == UNSURE));
         let (all, share) = confident_mask(&predictor, &image, &rule(0.0)).unwrap();
         assert!(share == 1.0 && all.pixels().all(|p| p[0] < 6) && all.dimensions() == (40, 24));
-        assert_eq!(all, predictor.predict(&image).unwrap(), "the kept class is the prediction's");
+        // The network's most likely class: `predict` would also give a marking's minority
+        // pieces its majority class, which an untrained network's blotches may or may not have.
+        let most_likely = crate::model::infer::argmax_masks(predictor.predict_logits(&image).unwrap()).remove(0);
+        assert_eq!(all, most_likely, "the kept class is the network's most likely one");
 
         let dir = tempfile::tempdir().unwrap();
         let images = dir.path().join("images");
