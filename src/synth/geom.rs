@@ -249,6 +249,7 @@ pub fn split_at_rect(line: &[P], rect: &Rect, keep: Keep) -> Vec<Vec<P>> {
     pieces
 }
 
+/// Liang-Barsky: the parameter interval of segment a->b inside `rect`, if any.
 fn segment_inside_interval(a: P, b: P, rect: &Rect) -> Option<(f64, f64)> {
     let d = sub(b, a);
     let (mut t0, mut t1) = (0.0f64, 1.0f64);

@@ -59,15 +59,10 @@ impl Marking {
         // Far enough out that no clipped end, nor the mitre of a corner cut away, reaches a pixel in view.
         let margin = self.width + 2.0 * self.rim + 2.0;
         let view = Rect { x0: 0.0, y0: 0.0, x1: width as f64, y1: height as f64 }.expand(margin);
-        let in_view = |polygon: &Vec<P>| {
-            let mut pixels = 0;
-            fill_polygon(polygon, width, height, |_, x0, x1| pixels += x1 - x0);
-            pixels > 0
-        };
         split_at_rect(&self.line, &view, Keep::Inside)
             .iter()
             .map(|line| band_polygon(&without_collinear_points(line, COLLINEAR_PX), self.width + 2.0 * self.rim))
-            .filter(in_view)
+            .filter(|polygon| pixel_count(polygon, width, height) > 0)
             .collect()
     }
 
@@ -147,9 +142,9 @@ impl LabelMask {
     }
 }
 
-fn pixel_count(poly: &[P], size: usize) -> usize {
+fn pixel_count(poly: &[P], width: usize, height: usize) -> usize {
     let mut count = 0;
-    fill_polygon(poly, size, size, |_, x0, x1| count += x1 - x0);
+    fill_polygon(poly, width, height, |_, x0, x1| count += x1 - x0);
     count
 }
 
@@ -566,7 +561,7 @@ impl<'a> Designer<'a> {
             let dashes = stroke.dashes.map(|d| Dashes { on: frame.px(d.on), off: frame.px(d.off), phase: frame.px(d.phase) });
             for line in split_at_rect(&frame.points_to_image(&stroke.line), &keep_out, Keep::Outside) {
                 let marking = Marking { class_index: stroke.class_index, line, width, rim, dashes, paint: stroke.paint };
-                let painted: usize = marking.painted_parts().iter().map(|p| pixel_count(p, self.size)).sum();
+                let painted: usize = marking.painted_parts().iter().map(|p| pixel_count(p, self.size, self.size)).sum();
                 if painted >= min_pixels {
                     markings.push(marking);
                 }
