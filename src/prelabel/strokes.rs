@@ -205,7 +205,7 @@ const CORNER_REACH_WIDTHS: f64 = 1.5;
 /// …and the shorter of the two is at most this many widths long: an L's bar and a U's
 /// back are short, while two long lines meeting at a corner (a separator at the end of a
 /// back line, a rectangle's corner) are painted, and labelled, as two straight strokes.
-const CORNER_MAX_SHORTER_ARM_WIDTHS: f64 = 25.0;
+const CORNER_MAX_SHORTER_ARM_WIDTHS: f64 = 15.0;
 
 /// `bar` fitted to `class`'s paint: centred on it and as wide as it (the medians over
 /// cross-sections every pixel along it), its ends where the paint ends along its axis.
