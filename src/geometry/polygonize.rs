@@ -262,18 +262,34 @@ fn breakpoints(ring: &[[f64; 2]], tolerance: f64) -> Vec<usize> {
     let far_from = |from: usize| (0..n).max_by(|&i, &j| distance(ring[from], ring[i]).total_cmp(&distance(ring[from], ring[j]))).unwrap();
     let a = far_from(0);
     let b = far_from(a);
+    douglas_peucker(ring, tolerance, &[a, b], vec![(a, b), (b, a)])
+}
+
+/// Simplifies an open polyline with Douglas-Peucker: its ends stay, and every sample left
+/// out lies within `tolerance` of the line through the kept ones beside it.
+pub fn simplify_open(line: &[[f64; 2]], tolerance: f64) -> Vec<[f64; 2]> {
+    if line.len() <= 2 {
+        return line.to_vec();
+    }
+    let last = line.len() - 1;
+    douglas_peucker(line, tolerance, &[0, last], vec![(0, last)]).into_iter().map(|i| line[i]).collect()
+}
+
+/// The sorted indices Douglas-Peucker keeps of `points`: the `fixed` ones, and in each
+/// piece of `pieces` (from, to; running on past the end to the start, as on a ring) the
+/// sample that strays most from the chord while it strays more than `tolerance`.
+fn douglas_peucker(points: &[[f64; 2]], tolerance: f64, fixed: &[usize], mut pieces: Vec<(usize, usize)>) -> Vec<usize> {
+    let n = points.len();
     let mut keep = vec![false; n];
-    keep[a] = true;
-    keep[b] = true;
-    let mut stack = vec![(a, b), (b, a)];
-    while let Some((from, to)) = stack.pop() {
-        let (p, q) = (ring[from], ring[to]);
+    fixed.iter().for_each(|&i| keep[i] = true);
+    while let Some((from, to)) = pieces.pop() {
+        let (p, q) = (points[from], points[to]);
         let length = distance(p, q);
         let mut farthest = None;
         let mut max_distance = tolerance;
         let mut i = (from + 1) % n;
         while i != to {
-            let r = ring[i];
+            let r = points[i];
             let d = if length == 0.0 { distance(p, r) } else { ((q[0] - p[0]) * (p[1] - r[1]) - (p[0] - r[0]) * (q[1] - p[1])).abs() / length };
             if d > max_distance {
                 max_distance = d;
@@ -283,8 +299,8 @@ fn breakpoints(ring: &[[f64; 2]], tolerance: f64) -> Vec<usize> {
         }
         if let Some(f) = farthest {
             keep[f] = true;
-            stack.push((from, f));
-            stack.push((f, to));
+            pieces.push((from, f));
+            pieces.push((f, to));
         }
     }
     (0..n).filter(|&i| keep[i]).collect()
@@ -450,6 +466,15 @@ mod tests {
         let (polys, back) = roundtrip(&m, 0.75);
         assert_eq!(polys[0].points.len(), 4, "{:?}", polys[0].points);
         assert_eq!(back, m);
+    }
+
+    #[test]
+    fn an_open_line_keeps_its_ends_and_the_samples_that_stray_beyond_the_tolerance() {
+        // Half a pixel of jitter along a straight run, then a corner.
+        let line: Vec<[f64; 2]> = (0..=20).map(|i| [i as f64 * 5.0, if i % 2 == 0 { 0.0 } else { 0.5 }]).chain((1..=10).map(|i| [100.0, i as f64 * 10.0])).collect();
+        assert_eq!(simplify_open(&line, 1.0), [[0.0, 0.0], [100.0, 0.0], [100.0, 100.0]]);
+        assert_eq!(simplify_open(&line, 0.1).len(), 22, "at a tenth of a pixel every jittered sample stays, the straight run's inner ones go");
+        assert_eq!(simplify_open(&line[..2], 1.0), line[..2]);
     }
 
     #[test]

@@ -36,6 +36,13 @@ impl Rasterizer {
         });
     }
 
+    /// The pixels (x, y) whose centres lie in `points`, row by row.
+    pub fn pixels(&mut self, points: &[[f64; 2]]) -> Vec<(u32, u32)> {
+        let mut pixels = Vec::new();
+        self.for_each_span(points, |y, x0, x1| pixels.extend((x0..x1).map(|x| (x, y))));
+        pixels
+    }
+
     /// Calls `span(y, x_start, x_end)` for every run of covered pixels (x_end exclusive).
     pub fn for_each_span(&mut self, points: &[[f64; 2]], mut span: impl FnMut(u32, u32, u32)) {
         if points.len() < 3 {

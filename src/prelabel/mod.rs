@@ -4,6 +4,7 @@
 
 use crate::classes::ClassTable;
 use crate::formats::label_file::{LabelFile, Point, Region};
+use crate::geometry::centre_line::fit_centre_line;
 use crate::geometry::lane_band::lane_band;
 use crate::geometry::polygon::principal_axis;
 use crate::layout::PARKING_SLOT_CLASS;
@@ -91,22 +92,54 @@ impl Default for PrelabelOptions {
     }
 }
 
-/// The regions a prediction gives: every marking region traced, and the dashes of
-/// each dashed lane joined into one band, but not across the ego car (`ego_car`,
-/// see [`ego_car_mask`]). Classes whose name contains `dashed` are the dashed ones.
+/// The regions a prediction gives: every marking region traced, each lane and dash as a
+/// band over its centre line where one matches it ([`as_lane_band`]), slot markings one
+/// region per stroke, and the dashes of each dashed lane joined into one band, but not
+/// across the ego car (`ego_car`, see [`ego_car_mask`]). Classes whose name contains
+/// `dashed` are the dashed ones.
 pub fn prelabel_polygons(mask: &GrayImage, ego_car: &GrayImage, classes: &ClassTable, options: &PrelabelOptions) -> Vec<MaskPolygon> {
+    let slot_class = classes.index_of(PARKING_SLOT_CLASS);
+    let mut rasterizer = Rasterizer::new(mask.width(), mask.height());
+    let mut as_band = |p: MaskPolygon| if Some(p.class_index) == slot_class { p } else { as_lane_band(p, mask, &mut rasterizer, options) };
     let (dashes, mut polygons): (Vec<MaskPolygon>, Vec<MaskPolygon>) =
-        polygonize(mask, &options.polygonize).into_iter().partition(|p| classes.name(p.class_index).contains("dashed"));
+        polygonize(mask, &options.polygonize).into_iter().map(&mut as_band).partition(|p| classes.name(p.class_index).contains("dashed"));
     // Small areas are specks, but a small stroke of a large area (a T's bar) is not one:
     // areas are judged before they are split, dashes after they are joined.
     let big_enough = |p: &MaskPolygon| p.area >= options.min_region_px || reaches_image_edge(p, mask.width(), mask.height());
     polygons.retain(big_enough);
-    let mut polygons = match classes.index_of(PARKING_SLOT_CLASS) {
+    let mut polygons = match slot_class {
         Some(slot_class) if options.split_strokes => strokes::split_into_strokes(polygons, mask, slot_class, options),
         _ => polygons,
     };
     polygons.extend(join_dashes(dashes, ego_car, options).into_iter().filter(big_enough));
     polygons
+}
+
+/// A band must match its lane's own pixels this well (IoU) to replace the traced outline:
+/// a lane that bends back on itself, or a blot, keeps its outline.
+const MIN_BAND_IOU: f64 = 0.8;
+
+/// The centre line of a lane's band strays at most this far (px) from the paint's centre:
+/// a straight lane gets two points, a bending one a point where it bends.
+const CENTRE_LINE_TOLERANCE_PX: f64 = 2.0;
+
+/// A lane region (`polygon`, traced from `mask`) as a band over its fitted centre line, as
+/// the lane tool draws it: four points for a straight lane where the traced outline keeps
+/// about a hundred. A region the band does not match ([`MIN_BAND_IOU`]) stays as it is;
+/// a joined dashed lane is already a band and is only matched against its dashes.
+fn as_lane_band(polygon: MaskPolygon, mask: &GrayImage, rasterizer: &mut Rasterizer, options: &PrelabelOptions) -> MaskPolygon {
+    let index = |pixels: &[(u32, u32)]| {
+        let mut indices: Vec<u32> = pixels.iter().map(|&(x, y)| y * mask.width() + x).collect();
+        indices.sort_unstable();
+        indices
+    };
+    let paint: Vec<(u32, u32)> = rasterizer.pixels(&polygon.points).into_iter().filter(|&(x, y)| mask.get_pixel(x, y)[0] == polygon.class_index).collect();
+    let Some(line) = fit_centre_line(&paint, CENTRE_LINE_TOLERANCE_PX) else { return polygon };
+    let Some(band) = lane_band(&line.points, line.width) else { return polygon };
+    if iou(&index(&rasterizer.pixels(&band)), &index(&paint)) < MIN_BAND_IOU {
+        return polygon;
+    }
+    MaskPolygon { points: simplify_closed(&band, options.polygonize.tolerance), ..polygon }
 }
 
 /// The `polygons` that `sure` (an index mask of the pixels the model is sure of, see
@@ -392,6 +425,31 @@ mod tests {
         let covered: Vec<(u32, u32)> = raster.enumerate_pixels().filter(|p| p.2[0] == 3).map(|p| (p.0, p.1)).collect();
         assert_eq!(covered.len(), 12 * 250, "dashes and gaps, 12 px wide, from y 10 to 260");
         assert!(covered.iter().all(|&(x, y)| (50..62).contains(&x) && (10..260).contains(&y)));
+    }
+
+    #[test]
+    fn lanes_and_lone_dashes_become_bands_of_a_few_points_and_a_blot_keeps_its_outline() {
+        let classes = ClassTable::default();
+        let mut mask = GrayImage::new(300, 300);
+        // A solid lane with ragged edges (a pixel in or out every few rows), a lone dash,
+        // and a white_solid blot shaped like a U, which no band matches.
+        for y in 10..290 {
+            let (left, right) = (40 + u32::from(y % 7 == 0), 52 - u32::from(y % 5 == 0));
+            fill_box(&mut mask, left..right, y..y + 1, 2);
+        }
+        fill_box(&mut mask, 100..112, 20..80, 3);
+        fill_box(&mut mask, 200..260, 200..212, 2);
+        fill_box(&mut mask, 200..212, 100..212, 2);
+        fill_box(&mut mask, 248..260, 100..212, 2);
+        let keep_all = PrelabelOptions { min_region_px: 0, ..PrelabelOptions::default() };
+        let polygons = prelabel_polygons(&mask, &GrayImage::new(300, 300), &classes, &keep_all);
+        assert_eq!(polygons.len(), 3, "{polygons:?}");
+        let near = |x: f64| polygons.iter().find(|p| p.points.iter().any(|q| (q[0] - x).abs() < 3.0)).unwrap();
+        let lane = near(40.0);
+        assert_eq!(lane.points.len(), 4, "the ragged lane is a rectangle: {:?}", lane.points);
+        assert!(lane.points.iter().all(|q| (39.0..53.0).contains(&q[0]) && (9.0..291.0).contains(&q[1])), "{:?}", lane.points);
+        assert_eq!(near(100.0).points.len(), 4, "the dash: {:?}", near(100.0).points);
+        assert!(near(200.0).points.len() > 4, "the U keeps its outline: {:?}", near(200.0).points);
     }
 
     #[test]

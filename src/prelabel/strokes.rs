@@ -19,7 +19,8 @@ use std::collections::HashSet;
 /// Slot markings are labelled one band per painted stroke (SPEC §2: the polygon through
 /// a marking's corners): a separator, a T's bar, an L or a U each one region, overlapping
 /// where a separator meets a T's bar. The mask joins them all into one connected area:
-/// each area of `slot_class` with two or more straight bars becomes its strokes.
+/// each area of `slot_class` that straight bars explain becomes its strokes (a lone
+/// separator too: its band of four points, not its traced outline of forty).
 pub(super) fn split_into_strokes(polygons: Vec<MaskPolygon>, mask: &GrayImage, slot_class: u8, options: &PrelabelOptions) -> Vec<MaskPolygon> {
     let segment_options = SegmentOptions { min_length: options.min_bar_px, max_gap: options.max_bar_gap_px, tolerance: LINE_TOLERANCE_PX, merge_angle_deg: MERGE_ANGLE_DEG };
     let bars = class_segments(mask, slot_class, options.polygonize.min_area as usize, &segment_options);
@@ -32,7 +33,7 @@ pub(super) fn split_into_strokes(polygons: Vec<MaskPolygon>, mask: &GrayImage, s
         }
         let candidates = bars.iter().filter(|s| contains(&polygon.points, s.midpoint())).map(|&segment| fit_to_paint(mask, slot_class, segment));
         let inside = explaining_bars(mask, slot_class, candidates.collect(), &mut rasterizer);
-        if inside.len() < 2 {
+        if inside.is_empty() {
             split.push(polygon);
             continue;
         }
@@ -40,7 +41,7 @@ pub(super) fn split_into_strokes(polygons: Vec<MaskPolygon>, mask: &GrayImage, s
             .iter()
             .filter_map(|(line, width)| lane_band(line, *width))
             .map(|band| {
-                let pixels = pixels_of(&band, &mut rasterizer);
+                let pixels = rasterizer.pixels(&band);
                 (band, pixels)
             })
             .collect();
@@ -57,13 +58,6 @@ pub(super) fn split_into_strokes(polygons: Vec<MaskPolygon>, mask: &GrayImage, s
 
 /// Pixels as (x, y).
 type Pixels = Vec<(u32, u32)>;
-
-/// The pixels whose centres lie in `polygon`.
-fn pixels_of(polygon: &[Point], rasterizer: &mut Rasterizer) -> Pixels {
-    let mut pixels = Vec::new();
-    rasterizer.for_each_span(polygon, |y, x0, x1| pixels.extend((x0..x1).map(|x| (x, y))));
-    pixels
-}
 
 /// The strokes must cover this share of an area's pixels to replace its outline: a
 /// blot that is not made of bars stays as traced.
@@ -93,7 +87,7 @@ fn explaining_bars(mask: &GrayImage, class: u8, candidates: Vec<Bar>, rasterizer
     let mut candidates: Vec<(Bar, Pixels, Pixels)> = candidates
         .into_iter()
         .filter_map(|bar| {
-            let band = pixels_of(&lane_band(&[bar.segment.a, bar.segment.b], bar.width)?, rasterizer);
+            let band = rasterizer.pixels(&lane_band(&[bar.segment.a, bar.segment.b], bar.width)?);
             let paint = band.iter().copied().filter(|&(x, y)| mask.get_pixel(x, y)[0] == class).collect();
             Some((bar, band, paint))
         })
