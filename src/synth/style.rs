@@ -1,9 +1,14 @@
 //! Looks a synthetic dataset can have beyond the default daylight one: a domain the shipped
 //! model has not trained on, to measure how fast fine-tuning adapts it (and to train for it).
-//! Applied to the finished image, so the labels stay exact.
+//! Applied to the finished image, so the labels stay exact; at night those of markings the
+//! image no longer shows are left out ([`SynthStyle::visible`]), as a labeler leaves them.
 
+use crate::formats::label_file::Point;
+use crate::geometry::raster::Rasterizer;
 use crate::rng::Rng;
-use image::RgbImage;
+use image::{GrayImage, Luma, RgbImage};
+use imageproc::distance_transform::Norm;
+use imageproc::morphology::dilate;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
 pub enum SynthStyle {
@@ -28,33 +33,116 @@ impl SynthStyle {
     }
 }
 
+/// A night scene's light: exposure, the lamps' colour cast, their pools of light and the
+/// sensor's noise, all drawn from one seed, so the image and its visibility agree.
+struct NightLight {
+    exposure: f64,
+    cast: [f64; 3],
+    /// Centre (px), radius (px) and strength of each lamp's pool.
+    lamps: Vec<([f64; 2], f64, f64)>,
+    /// Standard deviation of the sensor noise, grey levels per channel.
+    noise: f64,
+}
+
+impl NightLight {
+    fn draw(rng: &mut Rng, width: f64, height: f64) -> Self {
+        let exposure = rng.range(0.25, 0.4);
+        let cast = if rng.chance(0.6) { [1.25, 0.95, 0.55] } else { [0.85, 0.95, 1.2] };
+        let lamps = (0..rng.int_range(1, 4)).map(|_| ([rng.range(0.0, width), rng.range(0.0, height)], rng.range(0.15, 0.4) * width, rng.range(1.0, 2.5))).collect();
+        Self { exposure, cast, lamps, noise: rng.range(3.0, 8.0) }
+    }
+
+    /// The light falling on pixel (x, y).
+    fn at(&self, x: u32, y: u32) -> f64 {
+        let pools: f64 = self
+            .lamps
+            .iter()
+            .map(|(centre, radius, strength)| {
+                let distance_sq = (x as f64 - centre[0]).powi(2) + (y as f64 - centre[1]).powi(2);
+                strength * (-distance_sq / (radius * radius)).exp()
+            })
+            .sum();
+        self.exposure * (1.0 + pools)
+    }
+
+    /// The noise-free value of a daylight colour under `light`, channel by channel.
+    fn lit(&self, colour: [f64; 3], light: f64) -> [f64; 3] {
+        // Gamma 1.3 deepens the mid-tones as a short night exposure does.
+        std::array::from_fn(|c| 255.0 * ((colour[c] / 255.0) * light * self.cast[c]).min(1.0).powf(1.3))
+    }
+}
+
 fn night(image: &mut RgbImage, rng: &mut Rng) {
-    let (width, height) = (image.width() as f64, image.height() as f64);
-    let exposure = rng.range(0.25, 0.4);
-    let cast = if rng.chance(0.6) { [1.25, 0.95, 0.55] } else { [0.85, 0.95, 1.2] };
-    let lamps: Vec<([f64; 2], f64, f64)> = (0..rng.int_range(1, 4))
-        .map(|_| ([rng.range(0.0, width), rng.range(0.0, height)], rng.range(0.15, 0.4) * width, rng.range(1.0, 2.5)))
-        .collect();
-    let noise = rng.range(3.0, 8.0);
+    let light = NightLight::draw(rng, image.width() as f64, image.height() as f64);
     for (x, y, pixel) in image.enumerate_pixels_mut() {
         if pixel.0.iter().all(|&value| value < BLACK) {
             continue;
         }
-        let light = exposure
-            * (1.0
-                + lamps
-                    .iter()
-                    .map(|(centre, radius, strength)| {
-                        let distance_sq = (x as f64 - centre[0]).powi(2) + (y as f64 - centre[1]).powi(2);
-                        strength * (-distance_sq / (radius * radius)).exp()
-                    })
-                    .sum::<f64>());
-        for (value, tint) in pixel.0.iter_mut().zip(cast) {
-            // Gamma 1.3 deepens the mid-tones as a short night exposure does.
-            let lit = 255.0 * ((*value as f64 / 255.0) * light * tint).min(1.0).powf(1.3);
-            *value = (lit + rng.normal(0.0, noise)).round().clamp(0.0, 255.0) as u8;
+        let lit = light.lit(pixel.0.map(f64::from), light.at(x, y));
+        for (value, lit) in pixel.0.iter_mut().zip(lit) {
+            *value = (lit + rng.normal(0.0, light.noise)).round().clamp(0.0, 255.0) as u8;
         }
     }
+}
+
+/// A labeler draws the markings they can see: a region stays labelled at night when its
+/// paint's colour differs from the floor's around it, noise left out, by at least this share
+/// of the noise's standard deviation (per channel; the distance between the mean colours).
+/// A long line at half the noise still shows as a faint band once the levels are stretched
+/// (night60's synth_000018: its separators about 3 grey levels off the floor, under noise of
+/// about 7, do, barely; those under one level do not). Before this rule 94 of the 185 slot strokes a fine-tuned model missed on
+/// night60 had no predicted pixel of their class, at a median contrast of 2.5 grey levels
+/// against noise of 3 to 8.
+pub const MIN_VISIBLE_CONTRAST_NOISE: f64 = 0.5;
+
+/// The floor a region's paint is compared with lies within this many pixels of it…
+const FLOOR_RING_PX: u8 = 8;
+/// …and at least this far from every labelled marking (their rims are part paint).
+const FLOOR_CLEARANCE_PX: u8 = 3;
+
+impl SynthStyle {
+    /// Which of `regions` (polygons of the daylight `image` whose markings `markings`, an
+    /// index mask, shows) a labeler still sees once the style with `seed` is applied: all
+    /// of them by day; at night those whose paint, lit as the style lights it, differs from
+    /// the mean daylight colour of the floor around them ([`FLOOR_RING_PX`]) lit the same
+    /// way by at least [`MIN_VISIBLE_CONTRAST_NOISE`] noise deviations. A region with no
+    /// floor around it in view stays.
+    pub fn visible(self, image: &RgbImage, markings: &GrayImage, regions: &[&[Point]], seed: u64) -> Vec<bool> {
+        let SynthStyle::Night = self else { return vec![true; regions.len()] };
+        let light = NightLight::draw(&mut Rng::new(seed), image.width() as f64, image.height() as f64);
+        let near_paint = dilate(markings, Norm::LInf, FLOOR_CLEARANCE_PX);
+        let mut rasterizer = Rasterizer::new(image.width(), image.height());
+        let unlit = |x: u32, y: u32| {
+            let pixel = image.get_pixel(x, y).0;
+            (!pixel.iter().all(|&value| value < BLACK)).then(|| pixel.map(f64::from))
+        };
+        regions
+            .iter()
+            .map(|points| {
+                let paint = rasterizer.pixels(points);
+                let mut region = GrayImage::new(image.width(), image.height());
+                paint.iter().for_each(|&(x, y)| region.put_pixel(x, y, Luma([1])));
+                let around = dilate(&region, Norm::LInf, FLOOR_RING_PX);
+                let floor = around.enumerate_pixels().filter(|(x, y, p)| p[0] != 0 && near_paint.get_pixel(*x, *y)[0] == 0).map(|(x, y, _)| (x, y));
+                let Some(floor) = mean_colour(floor.filter_map(|(x, y)| unlit(x, y))) else { return true };
+                // Paint and floor compared under the same light, pixel by pixel: a lamp's
+                // fall-off across the floor around a line is no contrast of the line's.
+                let difference = mean_colour(paint.iter().filter_map(|&(x, y)| {
+                    let light_here = light.at(x, y);
+                    let (paint, floor) = (light.lit(unlit(x, y)?, light_here), light.lit(floor, light_here));
+                    Some(std::array::from_fn(|c| paint[c] - floor[c]))
+                }));
+                // Colour counts as much as brightness: yellow paint on grey concrete can be
+                // as bright as the floor and still stand out.
+                difference.is_none_or(|d| d.iter().map(|v| v * v).sum::<f64>().sqrt() >= MIN_VISIBLE_CONTRAST_NOISE * light.noise)
+            })
+            .collect()
+    }
+}
+
+fn mean_colour(colours: impl Iterator<Item = [f64; 3]>) -> Option<[f64; 3]> {
+    let (sum, count) = colours.fold(([0.0; 3], 0usize), |(sum, count), c| ([sum[0] + c[0], sum[1] + c[1], sum[2] + c[2]], count + 1));
+    (count > 0).then(|| sum.map(|s| s / count as f64))
 }
 
 #[cfg(test)]
@@ -75,5 +163,22 @@ mod tests {
         let mut untouched = day.clone();
         SynthStyle::Day.apply(&mut untouched, 3);
         assert_eq!(untouched, day);
+    }
+
+    #[test]
+    fn at_night_a_marking_as_dark_as_its_floor_is_not_seen_and_a_bright_or_coloured_one_is() {
+        // A grey floor with three 10 px lines: white, yellow as bright as the floor (only its
+        // colour differs), and a line of the floor's own grey (paint worn to nothing).
+        let floor = image::Rgb([120, 120, 120]);
+        let line = |x: u32| -> Vec<Point> { vec![[x as f64, 10.0], [x as f64 + 10.0, 10.0], [x as f64 + 10.0, 190.0], [x as f64, 190.0]] };
+        let paints = [(20, image::Rgb([230, 230, 230])), (80, image::Rgb([170, 130, 60])), (140, floor)];
+        let day = RgbImage::from_fn(200, 200, |x, y| paints.iter().find(|(x0, _)| (*x0..x0 + 10).contains(&x) && (10..190).contains(&y)).map_or(floor, |p| p.1));
+        let lines: Vec<Vec<Point>> = paints.iter().map(|(x, _)| line(*x)).collect();
+        let outlines: Vec<&[Point]> = lines.iter().map(Vec::as_slice).collect();
+        let markings = crate::geometry::raster::rasterize(200, 200, outlines.iter().map(|p| (*p, 1)));
+        for seed in 0..8 {
+            assert_eq!(SynthStyle::Night.visible(&day, &markings, &outlines, seed), [true, true, false], "seed {seed}");
+        }
+        assert_eq!(SynthStyle::Day.visible(&day, &markings, &outlines, 0), [true, true, true]);
     }
 }
