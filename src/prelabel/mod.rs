@@ -8,7 +8,7 @@ use crate::geometry::centre_line::fit_centre_line;
 use crate::geometry::lane_band::lane_band;
 use crate::geometry::polygon::principal_axis;
 use crate::layout::PARKING_SLOT_CLASS;
-use crate::geometry::polygonize::{MaskPolygon, PolygonizeOptions, polygonize, simplify_closed};
+use crate::geometry::polygonize::{MaskPolygon, PolygonizeOptions, polygonize, simplify_closed, simplify_open};
 use crate::geometry::raster::Rasterizer;
 use image::GrayImage;
 
@@ -280,7 +280,8 @@ fn band_over(lane: &[usize], dashes: &[MaskPolygon], shapes: &[Dash], options: &
     }
     let mut widths: Vec<f64> = lane.iter().map(|&i| shapes[i].width).collect();
     widths.sort_by(f64::total_cmp);
-    let band = lane_band(&centre_line, widths[widths.len() / 2])?;
+    // The dashes' axes wander by a pixel or two about the lane's line.
+    let band = lane_band(&simplify_open(&centre_line, CENTRE_LINE_TOLERANCE_PX), widths[widths.len() / 2])?;
     Some(MaskPolygon {
         class_index: dashes[lane[0]].class_index,
         points: simplify_closed(&band, options.polygonize.tolerance),

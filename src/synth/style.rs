@@ -90,9 +90,9 @@ fn night(image: &mut RgbImage, rng: &mut Rng) {
 /// of the noise's standard deviation (per channel; the distance between the mean colours).
 /// A long line at half the noise still shows as a faint band once the levels are stretched
 /// (night60's synth_000018: its separators about 3 grey levels off the floor, under noise of
-/// about 7, do, barely; those under one level do not). Before this rule 94 of the 185 slot strokes a fine-tuned model missed on
-/// night60 had no predicted pixel of their class, at a median contrast of 2.5 grey levels
-/// against noise of 3 to 8.
+/// about 7, do, barely; those under one level do not). Before this rule, 94 of the 185 slot
+/// strokes a fine-tuned model missed on night60 had no predicted pixel of their class, at a
+/// median contrast of 2.5 grey levels against noise of 3 to 8.
 pub const MIN_VISIBLE_CONTRAST_NOISE: f64 = 0.5;
 
 /// The floor a region's paint is compared with lies within this many pixels of it…
