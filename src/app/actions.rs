@@ -29,6 +29,7 @@ pub enum Action {
     ToggleHidden,
     ToggleLocked,
     ToggleOutline,
+    ToggleLevels,
     Help,
 }
 
@@ -79,6 +80,7 @@ pub const SHORTCUTS: &[Shortcut] = &[
     Shortcut { action: Action::ToggleHidden, keys: &[key(Key::H)], description: "Hide / show the selected region" },
     Shortcut { action: Action::ToggleLocked, keys: &[key(Key::K)], description: "Lock / unlock the selected region" },
     Shortcut { action: Action::ToggleOutline, keys: &[key(Key::O)], description: "Outline only / filled regions" },
+    Shortcut { action: Action::ToggleLevels, keys: &[key(Key::B)], description: "Show dark images brightened, as the model sees them / as they are" },
     Shortcut { action: Action::Help, keys: &[key(Key::F1), key(Key::Questionmark)], description: "Show all shortcuts" },
 ];
 

@@ -26,6 +26,15 @@ pub fn decode(path: &Path) -> Decoded {
     Ok(Arc::new(ColorImage::from_rgb(size, rgb.as_raw())))
 }
 
+/// `image` as the network sees it: an under-exposed image brightened and its colour cast
+/// removed ([`crate::model::levels::level_under_exposed`]), any other as it is.
+pub fn levelled(image: &ColorImage) -> ColorImage {
+    let rgb: Vec<u8> = image.pixels.iter().flat_map(|c| [c.r(), c.g(), c.b()]).collect();
+    let Some(mut rgb) = image::RgbImage::from_raw(image.size[0] as u32, image.size[1] as u32, rgb) else { return image.clone() };
+    crate::model::levels::level_under_exposed(&mut rgb);
+    ColorImage::from_rgb(image.size, rgb.as_raw())
+}
+
 impl Default for ImageCache {
     fn default() -> Self {
         let (requests, incoming) = channel::<PathBuf>();
@@ -80,5 +89,18 @@ impl ImageCache {
             let oldest = self.order.remove(0);
             self.images.remove(&oldest);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_dark_image_is_shown_brightened_and_a_daylight_one_as_it_is() {
+        let image = |value: u8| ColorImage::from_rgb([4, 2], &[value; 24]);
+        let night = levelled(&image(30));
+        assert!(night.pixels.iter().all(|c| c.r() > 90), "{:?}", night.pixels[0]);
+        assert_eq!(levelled(&image(200)), image(200));
     }
 }

@@ -62,8 +62,11 @@ pub struct PsvApp {
     pub(super) settings: Settings,
     settings_path: Option<PathBuf>,
     pub(super) painter: RegionPainter,
-    /// The current image's texture and whether it is sampled nearest-pixel.
-    pub(super) texture: Option<(PathBuf, bool, TextureHandle)>,
+    /// Whether under-exposed images are shown levelled, as the network sees them
+    /// (`model::levels`): at night a labeler sees the faint marks the labels need.
+    pub show_levelled: bool,
+    /// The current image's texture, whether it is sampled nearest-pixel and whether levelled.
+    pub(super) texture: Option<(PathBuf, bool, bool, TextureHandle)>,
     clipboard: Vec<Region>,
     clipboard_stem: String,
     /// CPU time of the previous frame in ms (eframe measures it), for the status bar and
@@ -92,6 +95,7 @@ impl PsvApp {
             help_open: false,
             reviewer: Reviewer::new(models, settings.flip_averaging, settings.scales, settings.align_rows),
             message: None,
+            show_levelled: settings.levelled_images,
             settings,
             settings_path,
             painter: RegionPainter::default(),
@@ -159,6 +163,7 @@ impl PsvApp {
         self.settings.band_widths_cm = self.editor.band_widths;
         self.settings.fill_opacity = self.style.fill_opacity;
         self.settings.outline_only = self.style.outline_only;
+        self.settings.levelled_images = self.show_levelled;
         self.settings.flip_averaging = self.reviewer.flips;
         self.settings.scales = self.reviewer.scales;
         self.settings.align_rows = self.reviewer.align_rows;
@@ -351,6 +356,7 @@ impl PsvApp {
             Action::ToggleHidden => self.with_selected(now, |labels, r| labels.regions[r].hidden ^= true),
             Action::ToggleLocked => self.with_selected(now, |labels, r| labels.regions[r].locked ^= true),
             Action::ToggleOutline => self.style.outline_only ^= true,
+            Action::ToggleLevels => self.show_levelled ^= true,
             Action::Help => self.help_open ^= true,
         }
     }
@@ -371,24 +377,26 @@ impl PsvApp {
         }
     }
 
-    /// The texture of the current image, re-uploaded when the image or the
-    /// sampling (nearest at high zoom) changes.
+    /// The texture of the current image, re-uploaded when the image, the sampling (nearest
+    /// at high zoom) or the levelling changes.
     pub(super) fn current_texture(&mut self, ctx: &egui::Context) -> Option<egui::TextureId> {
         let session = self.session.as_ref()?;
         let image = session.image.as_ref().ok()?;
         let path = &session.entry().image_path;
         let nearest = self.view.zoom >= NEAREST_SAMPLING_ZOOM;
-        let up_to_date = self.texture.as_ref().is_some_and(|(p, n, _)| p == path && *n == nearest);
+        let levelled = self.show_levelled;
+        let up_to_date = self.texture.as_ref().is_some_and(|(p, n, l, _)| p == path && *n == nearest && *l == levelled);
         if !up_to_date {
             let options = if nearest {
                 TextureOptions { magnification: egui::TextureFilter::Nearest, ..TextureOptions::LINEAR }
             } else {
                 TextureOptions::LINEAR
             };
-            let handle = ctx.load_texture("psv-image", egui::ImageData::Color(image.clone()), options);
-            self.texture = Some((path.clone(), nearest, handle));
+            let shown = if levelled { std::sync::Arc::new(super::image_cache::levelled(image)) } else { image.clone() };
+            let handle = ctx.load_texture("psv-image", egui::ImageData::Color(shown), options);
+            self.texture = Some((path.clone(), nearest, levelled, handle));
         }
-        self.texture.as_ref().map(|(_, _, handle)| handle.id())
+        self.texture.as_ref().map(|(.., handle)| handle.id())
     }
 
     /// One frame: input first (so panels show its effect), then the panels.

@@ -32,6 +32,8 @@ pub struct Settings {
     /// Whether pre-labels also offer the regions the model is not sure of (off: they are
     /// deleted more often than kept, docs/labeling-loop.md).
     pub prelabel_unsure_regions: bool,
+    /// Whether under-exposed images are shown levelled, as the model sees them (`B`).
+    pub levelled_images: bool,
 }
 
 impl Default for Settings {
@@ -49,6 +51,7 @@ impl Default for Settings {
             align_rows: false,
             finetune: FinetuneSettings::default(),
             prelabel_unsure_regions: false,
+            levelled_images: false,
         }
     }
 }

@@ -30,6 +30,9 @@ impl PsvApp {
             if ui.selectable_label(self.style.outline_only, "Outline").on_hover_text(hint(ui, Action::ToggleOutline)).clicked() {
                 self.apply(Action::ToggleOutline, now);
             }
+            if ui.selectable_label(self.show_levelled, "Levels").on_hover_text(hint(ui, Action::ToggleLevels)).clicked() {
+                self.apply(Action::ToggleLevels, now);
+            }
             ui.separator();
             let (can_undo, can_redo) = self.session.as_ref().map_or((false, false), |s| (s.can_undo(), s.can_redo()));
             if ui.add_enabled(can_undo, Button::new("Undo")).on_hover_text(hint(ui, Action::Undo)).clicked() {
