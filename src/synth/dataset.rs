@@ -8,7 +8,7 @@ use crate::atomic::create_dir;
 use crate::classes::ClassTable;
 use crate::dataset::{PAPER_SPLIT_RATIOS, split_by_ratio, write_splits};
 use crate::error::Result;
-use crate::formats::label_file::{LabelFile, Point};
+use crate::formats::label_file::LabelFile;
 use crate::formats::ps2::{Ps2Labels, SLOTS_DIR};
 use crate::formats::image_file::write_rgb;
 use crate::formats::mask_png::write_mask;
@@ -65,9 +65,7 @@ pub fn write_dataset_with(out: &Path, count: usize, seed: u64, renderer: &SceneR
     (0..count).into_par_iter().try_for_each(|index| {
         let (mut image, mut labels, slots) = render_with_slots(renderer, seed, index, classes);
         let style_seed = scene_seed(seed, index) ^ 0x5747_4c45;
-        let outlines: Vec<&[Point]> = labels.regions.iter().map(|r| r.points.as_slice()).collect();
-        let mut visible = style.visible(&image, &labels.to_mask(classes), &outlines, style_seed).into_iter();
-        labels.regions.retain(|_| visible.next().unwrap_or(true));
+        style.keep_visible(&image, &mut labels, classes, style_seed);
         style.apply(&mut image, style_seed);
         let stem = stem(index);
         slots.save(&out.join(SLOTS_DIR).join(format!("{stem}.json")))?;

@@ -1,9 +1,10 @@
 //! Looks a synthetic dataset can have beyond the default daylight one: a domain the shipped
 //! model has not trained on, to measure how fast fine-tuning adapts it (and to train for it).
 //! Applied to the finished image, so the labels stay exact; at night those of markings the
-//! image no longer shows are left out ([`SynthStyle::visible`]), as a labeler leaves them.
+//! image no longer shows are left out ([`SynthStyle::keep_visible`]), as a labeler leaves them.
 
-use crate::formats::label_file::Point;
+use crate::classes::ClassTable;
+use crate::formats::label_file::{LabelFile, Point};
 use crate::geometry::raster::Rasterizer;
 use crate::rng::Rng;
 use image::{GrayImage, Luma, RgbImage};
@@ -101,43 +102,63 @@ const FLOOR_RING_PX: u8 = 8;
 const FLOOR_CLEARANCE_PX: u8 = 3;
 
 impl SynthStyle {
-    /// Which of `regions` (polygons of the daylight `image` whose markings `markings`, an
-    /// index mask, shows) a labeler still sees once the style with `seed` is applied: all
-    /// of them by day; at night those whose paint, lit as the style lights it, differs from
-    /// the mean daylight colour of the floor around them ([`FLOOR_RING_PX`]) lit the same
-    /// way by at least [`MIN_VISIBLE_CONTRAST_NOISE`] noise deviations. A region with no
-    /// floor around it in view stays.
-    pub fn visible(self, image: &RgbImage, markings: &GrayImage, regions: &[&[Point]], seed: u64) -> Vec<bool> {
-        let SynthStyle::Night = self else { return vec![true; regions.len()] };
-        let light = NightLight::draw(&mut Rng::new(seed), image.width() as f64, image.height() as f64);
-        let near_paint = dilate(markings, Norm::LInf, FLOOR_CLEARANCE_PX);
-        let mut rasterizer = Rasterizer::new(image.width(), image.height());
-        let unlit = |x: u32, y: u32| {
-            let pixel = image.get_pixel(x, y).0;
-            (!pixel.iter().all(|&value| value < BLACK)).then(|| pixel.map(f64::from))
-        };
-        regions
-            .iter()
-            .map(|points| {
-                let paint = rasterizer.pixels(points);
-                let mut region = GrayImage::new(image.width(), image.height());
-                paint.iter().for_each(|&(x, y)| region.put_pixel(x, y, Luma([1])));
-                let around = dilate(&region, Norm::LInf, FLOOR_RING_PX);
-                let floor = around.enumerate_pixels().filter(|(x, y, p)| p[0] != 0 && near_paint.get_pixel(*x, *y)[0] == 0).map(|(x, y, _)| (x, y));
-                let Some(floor) = mean_colour(floor.filter_map(|(x, y)| unlit(x, y))) else { return true };
-                // Paint and floor compared under the same light, pixel by pixel: a lamp's
-                // fall-off across the floor around a line is no contrast of the line's.
-                let difference = mean_colour(paint.iter().filter_map(|&(x, y)| {
-                    let light_here = light.at(x, y);
-                    let (paint, floor) = (light.lit(unlit(x, y)?, light_here), light.lit(floor, light_here));
-                    Some(std::array::from_fn(|c| paint[c] - floor[c]))
-                }));
-                // Colour counts as much as brightness: yellow paint on grey concrete can be
-                // as bright as the floor and still stand out.
-                difference.is_none_or(|d| d.iter().map(|v| v * v).sum::<f64>().sqrt() >= MIN_VISIBLE_CONTRAST_NOISE * light.noise)
-            })
-            .collect()
+    /// Leaves out of `labels` (the labels of the daylight `image`) the regions a labeler no
+    /// longer sees once the style with `seed` is applied: none by day; at night those
+    /// [`visible_at_night`] does not keep.
+    pub fn keep_visible(self, image: &RgbImage, labels: &mut LabelFile, classes: &ClassTable, seed: u64) {
+        let SynthStyle::Night = self else { return };
+        let outlines: Vec<&[Point]> = labels.regions.iter().map(|r| r.points.as_slice()).collect();
+        let mut seen = visible_at_night(image, &labels.to_mask(classes), &outlines, seed).into_iter();
+        labels.regions.retain(|_| seen.next().unwrap_or(true));
     }
+}
+
+/// Which of `regions` (polygons of the daylight `image` whose markings `markings`, an index
+/// mask, shows) a labeler still sees at night with `seed`: those whose paint, lit as the
+/// style lights it, differs from the mean daylight colour of the floor around them
+/// ([`FLOOR_RING_PX`]) lit the same way by at least [`MIN_VISIBLE_CONTRAST_NOISE`] noise
+/// deviations. A region with no floor around it in view stays.
+fn visible_at_night(image: &RgbImage, markings: &GrayImage, regions: &[&[Point]], seed: u64) -> Vec<bool> {
+    let light = NightLight::draw(&mut Rng::new(seed), image.width() as f64, image.height() as f64);
+    let near_paint = dilate(markings, Norm::LInf, FLOOR_CLEARANCE_PX);
+    let mut rasterizer = Rasterizer::new(image.width(), image.height());
+    let unlit = |x: u32, y: u32| {
+        let pixel = image.get_pixel(x, y).0;
+        (!pixel.iter().all(|&value| value < BLACK)).then(|| pixel.map(f64::from))
+    };
+    regions
+        .iter()
+        .map(|points| {
+            let paint = rasterizer.pixels(points);
+            let Some(floor) = mean_colour(floor_around(&paint, &near_paint).into_iter().filter_map(|(x, y)| unlit(x, y))) else { return true };
+            // Paint and floor compared under the same light, pixel by pixel: a lamp's
+            // fall-off across the floor around a line is no contrast of the line's.
+            let difference = mean_colour(paint.iter().filter_map(|&(x, y)| {
+                let light_here = light.at(x, y);
+                let (paint, floor) = (light.lit(unlit(x, y)?, light_here), light.lit(floor, light_here));
+                Some(std::array::from_fn(|c| paint[c] - floor[c]))
+            }));
+            // Colour counts as much as brightness: yellow paint on grey concrete can be as
+            // bright as the floor and still stand out.
+            difference.is_none_or(|d| d.iter().map(|v| v * v).sum::<f64>().sqrt() >= MIN_VISIBLE_CONTRAST_NOISE * light.noise)
+        })
+        .collect()
+}
+
+/// The pixels within [`FLOOR_RING_PX`] of `paint` that `near_paint` (every marking, grown by
+/// [`FLOOR_CLEARANCE_PX`]) leaves free; found in a window about the paint, not the image.
+fn floor_around(paint: &[(u32, u32)], near_paint: &GrayImage) -> Vec<(u32, u32)> {
+    let ring = u32::from(FLOOR_RING_PX);
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+    for &(x, y) in paint {
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+    }
+    let (left, top) = (x0.saturating_sub(ring), y0.saturating_sub(ring));
+    let (right, bottom) = ((x1 + ring + 1).min(near_paint.width()), (y1 + ring + 1).min(near_paint.height()));
+    let mut region = GrayImage::new(right.saturating_sub(left), bottom.saturating_sub(top));
+    paint.iter().for_each(|&(x, y)| region.put_pixel(x - left, y - top, Luma([1])));
+    let around = dilate(&region, Norm::LInf, FLOOR_RING_PX);
+    around.enumerate_pixels().filter(|(.., p)| p[0] != 0).map(|(x, y, _)| (x + left, y + top)).filter(|&(x, y)| near_paint.get_pixel(x, y)[0] == 0).collect()
 }
 
 fn mean_colour(colours: impl Iterator<Item = [f64; 3]>) -> Option<[f64; 3]> {
@@ -177,8 +198,13 @@ mod tests {
         let outlines: Vec<&[Point]> = lines.iter().map(Vec::as_slice).collect();
         let markings = crate::geometry::raster::rasterize(200, 200, outlines.iter().map(|p| (*p, 1)));
         for seed in 0..8 {
-            assert_eq!(SynthStyle::Night.visible(&day, &markings, &outlines, seed), [true, true, false], "seed {seed}");
+            assert_eq!(visible_at_night(&day, &markings, &outlines, seed), [true, true, false], "seed {seed}");
         }
-        assert_eq!(SynthStyle::Day.visible(&day, &markings, &outlines, 0), [true, true, true]);
+        let mut labels = LabelFile::new("day.png", 200, 200);
+        lines.iter().for_each(|line| _ = labels.push_region("white_solid", line.clone()));
+        SynthStyle::Night.keep_visible(&day, &mut labels, &ClassTable::default(), 0);
+        assert_eq!(labels.regions.len(), 2, "the worn line goes");
+        SynthStyle::Day.keep_visible(&day, &mut labels, &ClassTable::default(), 0);
+        assert_eq!(labels.regions.len(), 2, "by day every region stays");
     }
 }
