@@ -36,7 +36,7 @@ impl Rasterizer {
         });
     }
 
-    /// The pixels (x, y) whose centres lie in `points`, row by row.
+    /// The pixels (x, y) whose centres lie in `points`, row by row, each row left to right.
     pub fn pixels(&mut self, points: &[[f64; 2]]) -> Vec<(u32, u32)> {
         let mut pixels = Vec::new();
         self.for_each_span(points, |y, x0, x1| pixels.extend((x0..x1).map(|x| (x, y))));

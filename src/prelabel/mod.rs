@@ -123,16 +123,13 @@ const MIN_BAND_IOU: f64 = 0.8;
 /// a straight lane gets two points, a bending one a point where it bends.
 const CENTRE_LINE_TOLERANCE_PX: f64 = 2.0;
 
-/// A lane region (`polygon`, traced from `mask`) as a band over its fitted centre line, as
-/// the lane tool draws it: four points for a straight lane where the traced outline keeps
-/// about a hundred. A region the band does not match ([`MIN_BAND_IOU`]) stays as it is;
-/// a joined dashed lane is already a band and is only matched against its dashes.
+/// A lane region or a single dash (`polygon`, traced from `mask`, before dashes are
+/// joined) as a band over its fitted centre line, as the lane tool draws it: four points
+/// for a straight lane where the traced outline keeps about a hundred. A region the band
+/// does not match ([`MIN_BAND_IOU`]) stays as it is.
 fn as_lane_band(polygon: MaskPolygon, mask: &GrayImage, rasterizer: &mut Rasterizer, options: &PrelabelOptions) -> MaskPolygon {
-    let index = |pixels: &[(u32, u32)]| {
-        let mut indices: Vec<u32> = pixels.iter().map(|&(x, y)| y * mask.width() + x).collect();
-        indices.sort_unstable();
-        indices
-    };
+    // The rasteriser gives pixels row by row, left to right: their indices come sorted.
+    let index = |pixels: &[(u32, u32)]| -> Vec<u32> { pixels.iter().map(|&(x, y)| y * mask.width() + x).collect() };
     let paint: Vec<(u32, u32)> = rasterizer.pixels(&polygon.points).into_iter().filter(|&(x, y)| mask.get_pixel(x, y)[0] == polygon.class_index).collect();
     let Some(line) = fit_centre_line(&paint, CENTRE_LINE_TOLERANCE_PX) else { return polygon };
     let Some(band) = lane_band(&line.points, line.width) else { return polygon };
