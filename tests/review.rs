@@ -388,11 +388,11 @@ fn the_test_time_scales_are_a_menu_whose_predictions_are_kept_apart_and_remember
     let cache = PredictionCache::open(root, "default", &default_model_path(), input_scale).unwrap();
     assert!(cache.is_fresh("synth_000000"));
     // The input scale alone: the layout mask is the argmax, kept beside the mask only where
-    // the pixel mask's rules (one class per marking, wide slot lines) changed it.
+    // the pixel mask's rules (one class per marking, no short solid lanes, wide slot lines) changed it.
     let mask = h.state_mut().prediction("default").unwrap();
     let layout_mask = cache.load_layout_mask("synth_000000").transpose().unwrap();
     let layout_mask = layout_mask.unwrap_or_else(|| (*mask).clone());
-    assert_eq!(pixel_mask(&layout_mask), *mask);
+    assert_eq!(pixel_mask(&layout_mask, 1.0), *mask);
     let found = h.state_mut().prediction_layout("default").unwrap();
     assert_eq!(*found, extract_layout(&layout_mask, &ClassTable::default(), 1.0, &LayoutOptions::default()));
     let folder = root.to_path_buf();

@@ -95,10 +95,11 @@ pub fn sweep_logit_offsets(
             .map_err(|error| anyhow::anyhow!("cannot read the logits: {error:?}"))?;
         scores.par_iter_mut().try_for_each(|score| {
             anyhow::ensure!(score.offsets.len() == classes, "{} offsets for {classes} classes", score.offsets.len());
-            // Scored as the predictor's masks are made: one class per marking, wide slot lines.
+            // Scored as the predictor's masks are made: one class per marking, no short solid
+            // lanes, wide slot lines.
             let argmax = argmax_with_offsets(values, classes, height * width, &score.offsets);
             let argmax = image::GrayImage::from_raw(width as u32, height as u32, argmax).context("logits of one image")?;
-            let mask = super::pixel_mask::pixel_mask(&argmax).into_raw();
+            let mask = super::pixel_mask::pixel_mask(&argmax, predictor.image_cm_per_px()).into_raw();
             score
                 .matrix
                 .add_masks(label.as_raw(), &mask)
@@ -243,7 +244,8 @@ mod tests {
 
     fn tiny() -> (SegmentationNet, CheckpointInfo, Device) {
         let device = Device::flex();
-        let config = ModelConfig { width: None, channels: Some([2, 3, 4, 4, 4]), input_scale: 1.0, ..Default::default() };
+        // 10 cm per pixel: the 40 px bands are 4 m lanes, long enough for solid lanes.
+        let config = ModelConfig { width: None, channels: Some([2, 3, 4, 4, 4]), input_scale: 1.0, cm_per_px: Some(10.0), ..Default::default() };
         let info = CheckpointInfo {
             config: config.clone(),
             class_table_json: "null".into(),

@@ -259,9 +259,10 @@ pub struct RunSettings {
 }
 
 /// Marks predictions made since under-exposed images are levelled, the network sees no
-/// padding ([`ModelConfig::scaled_size`]), each marking has one class and slot lines are
-/// widened ([`pixel_mask`]), so that those cached before are made again.
-const PIPELINE: &str = "levelled unpadded one-class wide-slots";
+/// padding ([`ModelConfig::scaled_size`]), each marking has one class, short solid-lane
+/// pieces are dropped and slot lines are widened ([`pixel_mask`]), so that those cached
+/// before are made again.
+const PIPELINE: &str = "levelled unpadded one-class long-solid wide-slots";
 
 impl RunSettings {
     /// PSV images (1 cm per pixel) with these flips and the default scale averaging.
@@ -461,7 +462,7 @@ impl Predictor {
     }
 
     /// The ground scale (cm per pixel) of the images at the input scale it runs at.
-    fn image_cm_per_px(&self) -> f64 {
+    pub fn image_cm_per_px(&self) -> f64 {
         self.config.ground_cm_per_px() * self.config.input_scale / self.learnt_input_scale
     }
 
@@ -585,7 +586,7 @@ impl Predictor {
         // The pixel mask gives each marking one class and widens slot lines; slots and lanes
         // are found on the argmax, whose broken slot-line ends the slot finder reads itself
         // (with the vote, the real lots' slots right 5 against 6, docs/model.md).
-        let mask = pixel_mask(&argmax);
+        let mask = pixel_mask(&argmax, self.image_cm_per_px());
         let sure = sure.map(|mut sure| {
             follow_relabels(&mut sure, &argmax, &mask);
             sure
@@ -709,7 +710,7 @@ mod tests {
             assert!((logits - single.clone()).abs().max().into_scalar::<f32>() > 1e-4, "{scales:?}: the other scales change the logits");
             // Slots are found on the input scale's classes alone (its argmax, before the vote
             // and the widening).
-            assert_eq!(pixel_mask(&averaged.predict_layout_mask(&image).unwrap()), at_scale(0.5).predict(&image).unwrap());
+            assert_eq!(pixel_mask(&averaged.predict_layout_mask(&image).unwrap(), averaged.image_cm_per_px()), at_scale(0.5).predict(&image).unwrap());
             let prediction = averaged.predict_for_labeling(&image).unwrap();
             assert_eq!(prediction.mask, averaged.predict(&image).unwrap());
             assert_eq!(prediction.layout_mask, Some(averaged.predict_layout_mask(&image).unwrap()));

@@ -22,6 +22,7 @@ pub mod precision;
 pub mod predict_folder;
 pub mod pseudo_label;
 pub mod row_alignment;
+pub mod short_lanes;
 pub mod tensor_file;
 pub mod train;
 pub mod uncertainty;

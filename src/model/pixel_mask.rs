@@ -1,6 +1,7 @@
 //! From the network's per-pixel classes to the pixel mask the product shows, scores and
-//! pre-labels: one class per marking ([`one_class_per_marking`]), then slot lines as wide as
-//! labelers draw them ([`widen_slot_lines`]).
+//! pre-labels: one class per marking ([`one_class_per_marking`]), no solid lane shorter than
+//! a solid lane runs ([`drop_short_solid_lanes`]), then slot lines as wide as labelers draw
+//! them ([`widen_slot_lines`]).
 //!
 //! On real top views the network's slot lines come out narrower than the labels: widths
 //! 8.2 / 8.8 / 5.8 px against labelled 11.1 / 12.1 / 7.5 px on the real ps2.0 validation
@@ -13,17 +14,23 @@
 
 use image::GrayImage;
 
-use super::class_vote::one_class_per_marking;
+use super::{
+    class_vote::one_class_per_marking,
+    short_lanes::{drop_short_solid_lanes, solid_lane_classes, MIN_SOLID_LANE_CM},
+};
 use crate::{classes::ClassTable, layout::PARKING_SLOT_CLASS};
 
-/// The pixel mask of `argmax` (an index mask, 0 background): each marking's minority
-/// pieces take its majority class, then the slot class grows one pixel into the
+/// The pixel mask of `argmax` (an index mask, 0 background, `cm_per_px` its ground scale):
+/// each marking's minority pieces take its majority class, solid-lane pieces shorter than
+/// [`MIN_SOLID_LANE_CM`] become background, then the slot class grows one pixel into the
 /// background.
-pub fn pixel_mask(argmax: &GrayImage) -> GrayImage {
+pub fn pixel_mask(argmax: &GrayImage, cm_per_px: f64) -> GrayImage {
+    let classes = ClassTable::default();
     let voted = one_class_per_marking(argmax);
-    match ClassTable::default().index_of(PARKING_SLOT_CLASS) {
-        Some(slot_class) => widen_slot_lines(&voted, slot_class),
-        None => voted,
+    let lanes = drop_short_solid_lanes(&voted, &solid_lane_classes(&classes), MIN_SOLID_LANE_CM / cm_per_px);
+    match classes.index_of(PARKING_SLOT_CLASS) {
+        Some(slot_class) => widen_slot_lines(&lanes, slot_class),
+        None => lanes,
     }
 }
 
@@ -72,7 +79,16 @@ mod tests {
         let argmax = mask_of(&[".....", "11113", "....."]);
         let slot_class = ClassTable::default().index_of(PARKING_SLOT_CLASS).unwrap();
         assert_eq!(slot_class, 1);
-        assert_eq!(rows_of(&pixel_mask(&argmax)), ["11111", "11111", "11111"]);
-        assert_eq!(pixel_mask(&GrayImage::new(3, 2)), GrayImage::new(3, 2), "all background");
+        assert_eq!(rows_of(&pixel_mask(&argmax, 100.0)), ["11111", "11111", "11111"]);
+        assert_eq!(pixel_mask(&GrayImage::new(3, 2), 1.0), GrayImage::new(3, 2), "all background");
+    }
+
+    #[test]
+    fn the_pixel_mask_drops_solid_lanes_shorter_than_two_metres_at_its_ground_scale() {
+        // A white_solid (2) piece 5 px long: 2.5 m at 50 cm per pixel stays, 1.5 m at 30 goes;
+        // the slot line (1) beside it widens either way.
+        let argmax = mask_of(&["22222.", "......", "......", ".111.."]);
+        assert_eq!(rows_of(&pixel_mask(&argmax, 50.0)), ["22222.", "......", ".111..", "11111."]);
+        assert_eq!(rows_of(&pixel_mask(&argmax, 30.0)), ["......", "......", ".111..", "11111."]);
     }
 }

@@ -605,6 +605,8 @@ mod tests {
             width: None,
             channels: Some([4, 8, 8, 16, 16]),
             input_scale: 1.0,
+            // 10 cm per pixel: the 64 px stripes are 6.4 m lanes, long enough for solid lanes.
+            cm_per_px: Some(10.0),
             ..Default::default()
         }
     }
