@@ -388,7 +388,7 @@ fn the_test_time_scales_are_a_menu_whose_predictions_are_kept_apart_and_remember
     let cache = PredictionCache::open(root, "default", &default_model_path(), input_scale).unwrap();
     assert!(cache.is_fresh("synth_000000"));
     // The input scale alone: the layout mask is the argmax, kept beside the mask only where
-    // the pixel mask's rules (one class per marking, no short solid lanes, wide slot lines) changed it.
+    // the pixel mask's rules (one class per marking, no short lane pieces, wide slot lines) changed it.
     let mask = h.state_mut().prediction("default").unwrap();
     let layout_mask = cache.load_layout_mask("synth_000000").transpose().unwrap();
     let layout_mask = layout_mask.unwrap_or_else(|| (*mask).clone());

@@ -262,12 +262,12 @@ mod tests {
         assert!(!at_scale(1.6667).is_fresh("a"), "another ground scale: stale");
         let input_scale = RunSettings { scales: ScaleAveraging::Input, ..RunSettings::psv(FlipAveraging::Mirror) };
         assert!(!PredictionCache::open(dir.path(), "m", &model, input_scale).unwrap().is_fresh("a"), "another scale averaging: stale");
-        assert_eq!(RunSettings { cm_per_px: 1000.0 / 600.0, ..input_scale }.cache_key(), "mirror 1.6667cm levelled unpadded one-class long-solid wide-slots");
-        assert_eq!(input_scale.cache_key(), "mirror levelled unpadded one-class long-solid wide-slots");
-        assert_eq!(RunSettings { scales: ScaleAveraging::ThreeScales, ..input_scale }.cache_key(), "mirror multi-scale levelled unpadded one-class long-solid wide-slots");
-        assert_eq!(RunSettings::psv(FlipAveraging::Mirror).cache_key(), "mirror coarser levelled unpadded one-class long-solid wide-slots", "the default: a coarser view");
-        assert_eq!(RunSettings { row_alignment: true, ..input_scale }.cache_key(), "mirror rows-aligned levelled unpadded one-class long-solid wide-slots");
-        assert_eq!(RunSettings { scales: ScaleAveraging::ThreeScales, row_alignment: true, ..input_scale }.cache_key(), "mirror multi-scale rows-aligned levelled unpadded one-class long-solid wide-slots");
+        assert_eq!(RunSettings { cm_per_px: 1000.0 / 600.0, ..input_scale }.cache_key(), "mirror 1.6667cm levelled unpadded one-class long-lanes wide-slots");
+        assert_eq!(input_scale.cache_key(), "mirror levelled unpadded one-class long-lanes wide-slots");
+        assert_eq!(RunSettings { scales: ScaleAveraging::ThreeScales, ..input_scale }.cache_key(), "mirror multi-scale levelled unpadded one-class long-lanes wide-slots");
+        assert_eq!(RunSettings::psv(FlipAveraging::Mirror).cache_key(), "mirror coarser levelled unpadded one-class long-lanes wide-slots", "the default: a coarser view");
+        assert_eq!(RunSettings { row_alignment: true, ..input_scale }.cache_key(), "mirror rows-aligned levelled unpadded one-class long-lanes wide-slots");
+        assert_eq!(RunSettings { scales: ScaleAveraging::ThreeScales, row_alignment: true, ..input_scale }.cache_key(), "mirror multi-scale rows-aligned levelled unpadded one-class long-lanes wide-slots");
         // The stamp names the flips by their fixed key, not by the text the app shows, so
         // existing caches survive a reworded menu; the keys are pinned here for that reason.
         let keys = FlipAveraging::ALL.map(FlipAveraging::cache_key);
@@ -278,7 +278,7 @@ mod tests {
             assert_eq!(serde_json::to_string(&scales).unwrap(), format!("\"{}\"", flag.get_name()), "the settings file names it as --scales does");
         }
         let stamps: Stamps = serde_json::from_str(&std::fs::read_to_string(cache.dir.join(STAMP_FILE)).unwrap()).unwrap();
-        assert!(stamps.masks["a"].ends_with(" mirror coarser levelled unpadded one-class long-solid wide-slots"), "{:?}", stamps.masks["a"]);
+        assert!(stamps.masks["a"].ends_with(" mirror coarser levelled unpadded one-class long-lanes wide-slots"), "{:?}", stamps.masks["a"]);
         std::fs::write(&model, b"weights v2").unwrap();
         let changed = reopen(FlipAveraging::Mirror);
         assert!(!changed.is_fresh("a"));

@@ -95,8 +95,8 @@ pub fn sweep_logit_offsets(
             .map_err(|error| anyhow::anyhow!("cannot read the logits: {error:?}"))?;
         scores.par_iter_mut().try_for_each(|score| {
             anyhow::ensure!(score.offsets.len() == classes, "{} offsets for {classes} classes", score.offsets.len());
-            // Scored as the predictor's masks are made: one class per marking, no short solid
-            // lanes, wide slot lines.
+            // Scored as the predictor's masks are made: one class per marking, no short lane
+            // pieces, wide slot lines.
             let argmax = argmax_with_offsets(values, classes, height * width, &score.offsets);
             let argmax = image::GrayImage::from_raw(width as u32, height as u32, argmax).context("logits of one image")?;
             let mask = super::pixel_mask::pixel_mask(&argmax, predictor.image_cm_per_px()).into_raw();

@@ -259,10 +259,10 @@ pub struct RunSettings {
 }
 
 /// Marks predictions made since under-exposed images are levelled, the network sees no
-/// padding ([`ModelConfig::scaled_size`]), each marking has one class, short solid-lane
-/// pieces are dropped and slot lines are widened ([`pixel_mask`]), so that those cached
+/// padding ([`ModelConfig::scaled_size`]), each marking has one class, short lane pieces
+/// are dropped and slot lines are widened ([`pixel_mask`]), so that those cached
 /// before are made again.
-const PIPELINE: &str = "levelled unpadded one-class long-solid wide-slots";
+const PIPELINE: &str = "levelled unpadded one-class long-lanes wide-slots";
 
 impl RunSettings {
     /// PSV images (1 cm per pixel) with these flips and the default scale averaging.

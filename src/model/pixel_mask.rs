@@ -1,6 +1,6 @@
 //! From the network's per-pixel classes to the pixel mask the product shows, scores and
-//! pre-labels: one class per marking ([`one_class_per_marking`]), no solid lane shorter than
-//! a solid lane runs ([`drop_short_solid_lanes`]), then slot lines as wide as labelers draw
+//! pre-labels: one class per marking ([`one_class_per_marking`]), no lane piece shorter than
+//! its class paints ([`drop_short_lane_pieces`]), then slot lines as wide as labelers draw
 //! them ([`widen_slot_lines`]).
 //!
 //! On real top views the network's slot lines come out narrower than the labels: widths
@@ -16,18 +16,18 @@ use image::GrayImage;
 
 use super::{
     class_vote::one_class_per_marking,
-    short_lanes::{drop_short_solid_lanes, solid_lane_classes, MIN_SOLID_LANE_CM},
+    short_lanes::{drop_short_lane_pieces, lane_minimums_px},
 };
 use crate::{classes::ClassTable, layout::PARKING_SLOT_CLASS};
 
 /// The pixel mask of `argmax` (an index mask, 0 background, `cm_per_px` its ground scale):
-/// each marking's minority pieces take its majority class, solid-lane pieces shorter than
-/// [`MIN_SOLID_LANE_CM`] become background, then the slot class grows one pixel into the
-/// background.
+/// each marking's minority pieces take its majority class, lane pieces shorter than their
+/// class's minimum ([`lane_minimums_px`]: 2 m solid, 50 cm dashed) become background, then
+/// the slot class grows one pixel into the background.
 pub fn pixel_mask(argmax: &GrayImage, cm_per_px: f64) -> GrayImage {
     let classes = ClassTable::default();
     let voted = one_class_per_marking(argmax);
-    let lanes = drop_short_solid_lanes(&voted, &solid_lane_classes(&classes), MIN_SOLID_LANE_CM / cm_per_px);
+    let lanes = drop_short_lane_pieces(&voted, &lane_minimums_px(&classes, cm_per_px));
     match classes.index_of(PARKING_SLOT_CLASS) {
         Some(slot_class) => widen_slot_lines(&lanes, slot_class),
         None => lanes,

@@ -176,7 +176,7 @@ mod tests {
         assert!(prediction.sure.pixels().zip(prediction.mask.pixels()).all(|(sure, class)| sure[0] == 0 || sure[0] == class[0]));
         assert!(cache.load_sure("a").is_some_and(|sure| sure.is_ok()), "the cache keeps the sure pixels beside the mask");
         // At the input scale alone the layout mask (the argmax) is kept only where the pixel
-        // mask's rules (one class per marking, no short solid lanes, wide slot lines) changed it.
+        // mask's rules (one class per marking, no short lane pieces, wide slot lines) changed it.
         let mask = cache.load("a").unwrap().unwrap();
         let layout_mask = cache.load_layout_mask("a").transpose().unwrap();
         assert_eq!(layout_mask.is_some(), cache.dir.join("layout/a.png").exists());

@@ -1,10 +1,11 @@
-//! Solid-lane pieces too short to be a solid lane. A solid lane line runs on for metres; a
-//! piece of white_solid or yellow_solid that the network finds over less than
+//! Lane pieces too short to be what their class paints. A solid lane line runs on for metres;
+//! a piece of white_solid or yellow_solid that the network finds over less than
 //! [`MIN_SOLID_LANE_CM`] is a floor reflection, a camera seam, a kerb's edge or the fragment
-//! of a dash, never a lane. On the real validation set every such piece of the default model
-//! but one is false (the garage frames' seams and kerbs beside the ego car, bits of painted
-//! slot numbers on the ps2.0 lots), and dropping them lifts every set we score
-//! (docs/model.md, "Short solid-lane pieces").
+//! of a dash, never a lane; a dashed-lane piece under [`MIN_DASH_CM`] is a fleck, not a dash.
+//! On the real validation set every such piece of the default model but one is false (the
+//! garage frames' seams and kerbs beside the ego car, bits of painted slot numbers on the
+//! ps2.0 lots), and dropping them lifts every set we score or leaves it as it was
+//! (docs/model.md, "Short lane pieces").
 
 use image::GrayImage;
 
@@ -14,17 +15,32 @@ use crate::classes::ClassTable;
 /// 2 m, so a shorter solid piece is at most a dash. 150 and 250 cm were measured too.
 pub const MIN_SOLID_LANE_CM: f64 = 200.0;
 
-/// The classes of solid lane lines in `classes`: those named `*_solid`.
-pub fn solid_lane_classes(classes: &ClassTable) -> Vec<u8> {
-    classes.classes.iter().filter(|class| class.name.ends_with("_solid")).map(|class| class.index).collect()
+/// The shortest dash kept, in cm along the piece's main axis: painted dashes run a metre or
+/// more (the synthetic scenes' 1–4 m), a dash cut by the image's border or the ego car less.
+pub const MIN_DASH_CM: f64 = 50.0;
+
+/// The lane classes of `classes` with the shortest piece kept of each, in pixels at
+/// `cm_per_px`: `*_solid` classes [`MIN_SOLID_LANE_CM`], `*_dashed` ones [`MIN_DASH_CM`].
+pub fn lane_minimums_px(classes: &ClassTable, cm_per_px: f64) -> Vec<(u8, f64)> {
+    let minimum_cm = |name: &str| {
+        if name.ends_with("_solid") {
+            Some(MIN_SOLID_LANE_CM)
+        } else if name.ends_with("_dashed") {
+            Some(MIN_DASH_CM)
+        } else {
+            None
+        }
+    };
+    classes.classes.iter().filter_map(|class| minimum_cm(&class.name).map(|cm| (class.index, cm / cm_per_px))).collect()
 }
 
-/// `mask` with every piece (eight-connected pixels of one class) of a class in `solid`
-/// whose extent along its principal axis is under `min_length_px` given the background.
+/// `mask` with every piece (eight-connected pixels of one class) of a class in `minimums`
+/// whose extent along its principal axis is under that class's minimum (pixels) given the
+/// background.
 ///
-/// A flood fill over the solid classes' pixels alone (a few per cent of the image) rather
+/// A flood fill over the lane classes' pixels alone (a few per cent of the image) rather
 /// than imageproc's `connected_components`, which labels every pixel of the image.
-pub fn drop_short_solid_lanes(mask: &GrayImage, solid: &[u8], min_length_px: f64) -> GrayImage {
+pub fn drop_short_lane_pieces(mask: &GrayImage, minimums: &[(u8, f64)]) -> GrayImage {
     let (width, height) = (mask.width() as usize, mask.height() as usize);
     let pixels = mask.as_raw();
     let mut out = mask.clone();
@@ -32,7 +48,8 @@ pub fn drop_short_solid_lanes(mask: &GrayImage, solid: &[u8], min_length_px: f64
     let mut piece = Vec::new();
     for start in 0..pixels.len() {
         let class = pixels[start];
-        if seen[start] || !solid.contains(&class) {
+        let Some(&(_, min_length_px)) = minimums.iter().find(|&&(lane, _)| lane == class) else { continue };
+        if seen[start] {
             continue;
         }
         piece.clear();
@@ -88,18 +105,21 @@ mod tests {
     use crate::model::class_vote::tests::{mask_of, rows_of};
 
     #[test]
-    fn the_default_tables_solid_classes_are_white_and_yellow_solid() {
-        assert_eq!(solid_lane_classes(&ClassTable::default()), [2, 4]);
+    fn solid_lanes_keep_two_metres_and_dashes_half_a_metre_at_the_ground_scale() {
+        assert_eq!(lane_minimums_px(&ClassTable::default(), 1.0), [(2, 200.0), (3, 50.0), (4, 200.0), (5, 50.0)]);
+        assert_eq!(lane_minimums_px(&ClassTable::default(), 2.0), [(2, 100.0), (3, 25.0), (4, 100.0), (5, 25.0)]);
     }
 
     #[test]
-    fn solid_pieces_shorter_than_the_minimum_go_and_other_classes_stay() {
+    fn lane_pieces_shorter_than_their_class_minimum_go_and_other_classes_stay() {
         // A white_solid (2) line 8 px long stays at a 6 px minimum, one of 4 px goes; a
-        // short yellow_solid (4) piece goes; short slot (1) and dashed (3) pieces stay.
-        let mask = mask_of(&["22222222..", "..........", "2222..44..", "..........", "11..33....", "11..33...."]);
-        let kept = drop_short_solid_lanes(&mask, &[2, 4], 6.0);
+        // short yellow_solid (4) piece goes; a white_dashed (3) dash of 2 px stays at its 2 px
+        // minimum, a yellow_dashed (5) fleck of 1 px goes; a short slot (1) piece stays.
+        let mask = mask_of(&["22222222..", "..........", "2222..44..", "..........", "11..33..5.", "11..33...."]);
+        let minimums = [(2, 6.0), (3, 2.0), (4, 6.0), (5, 2.0)];
+        let kept = drop_short_lane_pieces(&mask, &minimums);
         assert_eq!(rows_of(&kept), ["22222222..", "..........", "..........", "..........", "11..33....", "11..33...."]);
-        assert_eq!(drop_short_solid_lanes(&mask, &[2, 4], 0.0), mask, "no minimum, nothing goes");
+        assert_eq!(drop_short_lane_pieces(&mask, &[]), mask, "no minimum, nothing goes");
     }
 
     #[test]
@@ -107,12 +127,12 @@ mod tests {
         // A diagonal line of 6 pixels, eight-connected: 8.07 px along its axis (5 * sqrt(2)
         // between the end pixels' centres, plus one), kept at 6.
         let diagonal = mask_of(&["2.....", ".2....", "..2...", "...2..", "....2.", ".....2"]);
-        assert_eq!(drop_short_solid_lanes(&diagonal, &[2], 6.0), diagonal);
+        assert_eq!(drop_short_lane_pieces(&diagonal, &[(2, 6.0)]), diagonal);
         let extent = principal_extent(&[0, 7, 14, 21, 28, 35], 6);
         assert!((extent - (5.0 * 2f64.sqrt() + 1.0)).abs() < 1e-9, "{extent}");
-        assert_eq!(drop_short_solid_lanes(&diagonal, &[2], 8.5), GrayImage::new(6, 6));
+        assert_eq!(drop_short_lane_pieces(&diagonal, &[(2, 8.5)]), GrayImage::new(6, 6));
         // A wide short blob is short whatever its width.
         let blob = mask_of(&["4444", "4444", "4444", "4444"]);
-        assert_eq!(drop_short_solid_lanes(&blob, &[4], 6.0), GrayImage::new(4, 4));
+        assert_eq!(drop_short_lane_pieces(&blob, &[(4, 6.0)]), GrayImage::new(4, 4));
     }
 }
