@@ -12,6 +12,7 @@ use psvmark::formats::label_file::LabelFile;
 use psvmark::formats::mask_png::write_mask;
 use psvmark::ground_scale::GroundScale;
 use psvmark::layout::{LayoutOptions, extract_layout};
+use psvmark::model::short_lanes::{drop_short_lane_pieces, lane_minimums_px, principal_extent};
 use psvmark::report::{self, ReportOptions};
 use psvmark::synth::dataset::{render_labelled, scene_seed};
 use rayon::prelude::*;
@@ -54,6 +55,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<ExitCode> {
     let regions: usize = labels.iter().map(|l| l.regions.len()).sum();
     println!("rasterizer: {raster_rate:.0} images/s ({regions} polygons, {:.1} per image)", regions as f64 / labels.len() as f64);
     time_layout(&masks, &classes);
+    time_short_lane_pieces(&masks, &classes);
     drop(masks);
     drop(labels);
 
@@ -125,6 +127,41 @@ fn jittered(labels: &LabelFile, seed: u64) -> LabelFile {
         }
     }
     pred
+}
+
+/// Times the pixel mask's short-lane rule on the label masks, one image at a time, against
+/// the same rule over imageproc's `connected_components`.
+fn time_short_lane_pieces(masks: &[image::GrayImage], classes: &ClassTable) {
+    let per_image_ms = |run: &dyn Fn(&image::GrayImage) -> image::GrayImage| {
+        let start = Instant::now();
+        let dropped: usize = masks.iter().map(|mask| run(mask).pixels().zip(mask.pixels()).filter(|(after, before)| after != before).count()).sum();
+        (start.elapsed().as_secs_f64() * 1000.0 / masks.len().max(1) as f64, dropped)
+    };
+    let minimums = |mask: &image::GrayImage| lane_minimums_px(classes, GroundScale::estimate(mask.width(), mask.height()).cm_per_px);
+    let (ours, dropped) = per_image_ms(&|mask| drop_short_lane_pieces(mask, &minimums(mask)));
+    let (peer, peer_dropped) = per_image_ms(&|mask| short_lane_pieces_by_imageproc(mask, &minimums(mask)));
+    assert_eq!(dropped, peer_dropped, "both ways drop the same pixels");
+    println!("short lane pieces (pixel mask rule, 1 thread): {ours:.1} ms per image, imageproc connected_components {peer:.1} ms ({:.1}x; {dropped} pixels dropped)", peer / ours.max(1e-9));
+}
+
+/// [`drop_short_lane_pieces`] over imageproc's labelling (pixels of one value joined, so one
+/// pass labels every class's pieces), the peer it is timed against.
+fn short_lane_pieces_by_imageproc(mask: &image::GrayImage, minimums: &[(u8, f64)]) -> image::GrayImage {
+    use imageproc::region_labelling::{Connectivity, connected_components};
+    let labels = connected_components(mask, Connectivity::Eight, image::Luma([0u8]));
+    let mut pieces: std::collections::HashMap<u32, (f64, Vec<usize>)> = std::collections::HashMap::new();
+    for (index, (label, pixel)) in labels.pixels().zip(mask.pixels()).enumerate() {
+        if let Some(&(_, min_length_px)) = minimums.iter().find(|(class, _)| *class == pixel[0]) {
+            pieces.entry(label[0]).or_insert_with(|| (min_length_px, Vec::new())).1.push(index);
+        }
+    }
+    let mut out = mask.clone();
+    for (_, piece) in pieces.values().filter(|(min_length_px, piece)| principal_extent(piece, mask.width() as usize) < *min_length_px) {
+        for &index in piece {
+            out.as_mut()[index] = 0;
+        }
+    }
+    out
 }
 
 /// Times `layout`'s slot and lane extraction on the label masks, one image at a time.
