@@ -10,6 +10,7 @@
 use image::GrayImage;
 
 use crate::classes::ClassTable;
+use crate::geometry::polygon::principal_axis;
 
 /// The shortest solid lane kept, in cm along the piece's main axis: a city road's dash is
 /// 2 m, so a shorter solid piece is at most a dash. 150 and 250 cm were measured too.
@@ -87,18 +88,9 @@ pub fn drop_short_lane_pieces(mask: &GrayImage, minimums: &[(u8, f64)]) -> GrayI
 /// The extent in pixels of the pixels at `indices` (of an image `width` wide) along their
 /// principal axis, counting both end pixels.
 pub fn principal_extent(indices: &[usize], width: usize) -> f64 {
-    let points: Vec<[f64; 2]> = indices.iter().map(|&index| [(index % width) as f64, (index / width) as f64]).collect();
-    let count = points.len() as f64;
-    let mean = points.iter().fold([0.0, 0.0], |sum, p| [sum[0] + p[0] / count, sum[1] + p[1] / count]);
-    let (mut xx, mut xy, mut yy) = (0.0, 0.0, 0.0);
-    for p in &points {
-        let (dx, dy) = (p[0] - mean[0], p[1] - mean[1]);
-        (xx, xy, yy) = (xx + dx * dx, xy + dx * dy, yy + dy * dy);
-    }
-    // The larger eigenvector's angle of the 2x2 scatter matrix.
-    let angle = 0.5 * (2.0 * xy).atan2(xx - yy);
-    let (sin, cos) = angle.sin_cos();
-    let along = points.iter().map(|p| p[0] * cos + p[1] * sin);
+    let points = indices.iter().map(|&index| [(index % width) as f64, (index / width) as f64]);
+    let (_, axis) = principal_axis(points.clone());
+    let along = points.map(|p| p[0] * axis[0] + p[1] * axis[1]);
     let (low, high) = along.fold((f64::INFINITY, f64::NEG_INFINITY), |(low, high), t| (low.min(t), high.max(t)));
     high - low + 1.0
 }
