@@ -45,6 +45,16 @@ pub enum Mode {
     Rig,
 }
 
+/// The current image as uploaded to the GPU: the image it shows, whether it is sampled
+/// nearest-pixel (high zoom) and whether levelled ([`super::image_cache::levelled`]).
+pub(super) struct ImageTexture {
+    path: PathBuf,
+    nearest: bool,
+    levelled: bool,
+    shown: std::sync::Arc<egui::ColorImage>,
+    handle: TextureHandle,
+}
+
 pub struct PsvApp {
     pub mode: Mode,
     /// The Rig view's rig, frames, points and fits.
@@ -65,8 +75,8 @@ pub struct PsvApp {
     /// Whether under-exposed images are shown levelled, as the network sees them
     /// (`model::levels`): at night a labeler sees the faint marks the labels need.
     pub show_levelled: bool,
-    /// The current image's texture, whether it is sampled nearest-pixel and whether levelled.
-    pub(super) texture: Option<(PathBuf, bool, bool, TextureHandle)>,
+    /// The current image's texture and what it was made from.
+    pub(super) texture: Option<ImageTexture>,
     clipboard: Vec<Region>,
     clipboard_stem: String,
     /// CPU time of the previous frame in ms (eframe measures it), for the status bar and
@@ -385,18 +395,24 @@ impl PsvApp {
         let path = &session.entry().image_path;
         let nearest = self.view.zoom >= NEAREST_SAMPLING_ZOOM;
         let levelled = self.show_levelled;
-        let up_to_date = self.texture.as_ref().is_some_and(|(p, n, l, _)| p == path && *n == nearest && *l == levelled);
+        let up_to_date = self.texture.as_ref().is_some_and(|t| t.path == *path && t.nearest == nearest && t.levelled == levelled);
         if !up_to_date {
             let options = if nearest {
                 TextureOptions { magnification: egui::TextureFilter::Nearest, ..TextureOptions::LINEAR }
             } else {
                 TextureOptions::LINEAR
             };
-            let shown = if levelled { std::sync::Arc::new(super::image_cache::levelled(image)) } else { image.clone() };
-            let handle = ctx.load_texture("psv-image", egui::ImageData::Color(shown), options);
-            self.texture = Some((path.clone(), nearest, levelled, handle));
+            // A change of sampling alone (the zoom crossing the threshold) keeps the pixels
+            // shown: the levelling is not redone.
+            let shown = match self.texture.take() {
+                Some(texture) if texture.path == *path && texture.levelled == levelled => texture.shown,
+                _ if levelled => std::sync::Arc::new(super::image_cache::levelled(image)),
+                _ => image.clone(),
+            };
+            let handle = ctx.load_texture("psv-image", egui::ImageData::Color(shown.clone()), options);
+            self.texture = Some(ImageTexture { path: path.clone(), nearest, levelled, shown, handle });
         }
-        self.texture.as_ref().map(|(.., handle)| handle.id())
+        self.texture.as_ref().map(|t| t.handle.id())
     }
 
     /// One frame: input first (so panels show its effect), then the panels.
