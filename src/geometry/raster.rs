@@ -43,6 +43,13 @@ impl Rasterizer {
         pixels
     }
 
+    /// The row-major indices (y * width + x) of [`Self::pixels`], in ascending order.
+    pub fn indices(&mut self, points: &[[f64; 2]]) -> Vec<u32> {
+        let (mut indices, width) = (Vec::new(), self.width);
+        self.for_each_span(points, |y, x0, x1| indices.extend((x0..x1).map(|x| y * width + x)));
+        indices
+    }
+
     /// Calls `span(y, x_start, x_end)` for every run of covered pixels (x_end exclusive).
     pub fn for_each_span(&mut self, points: &[[f64; 2]], mut span: impl FnMut(u32, u32, u32)) {
         if points.len() < 3 {
@@ -155,6 +162,14 @@ mod tests {
         assert_eq!(m.get_pixel(4, 6)[0], 1);
         assert_eq!(m.get_pixel(5, 6)[0], 0);
         assert_eq!(m.get_pixel(4, 7)[0], 0);
+    }
+
+    #[test]
+    fn pixels_and_their_indices_come_row_by_row() {
+        let mut rasterizer = Rasterizer::new(10, 10);
+        let square = rect(2.0, 3.0, 4.0, 5.0);
+        assert_eq!(rasterizer.pixels(&square), [(2, 3), (3, 3), (2, 4), (3, 4)]);
+        assert_eq!(rasterizer.indices(&square), [32, 33, 42, 43]);
     }
 
     #[test]

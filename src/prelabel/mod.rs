@@ -128,12 +128,12 @@ const CENTRE_LINE_TOLERANCE_PX: f64 = 2.0;
 /// for a straight lane where the traced outline keeps about a hundred. A region the band
 /// does not match ([`MIN_BAND_IOU`]) stays as it is.
 fn as_lane_band(polygon: MaskPolygon, mask: &GrayImage, rasterizer: &mut Rasterizer, options: &PrelabelOptions) -> MaskPolygon {
-    // The rasteriser gives pixels row by row, left to right: their indices come sorted.
-    let index = |pixels: &[(u32, u32)]| -> Vec<u32> { pixels.iter().map(|&(x, y)| y * mask.width() + x).collect() };
     let paint: Vec<(u32, u32)> = rasterizer.pixels(&polygon.points).into_iter().filter(|&(x, y)| mask.get_pixel(x, y)[0] == polygon.class_index).collect();
     let Some(line) = fit_centre_line(&paint, CENTRE_LINE_TOLERANCE_PX) else { return polygon };
     let Some(band) = lane_band(&line.points, line.width) else { return polygon };
-    if iou(&index(&rasterizer.pixels(&band)), &index(&paint)) < MIN_BAND_IOU {
+    // The rasteriser gives pixels row by row, left to right: the paint's indices come sorted.
+    let paint_indices: Vec<u32> = paint.iter().map(|&(x, y)| y * mask.width() + x).collect();
+    if iou(&rasterizer.indices(&band), &paint_indices) < MIN_BAND_IOU {
         return polygon;
     }
     MaskPolygon { points: simplify_closed(&band, options.polygonize.tolerance), ..polygon }
@@ -321,16 +321,11 @@ pub fn drawing_clicks(region: &Region) -> usize {
 pub fn click_savings(reference: &LabelFile, machine: &[Region]) -> ClickCount {
     let (width, height) = (reference.width, reference.height);
     let mut rasterizer = Rasterizer::new(width, height);
-    let mut pixels = |points: &[Point]| {
-        let mut covered = Vec::new();
-        rasterizer.for_each_span(points, |y, x0, x1| covered.extend((x0..x1).map(|x| y * width + x)));
-        covered
-    };
-    let reference_pixels: Vec<Vec<u32>> = reference.regions.iter().map(|r| pixels(&r.points)).collect();
+    let reference_pixels: Vec<Vec<u32>> = reference.regions.iter().map(|r| rasterizer.indices(&r.points)).collect();
     let mut matched = vec![false; reference.regions.len()];
     let mut deleted = 0;
     for region in machine {
-        let own = pixels(&region.points);
+        let own = rasterizer.indices(&region.points);
         let best = (0..reference.regions.len())
             .filter(|&i| !matched[i] && reference.regions[i].class == region.class)
             .map(|i| (iou(&own, &reference_pixels[i]), i))
